@@ -1,0 +1,48 @@
+//! `diffusion`: the one binary of diffusion-net. Thin: every subcommand parses its flags, calls
+//! into the libraries and reports. Errors print as one line on stderr; a configuration error
+//! (bad scenario, bad flag value) exits with 2, any other failure with 1.
+
+mod analyze;
+mod plot;
+mod simulate;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use diffusion_estimator::ConfigError;
+
+/// Distributed adaptive estimation with single-bit and reduced-dimension diffusion.
+#[derive(Debug, Parser)]
+#[command(name = "diffusion", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Monte-Carlo simulation of a scenario: writes msd.csv, summary.json and msd.png.
+    Simulate(simulate::Args),
+    /// Mean stability and theoretical steady-state MSD of a scenario, as JSON on stdout.
+    Analyze(analyze::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(args) => simulate::run(args),
+        Command::Analyze(args) => analyze::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            let line = format!("{err:#}").replace('\n', " ");
+            eprintln!("error: {line}");
+            if err.downcast_ref::<ConfigError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

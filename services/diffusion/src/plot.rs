@@ -1,0 +1,94 @@
+//! The MSD plot (`msd.png`): MSD in dB against iteration, one line per scheme.
+//!
+//! Text is drawn with DejaVu Sans embedded in the binary (crate `dejavu`, plotters' `ab_glyph`
+//! backend), so plotting needs no system fonts or fontconfig.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{Result, anyhow};
+use diffusion_estimator::sim::{SimOutput, db};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+const FONT: &str = "sans-serif";
+
+fn register_font() -> Result<()> {
+    static ONCE: Once = Once::new();
+    let mut result = Ok(());
+    ONCE.call_once(|| {
+        result = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| anyhow!("the embedded font is invalid"));
+    });
+    result
+}
+
+/// Writes the plot of `output` to `path`.
+pub fn msd_png(path: &Path, title: &str, output: &SimOutput) -> Result<()> {
+    register_font()?;
+    let curves: Vec<Vec<f64>> = output
+        .msd
+        .iter()
+        .map(|c| c.iter().map(|&x| db(x)).collect())
+        .collect();
+    let finite = curves.iter().flatten().copied().filter(|x| x.is_finite());
+    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+        (lo.min(x), hi.max(x))
+    });
+    let (lo, hi) = if lo.is_finite() {
+        (lo.floor() - 1.0, hi.ceil() + 1.0)
+    } else {
+        (-40.0, 10.0)
+    };
+    let iterations = output.iterations.max(2) as f64;
+
+    let root = BitMapBackend::new(path, (1200, 750)).into_drawing_area();
+    let draw = |e: DrawingAreaErrorKind<_>| anyhow!("cannot draw {}: {e}", path.display());
+    root.fill(&WHITE).map_err(draw)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{title}: network MSD, {} trials", output.trials),
+            (FONT, 26),
+        )
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(1.0..iterations, lo..hi)
+        .map_err(draw)?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration")
+        .y_desc("MSD (dB)")
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .draw()
+        .map_err(draw)?;
+    // Long runs are thinned to at most ~4000 points per line (the curve shape is unchanged).
+    let stride = (curves.first().map_or(1, Vec::len) / 4000).max(1);
+    for (i, (label, curve)) in output.labels.iter().zip(&curves).enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let points = curve
+            .iter()
+            .enumerate()
+            .step_by(stride)
+            .filter(|(_, y)| y.is_finite())
+            .map(|(t, &y)| ((t + 1) as f64, y.clamp(lo, hi)));
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(draw)?
+            .label(label.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(draw)?;
+    root.present().map_err(draw)?;
+    Ok(())
+}

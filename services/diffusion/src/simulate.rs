@@ -1,0 +1,214 @@
+//! `diffusion simulate`: Monte-Carlo runs of a scenario, with a progress bar, and the three
+//! output files of the contract (DESIGN §3): `msd.csv`, `summary.json`, `msd.png`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use diffusion_estimator::analysis::analyze_scheme;
+use diffusion_estimator::sim::{SimOutput, db, simulate, summarize};
+use diffusion_estimator::{ConfigError, Scenario};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{Map, Value, json};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Built-in scenario (paper-fig3, paper-fig4) or a scenario TOML file.
+    #[arg(long, default_value = "paper-fig3")]
+    scenario: String,
+    /// Iterations per trial (default: the scenario's).
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Monte-Carlo trials (default: the scenario's).
+    #[arg(long)]
+    trials: Option<u64>,
+    /// Seed of trial 0; trial r uses seed + r (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output directory (default: out/<scenario name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// No progress bar and no table on stdout.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(t) = args.iterations {
+        if t == 0 {
+            return Err(ConfigError::OutOfRange {
+                what: "--iterations".into(),
+                expected: "at least 1",
+                value: "0".into(),
+            }
+            .into());
+        }
+        scenario.iterations = t;
+    }
+    if let Some(r) = args.trials {
+        if r == 0 {
+            return Err(ConfigError::OutOfRange {
+                what: "--trials".into(),
+                expected: "at least 1",
+                value: "0".into(),
+            }
+            .into());
+        }
+        scenario.trials = r;
+    }
+    if let Some(s) = args.seed {
+        scenario.seed = s;
+    }
+    let out = args
+        .out
+        .unwrap_or_else(|| Path::new("out").join(&scenario.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+
+    for spec in &scenario.schemes {
+        let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
+        if !a.mean_stable {
+            eprintln!(
+                "warning: {} is not mean-stable (spectral radius {:.4}); its MSD may diverge",
+                spec.label, a.spectral_radius
+            );
+        }
+    }
+
+    let total = scenario.trials * scenario.iterations;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} {msg} [{bar:40}] {percent}% trial-iterations {human_pos}/{human_len} ({per_sec}, eta {eta})",
+        )?
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!(
+        "simulating {} ({} trials)",
+        scenario.name, scenario.trials
+    ));
+    let pool = {
+        let mut b = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = args.threads {
+            b = b.num_threads(n);
+        }
+        b.build().context("cannot start worker threads")?
+    };
+    let started = Instant::now();
+    let output = pool.install(|| simulate(&scenario, &|k| bar.inc(k)));
+    let seconds = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+
+    write_csv(&out.join("msd.csv"), &output)?;
+    let summary = summary(&scenario, &output);
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )
+    .with_context(|| format!("cannot write {}", out.join("summary.json").display()))?;
+    crate::plot::msd_png(&out.join("msd.png"), &scenario.name, &output)?;
+
+    let node_iterations = scenario.nodes() as f64 * total as f64 * scenario.schemes.len() as f64;
+    if !args.quiet {
+        print!("{}", table(&summary));
+        println!("wrote {}/{{msd.csv,summary.json,msd.png}}", out.display());
+    }
+    eprintln!(
+        "simulated {node_iterations:.0} node-iterations in {seconds:.2} s ({:.3e} node-iterations/s)",
+        node_iterations / seconds
+    );
+    Ok(())
+}
+
+fn write_csv(path: &Path, output: &SimOutput) -> Result<()> {
+    let mut text =
+        String::with_capacity(output.iterations as usize * 16 * (output.labels.len() + 1));
+    text.push_str("iteration");
+    for label in &output.labels {
+        text.push(',');
+        text.push_str(label);
+    }
+    text.push('\n');
+    for t in 0..output.iterations as usize {
+        let _ = write!(text, "{}", t + 1);
+        for curve in &output.msd {
+            let _ = write!(text, ",{:.6}", db(curve[t]));
+        }
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn summary(scenario: &Scenario, output: &SimOutput) -> Value {
+    let mut schemes = Map::new();
+    for (spec, curve) in scenario.schemes.iter().zip(&output.msd) {
+        let s = summarize(curve);
+        let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
+        let mut entry = json!({
+            "scheme": spec.kind.name(),
+            "payload_bits_per_node_iteration": spec.kind.payload_bits(scenario.dimension()),
+            "steady_state_msd_db": finite(s.steady_state_msd_db),
+            "final_msd_db": finite(s.final_msd_db),
+            "iterations_to_within_1db_of_steady_state": s.iterations_to_within_1db,
+            "mean_stable": a.mean_stable,
+            "spectral_radius": a.spectral_radius,
+            "mu": spec.mu,
+            "sigma": spec.sigma,
+            "projection_std": spec.projection_std,
+        });
+        if let diffusion_estimator::scheme::SchemeKind::ReducedDim { r } = spec.kind {
+            entry["r"] = json!(r);
+        }
+        if let Some(theory) = a.theory_steady_state_msd_db {
+            entry["theory_steady_state_msd_db"] = json!(theory);
+        }
+        schemes.insert(spec.label.clone(), entry);
+    }
+    json!({
+        "scenario": scenario.name,
+        "nodes": scenario.nodes(),
+        "dimension": scenario.dimension(),
+        "iterations": output.iterations,
+        "trials": output.trials,
+        "seed": scenario.seed,
+        "steady_state_window": "mean of the linear MSD over the last 10% of iterations",
+        "schemes": schemes,
+    })
+}
+
+/// JSON has no NaN or infinity: a diverged curve is reported as null.
+fn finite(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+fn table(summary: &Value) -> String {
+    let mut s = format!(
+        "{:<24} {:>10} {:>12} {:>14} {:>10}\n",
+        "scheme", "bits/iter", "steady (dB)", "within 1 dB at", "theory"
+    );
+    if let Some(schemes) = summary["schemes"].as_object() {
+        for (label, e) in schemes {
+            let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+            let _ = writeln!(
+                s,
+                "{:<24} {:>10} {:>12} {:>14} {:>10}",
+                label,
+                e["payload_bits_per_node_iteration"],
+                num(&e["steady_state_msd_db"]),
+                e["iterations_to_within_1db_of_steady_state"]
+                    .as_u64()
+                    .map_or("-".into(), |t| t.to_string()),
+                num(&e["theory_steady_state_msd_db"]),
+            );
+        }
+    }
+    s
+}

@@ -1,0 +1,49 @@
+//! # diffusion-estimator
+//!
+//! The pure estimation core of diffusion-net: distributed LMS with adapt-then-combine (ATC)
+//! diffusion, where nodes exchange compressed updates (Sayin & Kozat, *Single Bit and Reduced
+//! Dimension Diffusion Strategies Over Distributed Networks*).
+//!
+//! Everything here is synchronous and deterministic: no async runtime, no network, no clock.
+//! Randomness enters only through seeds, by random access, so the simulator, every networked
+//! node and the tests compute the same numbers.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`rng`] | ChaCha20 streams by `(seed, domain, stream)`, uniforms and Box–Muller normals (the exact derivation) |
+//! | [`projection`] | the synchronized projections `C(t)`, `c(t)` |
+//! | [`data`] | the data model `d_i(t) = w_o^T u_i(t) + v_i(t)` and each node's observation stream |
+//! | [`topology`] | connected graphs: edge lists, ring, grid, random geometric |
+//! | [`weights`] | combination rules and the checked combination matrix |
+//! | [`scheme`] | the exchange schemes as encoder/decoder pairs, LMS adaptation and ATC combination |
+//! | [`network`] | one network under one scheme, stepped an iteration at a time |
+//! | [`scenario`] | scenario files (TOML) and built-ins, checked into a [`Scenario`] |
+//! | [`sim`] | Monte-Carlo trials in parallel, deterministic whatever the thread count |
+//! | [`analysis`] | mean stability (paper §IV) and theoretical steady-state MSD |
+//!
+//! ## Reproducing the random numbers elsewhere
+//!
+//! For a trial seed `S` (trial `r` of a scenario with seed `S0` has `S = S0 + r`):
+//! * ChaCha20 key = `S` (8 bytes LE) ‖ domain tag (8 bytes LE) ‖ 16 zero bytes; the stream
+//!   number is the 64-bit nonce; `u64`s are pairs of 32-bit keystream words, low word first
+//!   ([`rng`]).
+//! * `w_o` then `beta_i`: domain 1, stream 0 ([`data`]).
+//! * `u_k(t)`, `v_k(t)`: domain 2, stream `k` (1-based), `m + 1` normals per iteration at a fixed
+//!   offset ([`data`]).
+//! * `C(t)`: domain 3, stream `t`, `std` times the first `r` rows of a row-major matrix of
+//!   normals; `c(t)` is its first row ([`projection`]).
+
+pub mod analysis;
+pub mod data;
+pub mod error;
+pub mod network;
+pub mod projection;
+pub mod rng;
+pub mod scenario;
+pub mod scheme;
+pub mod sim;
+pub mod topology;
+pub mod weights;
+
+pub use error::{ConfigError, DecodeError};
+pub use scenario::Scenario;

@@ -1,0 +1,154 @@
+//! Synchronized random projections `C(t)` and `c(t)`.
+//!
+//! The projections are never sent: every node derives them from the network seed and the
+//! iteration index, so all nodes use the same `C(t)` at iteration `t` (as in the paper).
+//!
+//! Derivation (see [`crate::rng`] for the stream itself): `G(t)` is filled **row-major** with
+//! standard normals from stream `t` of domain [`Domain::Projection`](crate::rng::Domain) under the
+//! network seed, starting at its first word. The `r x m` reduced-dimension matrix is
+//! `C(t) = std * (first r rows of G(t))`; the single-bit vector is `c(t) = std * (row 0 of G(t))`.
+//! So `c(t)` is the first row of every `C(t)` for the same std, and `C(t)` for rank `r` is the top
+//! of `C(t)` for rank `r + 1`. Asking for `t = 5000` first gives the same matrix as walking there.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::rng::{Domain, Stream};
+
+/// Source of the standard-normal matrices `G(t)` for one network seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProjectionSource {
+    seed: u64,
+}
+
+impl ProjectionSource {
+    pub fn new(seed: u64) -> Self {
+        Self { seed }
+    }
+
+    /// The first `rows` rows of `G(t)` (row-major `rows x m` standard normals), into `out`.
+    pub fn fill_standard(&self, t: u64, rows: usize, m: usize, out: &mut Vec<f64>) {
+        out.resize(rows * m, 0.0);
+        Stream::new(self.seed, Domain::Projection, t).fill_normals(out, 1.0);
+    }
+
+    /// `C(t) = std * G(t)[..rows]` as an `rows x m` matrix.
+    pub fn matrix(&self, t: u64, rows: usize, m: usize, std: f64) -> DMatrix<f64> {
+        let mut g = Vec::new();
+        self.fill_standard(t, rows, m, &mut g);
+        DMatrix::from_row_slice(rows, m, &g) * std
+    }
+}
+
+/// Everything the encoders and decoders need about the projection of one iteration, computed
+/// once per iteration and shared by all nodes.
+#[derive(Debug, Clone)]
+pub struct Projection {
+    /// `C(t)`, `r x m` (for the single-bit schemes `r = 1`: `c(t)^T`).
+    pub c: DMatrix<f64>,
+    /// `K = C^T (C C^T)^-1`, `m x r` (only for reduced-dim; empty otherwise).
+    pub gain: DMatrix<f64>,
+    /// `||c||^2` of the first row.
+    pub first_row_norm_sq: f64,
+}
+
+impl Projection {
+    /// An empty projection for schemes that use none.
+    pub fn none() -> Self {
+        Self {
+            c: DMatrix::zeros(0, 0),
+            gain: DMatrix::zeros(0, 0),
+            first_row_norm_sq: 0.0,
+        }
+    }
+
+    /// Builds the projection of one iteration from the standard normals `g` (row-major, at least
+    /// `rows * m` values), scaled by `std`. `with_gain` also computes `C^T (C C^T)^-1`.
+    pub fn from_standard(g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) -> Self {
+        let c = DMatrix::from_row_slice(rows, m, &g[..rows * m]) * std;
+        let first_row_norm_sq = c.row(0).norm_squared();
+        let gain = if with_gain {
+            let cct = &c * c.transpose();
+            // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
+            // A numerically singular draw falls back to the pseudo-inverse, which is the
+            // minimum-disturbance solution on the row space that C does span.
+            match cct.clone().cholesky() {
+                Some(chol) => c.transpose() * chol.inverse(),
+                None => c
+                    .clone()
+                    .pseudo_inverse(1e-12)
+                    .unwrap_or_else(|_| c.transpose() * 0.0),
+            }
+        } else {
+            DMatrix::zeros(0, 0)
+        };
+        Self {
+            c,
+            gain,
+            first_row_norm_sq,
+        }
+    }
+
+    /// The single-bit projection vector `c(t)` (row 0 of `C(t)`).
+    pub fn vector(&self) -> DVector<f64> {
+        self.c.row(0).transpose()
+    }
+
+    /// `c(t)^T x` with the first row.
+    #[inline]
+    pub fn first_row_dot(&self, x: &[f64]) -> f64 {
+        let rows = self.c.nrows();
+        // column-major storage: element (0, j) sits at j * rows.
+        let data = self.c.as_slice();
+        x.iter()
+            .enumerate()
+            .map(|(j, xj)| data[j * rows] * xj)
+            .sum()
+    }
+
+    /// `x += alpha * c(t)` with the first row.
+    #[inline]
+    pub fn add_first_row(&self, alpha: f64, x: &mut [f64]) {
+        let rows = self.c.nrows();
+        let data = self.c.as_slice();
+        for (j, xj) in x.iter_mut().enumerate() {
+            *xj += alpha * data[j * rows];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn random_access_equals_sequential() {
+        let src = ProjectionSource::new(99);
+        let walked: Vec<DMatrix<f64>> = (1..=50).map(|t| src.matrix(t, 3, 6, 0.5)).collect();
+        let src2 = ProjectionSource::new(99);
+        assert_eq!(src2.matrix(37, 3, 6, 0.5), walked[36]);
+        assert_eq!(src2.matrix(5, 3, 6, 0.5), walked[4]);
+    }
+
+    #[test]
+    fn lower_rank_is_top_of_higher_rank() {
+        let src = ProjectionSource::new(5);
+        let c2 = src.matrix(8, 2, 6, 0.5);
+        let c4 = src.matrix(8, 4, 6, 0.5);
+        assert_eq!(c2, c4.rows(0, 2).into_owned());
+    }
+
+    #[test]
+    fn gain_is_right_inverse() {
+        let src = ProjectionSource::new(5);
+        let mut g = Vec::new();
+        src.fill_standard(3, 4, 6, &mut g);
+        let p = Projection::from_standard(&g, 4, 6, 0.5, true);
+        let id = &p.c * &p.gain;
+        assert_relative_eq!(id, DMatrix::identity(4, 4), epsilon = 1e-10);
+        let v = p.vector();
+        assert_relative_eq!(p.first_row_norm_sq, v.norm_squared());
+        let x = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        assert_relative_eq!(p.first_row_dot(&x), v.dot(&DVector::from_row_slice(&x)));
+    }
+}

@@ -1,0 +1,529 @@
+//! Scenarios: what to simulate, as a TOML file or a built-in.
+//!
+//! A file is parsed into the raw serde types below (`deny_unknown_fields` everywhere, so a
+//! typo is an error, not a silent default) and then checked into a [`Scenario`]: a connected
+//! graph, stochastic weights inside it, positive finite step sizes, `r` in `1..=m`. Only a
+//! checked scenario reaches the simulator. `scenarios/paper.toml` in the repository is the
+//! commented reference of the format (a test parses it and compares it with `paper-fig3`).
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::data::{DataSpec, NoiseSpec, TargetSpec};
+use crate::error::ConfigError;
+use crate::network::SchemeSpec;
+use crate::scheme::SchemeKind;
+use crate::topology::Topology;
+use crate::weights::{CombinationRule, CombinationWeights};
+
+/// Names of the built-in scenarios.
+pub const BUILT_IN: [&str; 2] = ["paper-fig3", "paper-fig4"];
+
+/// A checked scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub iterations: u64,
+    pub trials: u64,
+    /// Trial `r` (0-based) runs with seed `seed + r`.
+    pub seed: u64,
+    pub topology: Topology,
+    pub weights: CombinationWeights,
+    pub data: DataSpec,
+    pub schemes: Vec<SchemeSpec>,
+}
+
+impl Scenario {
+    /// A built-in name or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ConfigError> {
+        match name_or_path {
+            "paper-fig3" => Ok(Self::paper_fig3()),
+            "paper-fig4" => Ok(Self::paper_fig4()),
+            other if other.ends_with(".toml") || Path::new(other).exists() => {
+                let text = std::fs::read_to_string(other).map_err(|e| ConfigError::Io {
+                    path: other.to_string(),
+                    reason: e.to_string(),
+                })?;
+                let stem = Path::new(other)
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "scenario".into());
+                Self::from_toml(&text, other, &stem)
+            }
+            other => Err(ConfigError::UnknownScenario(other.to_string())),
+        }
+    }
+
+    /// Parses and checks TOML text; `origin` names it in errors, `default_name` is used when
+    /// the file has no `name`.
+    pub fn from_toml(text: &str, origin: &str, default_name: &str) -> Result<Self, ConfigError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| parse_error(text, origin, &e))?;
+        raw.validate(default_name)
+    }
+
+    /// The paper's Fig. 3: the five schemes with the paper's settings.
+    pub fn paper_fig3() -> Self {
+        paper(
+            "paper-fig3",
+            vec![
+                RawScheme::paper("no-cooperation", None),
+                RawScheme::paper("full", None),
+                RawScheme::paper("reduced-dim", Some(1)),
+                RawScheme::paper("single-bit-sign", None),
+                RawScheme::paper("single-bit-projection", None),
+            ],
+        )
+    }
+
+    /// The paper's Fig. 4: reduced dimension with r = 1..=6 against full diffusion.
+    pub fn paper_fig4() -> Self {
+        let mut schemes = vec![RawScheme::paper("full", None)];
+        schemes.extend((1..=6).map(|r| RawScheme::paper("reduced-dim", Some(r))));
+        paper("paper-fig4", schemes)
+    }
+
+    pub fn nodes(&self) -> usize {
+        self.topology.len()
+    }
+
+    pub fn dimension(&self) -> usize {
+        self.data.dimension
+    }
+
+    /// The scheme labels, in order (the CSV columns).
+    pub fn labels(&self) -> Vec<String> {
+        self.schemes.iter().map(|s| s.label.clone()).collect()
+    }
+}
+
+fn paper(name: &str, schemes: Vec<RawScheme>) -> Scenario {
+    RawScenario {
+        name: Some(name.to_string()),
+        iterations: Some(DEFAULT_ITERATIONS),
+        trials: Some(DEFAULT_TRIALS),
+        seed: Some(DEFAULT_SEED),
+        topology: RawTopology::Paper {},
+        combination: RawCombination::ScaledMetropolis { alpha: 0.1 },
+        data: RawData::default(),
+        scheme: schemes,
+    }
+    .validate(name)
+    .expect("the paper scenarios are valid")
+}
+
+/// Defaults of the paper scenarios (and of files that leave them out).
+pub const DEFAULT_ITERATIONS: u64 = 3000;
+pub const DEFAULT_TRIALS: u64 = 100;
+pub const DEFAULT_SEED: u64 = 1;
+
+/// Converts a TOML error into a one-line message with its line and column.
+fn parse_error(text: &str, origin: &str, e: &toml::de::Error) -> ConfigError {
+    let location = match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.rsplit('\n').next().map_or(0, str::len) + 1;
+            format!("{origin}, line {line}, column {col}")
+        }
+        None => origin.to_string(),
+    };
+    ConfigError::Parse {
+        location,
+        message: e.message().replace('\n', " ").trim().to_string(),
+    }
+}
+
+/// A value for every node, or one value per node.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+enum PerNode {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerNode {
+    fn expand(&self, what: &str, n: usize) -> Result<Vec<f64>, ConfigError> {
+        let v = match self {
+            Self::All(x) => vec![*x; n],
+            Self::Each(v) if v.len() == n => v.clone(),
+            Self::Each(v) => {
+                return Err(ConfigError::WrongLength {
+                    what: what.to_string(),
+                    expected: n,
+                    got: v.len(),
+                });
+            }
+        };
+        for (k, x) in v.iter().enumerate() {
+            if !(x.is_finite() && *x > 0.0) {
+                let what = if matches!(self, Self::All(_)) {
+                    what.to_string()
+                } else {
+                    format!("{what} of node {}", k + 1)
+                };
+                return Err(ConfigError::out_of_range(what, "positive and finite", x));
+            }
+        }
+        Ok(v)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    iterations: Option<u64>,
+    trials: Option<u64>,
+    seed: Option<u64>,
+    topology: RawTopology,
+    combination: RawCombination,
+    #[serde(default)]
+    data: RawData,
+    scheme: Vec<RawScheme>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+enum RawTopology {
+    /// The paper's 7-node graph. (Empty struct variants, not unit variants: serde ignores
+    /// unknown fields next to the tag of a unit variant.)
+    Paper {},
+    Edges {
+        nodes: usize,
+        edges: Vec<[usize; 2]>,
+    },
+    Ring {
+        nodes: usize,
+    },
+    Grid {
+        rows: usize,
+        cols: usize,
+    },
+    RandomGeometric {
+        nodes: usize,
+        radius: f64,
+        #[serde(default)]
+        seed: u64,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
+enum RawCombination {
+    ScaledMetropolis { alpha: f64 },
+    Metropolis {},
+    Uniform {},
+    RelativeDegree {},
+    Matrix { rows: Vec<Vec<f64>> },
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawData {
+    dimension: usize,
+    regressor_variance: f64,
+    noise_scale: f64,
+    beta: RawDraw,
+    target: RawDraw,
+}
+
+impl Default for RawData {
+    fn default() -> Self {
+        Self {
+            dimension: 6,
+            regressor_variance: 0.1,
+            noise_scale: 0.1,
+            beta: RawDraw::Named("uniform".into()),
+            target: RawDraw::Named("gaussian".into()),
+        }
+    }
+}
+
+/// A named distribution (`"uniform"`, `"gaussian"`) or fixed values.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+enum RawDraw {
+    Named(String),
+    Values(Vec<f64>),
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScheme {
+    name: String,
+    label: Option<String>,
+    r: Option<usize>,
+    mu: PerNode,
+    sigma: Option<PerNode>,
+    projection_std: Option<f64>,
+}
+
+impl RawScheme {
+    /// A scheme with the paper's settings.
+    fn paper(name: &str, r: Option<usize>) -> Self {
+        Self {
+            name: name.to_string(),
+            label: None,
+            r,
+            mu: PerNode::All(if name == "no-cooperation" { 0.03 } else { 0.3 }),
+            sigma: None,
+            projection_std: None,
+        }
+    }
+}
+
+/// The paper's reconstruction step size and projection std per scheme (used when omitted).
+fn paper_reconstruction(kind: SchemeKind) -> (f64, f64) {
+    match kind {
+        SchemeKind::ReducedDim { .. } => (0.5, 0.5),
+        SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
+        SchemeKind::NoCooperation | SchemeKind::Full => (1.0, 1.0),
+    }
+}
+
+impl RawScenario {
+    fn validate(self, default_name: &str) -> Result<Scenario, ConfigError> {
+        let topology = match self.topology {
+            RawTopology::Paper {} => Topology::paper(),
+            RawTopology::Edges { nodes, edges } => Topology::from_edges(nodes, &edges)?,
+            RawTopology::Ring { nodes } => Topology::ring(nodes)?,
+            RawTopology::Grid { rows, cols } => Topology::grid(rows, cols)?,
+            RawTopology::RandomGeometric {
+                nodes,
+                radius,
+                seed,
+            } => Topology::random_geometric(nodes, radius, seed)?,
+        };
+        let n = topology.len();
+        let rule = match self.combination {
+            RawCombination::ScaledMetropolis { alpha } => {
+                CombinationRule::ScaledMetropolis { alpha }
+            }
+            RawCombination::Metropolis {} => CombinationRule::Metropolis,
+            RawCombination::Uniform {} => CombinationRule::Uniform,
+            RawCombination::RelativeDegree {} => CombinationRule::RelativeDegree,
+            RawCombination::Matrix { rows } => CombinationRule::Matrix(rows),
+        };
+        let weights = CombinationWeights::new(&rule, &topology)?;
+        let data = self.data.validate(n)?;
+        let m = data.dimension;
+        if self.scheme.is_empty() {
+            return Err(ConfigError::NoSchemes);
+        }
+        let mut schemes: Vec<SchemeSpec> = Vec::new();
+        for raw in self.scheme {
+            let kind = SchemeKind::parse(&raw.name, raw.r)?;
+            if let SchemeKind::ReducedDim { r } = kind
+                && !(1..=m).contains(&r)
+            {
+                return Err(ConfigError::RankOutOfRange { r, m });
+            }
+            if raw.r.is_some() && !matches!(kind, SchemeKind::ReducedDim { .. }) {
+                return Err(ConfigError::out_of_range(
+                    format!("r of scheme {}", raw.name),
+                    "absent (only reduced-dim takes r)",
+                    raw.r.unwrap_or_default(),
+                ));
+            }
+            let (paper_sigma, paper_std) = paper_reconstruction(kind);
+            let label = raw.label.unwrap_or_else(|| kind.to_string());
+            let mu = raw.mu.expand(&format!("mu of {label}"), n)?;
+            let sigma = raw
+                .sigma
+                .unwrap_or(PerNode::All(paper_sigma))
+                .expand(&format!("sigma of {label}"), n)?;
+            let projection_std = raw.projection_std.unwrap_or(paper_std);
+            if !(projection_std.is_finite() && projection_std > 0.0) {
+                return Err(ConfigError::out_of_range(
+                    format!("projection_std of {label}"),
+                    "positive and finite",
+                    projection_std,
+                ));
+            }
+            if schemes.iter().any(|s| s.label == label) {
+                return Err(ConfigError::DuplicateLabel(label));
+            }
+            schemes.push(SchemeSpec {
+                label,
+                kind,
+                mu,
+                sigma,
+                projection_std,
+            });
+        }
+        let iterations = self.iterations.unwrap_or(DEFAULT_ITERATIONS);
+        let trials = self.trials.unwrap_or(DEFAULT_TRIALS);
+        if iterations == 0 {
+            return Err(ConfigError::out_of_range("iterations", "at least 1", 0));
+        }
+        if trials == 0 {
+            return Err(ConfigError::out_of_range("trials", "at least 1", 0));
+        }
+        Ok(Scenario {
+            name: self.name.unwrap_or_else(|| default_name.to_string()),
+            iterations,
+            trials,
+            seed: self.seed.unwrap_or(DEFAULT_SEED),
+            topology,
+            weights,
+            data,
+            schemes,
+        })
+    }
+}
+
+impl RawData {
+    fn validate(self, n: usize) -> Result<DataSpec, ConfigError> {
+        let m = self.dimension;
+        if m == 0 {
+            return Err(ConfigError::out_of_range("data.dimension", "at least 1", 0));
+        }
+        if !(self.regressor_variance.is_finite() && self.regressor_variance > 0.0) {
+            return Err(ConfigError::out_of_range(
+                "data.regressor_variance",
+                "positive and finite",
+                self.regressor_variance,
+            ));
+        }
+        if !(self.noise_scale.is_finite() && self.noise_scale >= 0.0) {
+            return Err(ConfigError::out_of_range(
+                "data.noise_scale",
+                "non-negative and finite",
+                self.noise_scale,
+            ));
+        }
+        let beta = match self.beta {
+            RawDraw::Named(s) if s == "uniform" => NoiseSpec::Uniform,
+            RawDraw::Named(s) => {
+                return Err(ConfigError::out_of_range(
+                    "data.beta",
+                    "\"uniform\" or a list",
+                    s,
+                ));
+            }
+            RawDraw::Values(v) if v.len() != n => {
+                return Err(ConfigError::WrongLength {
+                    what: "data.beta".into(),
+                    expected: n,
+                    got: v.len(),
+                });
+            }
+            RawDraw::Values(v) => {
+                if let Some(bad) = v.iter().find(|b| !(b.is_finite() && **b >= 0.0)) {
+                    return Err(ConfigError::out_of_range(
+                        "data.beta",
+                        "non-negative and finite",
+                        bad,
+                    ));
+                }
+                NoiseSpec::Fixed(v)
+            }
+        };
+        let target = match self.target {
+            RawDraw::Named(s) if s == "gaussian" => TargetSpec::Gaussian,
+            RawDraw::Named(s) => {
+                return Err(ConfigError::out_of_range(
+                    "data.target",
+                    "\"gaussian\" or a list",
+                    s,
+                ));
+            }
+            RawDraw::Values(v) if v.len() != m => {
+                return Err(ConfigError::WrongLength {
+                    what: "data.target".into(),
+                    expected: m,
+                    got: v.len(),
+                });
+            }
+            RawDraw::Values(v) => {
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(ConfigError::out_of_range(
+                        "data.target",
+                        "finite",
+                        "a non-finite value",
+                    ));
+                }
+                TargetSpec::Fixed(v)
+            }
+        };
+        Ok(DataSpec {
+            dimension: m,
+            regressor_variance: self.regressor_variance,
+            noise_scale: self.noise_scale,
+            beta,
+            target,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PAPER_TOML: &str = include_str!("../../../scenarios/paper.toml");
+
+    #[test]
+    fn shipped_paper_file_is_fig3() {
+        let s = Scenario::from_toml(PAPER_TOML, "scenarios/paper.toml", "paper").unwrap();
+        assert_eq!(s, Scenario::paper_fig3());
+    }
+
+    #[test]
+    fn fig4_has_all_ranks() {
+        let s = Scenario::paper_fig4();
+        let labels = s.labels();
+        assert_eq!(labels[0], "full");
+        assert_eq!(labels[6], "reduced-dim-r6");
+    }
+
+    fn err(text: &str) -> String {
+        Scenario::from_toml(text, "x.toml", "x")
+            .unwrap_err()
+            .to_string()
+    }
+
+    const BASE: &str =
+        "[topology]\nkind = \"ring\"\nnodes = 4\n[combination]\nrule = \"metropolis\"\n";
+
+    #[test]
+    fn bad_files_give_one_line_errors() {
+        let cases = [
+            (format!("{BASE}bogus = 1\n[[scheme]]\nname = \"full\"\nmu = 0.1\n"), "unknown field"),
+            (format!("{BASE}[[scheme]]\nname = \"full\"\nmu = -0.1\n"), "mu of full must be positive"),
+            (format!("{BASE}[[scheme]]\nname = \"reduced-dim\"\nr = 7\nmu = 0.1\n"), "r = 7 must be in 1..=6"),
+            (format!("{BASE}[[scheme]]\nname = \"warp\"\nmu = 0.1\n"), "unknown scheme `warp`"),
+            (
+                format!("{BASE}[[scheme]]\nname = \"full\"\nmu = 0.1\n[[scheme]]\nname = \"full\"\nmu = 0.2\n"),
+                "both named `full`",
+            ),
+            (
+                "[topology]\nkind = \"edges\"\nnodes = 4\nedges = [[1, 2], [3, 4]]\n[combination]\nrule = \"uniform\"\n[[scheme]]\nname = \"full\"\nmu = 0.1\n".to_string(),
+                "disconnected",
+            ),
+            (
+                "[topology]\nkind = \"edges\"\nnodes = 2\nedges = [[1, 2]]\n[combination]\nrule = \"matrix\"\nrows = [[0.5, 0.6], [0.5, 0.5]]\n[[scheme]]\nname = \"full\"\nmu = 0.1\n".to_string(),
+                "row 1 sums to 1.1",
+            ),
+            (format!("{BASE}[[scheme]]\nname = \"full\"\nmu = [0.1, 0.2]\n"), "mu of full has 2 entries, expected 4"),
+            ("not toml at all".to_string(), "x.toml, line 1"),
+        ];
+        for (text, want) in cases {
+            let e = err(&text);
+            assert!(e.contains(want), "{e:?} should contain {want:?}");
+            assert!(!e.contains('\n'), "{e:?} is not one line");
+        }
+    }
+
+    #[test]
+    fn unknown_names_are_rejected() {
+        assert!(matches!(
+            Scenario::load("no-such-thing"),
+            Err(ConfigError::UnknownScenario(_))
+        ));
+        assert!(matches!(
+            Scenario::load("/nonexistent/x.toml"),
+            Err(ConfigError::Io { .. })
+        ));
+    }
+}

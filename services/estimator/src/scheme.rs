@@ -1,0 +1,579 @@
+//! The exchange schemes of DESIGN §1 as encoder/decoder pairs.
+//!
+//! An [`Encoder`] turns a node's intermediate estimate `phi_k` into a [`Payload`] (what goes on
+//! the wire); a [`Decoder`] at a neighbour updates its replica `a_k` of `phi_k` from that payload.
+//! The combination step ([`combine`]) then mixes `phi_i` with the replicas. All of it is pure
+//! and deterministic: the only randomness is the shared [`Projection`] of the iteration.
+//!
+//! | scheme | payload | decoder |
+//! |---|---|---|
+//! | `no-cooperation` | nothing | none (`w_i = phi_i`) |
+//! | `full` | `phi_k` | `a_k = phi_k` |
+//! | `reduced-dim` (r) | `z = C phi_k` | NLMS `a += sigma C^T (C C^T)^-1 (z - C a)` |
+//! | `single-bit-sign` | `sign(c^T (phi_k - a_k))` | sign-LMS `a += sigma sign c` (sender keeps the same replica) |
+//! | `single-bit-projection` | `sign(c^T phi_k)` | project unit `a` onto the half-sphere, renormalize |
+//!
+//! `sign(0)` is `+1`, as in the paper. `sigma` is always the *sender's* reconstruction step
+//! size `sigma_k`, so all neighbours of `k` keep identical replicas.
+
+use std::fmt;
+
+use crate::error::{ConfigError, DecodeError};
+use crate::projection::Projection;
+
+/// Bits of one transmitted real number (`f64`).
+pub const BITS_PER_REAL: u64 = 64;
+
+/// Which exchange scheme a network runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SchemeKind {
+    NoCooperation,
+    Full,
+    ReducedDim { r: usize },
+    SingleBitSign,
+    SingleBitProjection,
+}
+
+impl SchemeKind {
+    /// The scheme's name without parameters (`reduced-dim`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NoCooperation => "no-cooperation",
+            Self::Full => "full",
+            Self::ReducedDim { .. } => "reduced-dim",
+            Self::SingleBitSign => "single-bit-sign",
+            Self::SingleBitProjection => "single-bit-projection",
+        }
+    }
+
+    /// Parses a scheme name; `r` is required for (and only used by) `reduced-dim`.
+    pub fn parse(name: &str, r: Option<usize>) -> Result<Self, ConfigError> {
+        Ok(match name {
+            "no-cooperation" => Self::NoCooperation,
+            "full" => Self::Full,
+            "reduced-dim" => Self::ReducedDim {
+                r: r.ok_or_else(|| ConfigError::out_of_range("reduced-dim r", "given", "nothing"))?,
+            },
+            "single-bit-sign" => Self::SingleBitSign,
+            "single-bit-projection" => Self::SingleBitProjection,
+            other => return Err(ConfigError::UnknownScheme(other.to_string())),
+        })
+    }
+
+    /// Information bits a node sends per iteration (payload, not wire framing).
+    pub fn payload_bits(self, m: usize) -> u64 {
+        match self {
+            Self::NoCooperation => 0,
+            Self::Full => m as u64 * BITS_PER_REAL,
+            Self::ReducedDim { r } => r as u64 * BITS_PER_REAL,
+            Self::SingleBitSign | Self::SingleBitProjection => 1,
+        }
+    }
+
+    /// Rows of the projection the scheme needs each iteration (0: none).
+    pub fn projection_rows(self) -> usize {
+        match self {
+            Self::NoCooperation | Self::Full => 0,
+            Self::ReducedDim { r } => r,
+            Self::SingleBitSign | Self::SingleBitProjection => 1,
+        }
+    }
+
+    /// Whether neighbours exchange anything at all.
+    pub fn cooperates(self) -> bool {
+        self != Self::NoCooperation
+    }
+
+    /// Initial replica of a neighbour's `phi`: the first basis vector for the projection
+    /// scheme (its replicas are unit vectors), zero otherwise.
+    pub fn initial_replica(self, m: usize) -> Vec<f64> {
+        let mut a = vec![0.0; m];
+        if self == Self::SingleBitProjection && m > 0 {
+            a[0] = 1.0;
+        }
+        a
+    }
+}
+
+impl fmt::Display for SchemeKind {
+    /// The column name used in outputs: `reduced-dim-r<r>` for reduced dimension.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::ReducedDim { r } => write!(f, "reduced-dim-r{r}"),
+            other => f.write_str(other.name()),
+        }
+    }
+}
+
+/// What one node sends at one iteration.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Payload {
+    /// `no-cooperation`: nothing is sent.
+    Nothing,
+    /// `full`: the whole `phi_k`.
+    Estimate(Vec<f64>),
+    /// `reduced-dim`: `z_k = C(t) phi_k`.
+    Projected(Vec<f64>),
+    /// `single-bit-sign`: `sign(c^T (phi_k - a_k)) >= 0`.
+    SignBit(bool),
+    /// `single-bit-projection`: `sign(c^T phi_k) >= 0`.
+    ProjectionBit(bool),
+}
+
+impl Payload {
+    /// The scheme name this payload belongs to.
+    pub fn scheme_name(&self) -> &'static str {
+        match self {
+            Self::Nothing => "no-cooperation",
+            Self::Estimate(_) => "full",
+            Self::Projected(_) => "reduced-dim",
+            Self::SignBit(_) => "single-bit-sign",
+            Self::ProjectionBit(_) => "single-bit-projection",
+        }
+    }
+
+    /// Information bits carried.
+    pub fn bits(&self) -> u64 {
+        match self {
+            Self::Nothing => 0,
+            Self::Estimate(v) | Self::Projected(v) => v.len() as u64 * BITS_PER_REAL,
+            Self::SignBit(_) | Self::ProjectionBit(_) => 1,
+        }
+    }
+
+    /// A reusable buffer for a vector payload, reusing this payload's allocation if it has one.
+    fn take_buffer(&mut self) -> Vec<f64> {
+        match std::mem::replace(self, Self::Nothing) {
+            Self::Estimate(v) | Self::Projected(v) => v,
+            _ => Vec::new(),
+        }
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// `sign(x)` with `sign(0) = +1`, as a bit (`true` for `+1`).
+#[inline]
+fn sign_bit(x: f64) -> bool {
+    x >= 0.0
+}
+
+#[inline]
+fn bit_value(b: bool) -> f64 {
+    if b { 1.0 } else { -1.0 }
+}
+
+/// The sending side of a scheme at node `k`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Encoder {
+    kind: SchemeKind,
+    sigma: f64,
+    /// `single-bit-sign` only: the sender's copy of the replica its neighbours hold.
+    replica: Vec<f64>,
+}
+
+impl Encoder {
+    /// An encoder for a node whose reconstruction step size is `sigma` (the `sigma_k` its
+    /// neighbours use for it).
+    pub fn new(kind: SchemeKind, m: usize, sigma: f64) -> Self {
+        let replica = if kind == SchemeKind::SingleBitSign {
+            kind.initial_replica(m)
+        } else {
+            Vec::new()
+        };
+        Self {
+            kind,
+            sigma,
+            replica,
+        }
+    }
+
+    pub fn kind(&self) -> SchemeKind {
+        self.kind
+    }
+
+    /// Encodes `phi` with the projection of this iteration into `out` (reusing its buffer).
+    pub fn encode(&mut self, phi: &[f64], projection: &Projection, out: &mut Payload) {
+        *out = match self.kind {
+            SchemeKind::NoCooperation => Payload::Nothing,
+            SchemeKind::Full => {
+                let mut v = out.take_buffer();
+                v.clear();
+                v.extend_from_slice(phi);
+                Payload::Estimate(v)
+            }
+            SchemeKind::ReducedDim { r } => {
+                let mut v = out.take_buffer();
+                v.clear();
+                v.resize(r, 0.0);
+                project(&projection.c, phi, &mut v);
+                Payload::Projected(v)
+            }
+            SchemeKind::SingleBitSign => {
+                let eps = projection.first_row_dot(phi) - projection.first_row_dot(&self.replica);
+                let bit = sign_bit(eps);
+                projection.add_first_row(self.sigma * bit_value(bit), &mut self.replica);
+                Payload::SignBit(bit)
+            }
+            SchemeKind::SingleBitProjection => {
+                Payload::ProjectionBit(sign_bit(projection.first_row_dot(phi)))
+            }
+        };
+    }
+
+    /// The sender-side replica (`single-bit-sign`), equal to every neighbour's replica.
+    pub fn replica(&self) -> Option<&[f64]> {
+        (self.kind == SchemeKind::SingleBitSign).then_some(self.replica.as_slice())
+    }
+
+    /// Replaces the sender-side replica (resync, restart); ignored by stateless schemes.
+    pub fn set_replica(&mut self, replica: &[f64]) {
+        if self.kind == SchemeKind::SingleBitSign {
+            self.replica.clear();
+            self.replica.extend_from_slice(replica);
+        }
+    }
+}
+
+/// `out = C x` for a column-major `r x m` matrix.
+#[inline]
+fn project(c: &nalgebra::DMatrix<f64>, x: &[f64], out: &mut [f64]) {
+    let r = c.nrows();
+    let data = c.as_slice();
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for (j, xj) in x.iter().enumerate() {
+        let col = &data[j * r..(j + 1) * r];
+        for (o, cij) in out.iter_mut().zip(col) {
+            *o += cij * xj;
+        }
+    }
+}
+
+/// The receiving side: a neighbour's replica `a_k` of `phi_k`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoder {
+    kind: SchemeKind,
+    sigma: f64,
+    a: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl Decoder {
+    /// A replica of a node whose reconstruction step size is `sigma`, in its initial state.
+    pub fn new(kind: SchemeKind, m: usize, sigma: f64) -> Self {
+        Self {
+            kind,
+            sigma,
+            a: kind.initial_replica(m),
+            scratch: Vec::with_capacity(kind.projection_rows()),
+        }
+    }
+
+    pub fn kind(&self) -> SchemeKind {
+        self.kind
+    }
+
+    /// The current reconstruction `a_k`.
+    pub fn estimate(&self) -> &[f64] {
+        &self.a
+    }
+
+    /// Replaces the replica (resync from the sender's state).
+    pub fn set_estimate(&mut self, a: &[f64]) {
+        self.a.clear();
+        self.a.extend_from_slice(a);
+    }
+
+    /// Applies one update. On error the replica is unchanged.
+    pub fn apply(&mut self, payload: &Payload, projection: &Projection) -> Result<(), DecodeError> {
+        let m = self.a.len();
+        let wrong = || DecodeError::WrongScheme {
+            expected: self.kind.name(),
+            got: payload.scheme_name(),
+        };
+        match (self.kind, payload) {
+            (SchemeKind::NoCooperation, Payload::Nothing) => Ok(()),
+            (SchemeKind::Full, Payload::Estimate(phi)) => {
+                check_values(phi, m)?;
+                self.a.copy_from_slice(phi);
+                Ok(())
+            }
+            (SchemeKind::ReducedDim { r }, Payload::Projected(z)) => {
+                check_values(z, r)?;
+                // residual = z - C a; a += sigma K residual
+                self.scratch.clear();
+                self.scratch.resize(r, 0.0);
+                project(&projection.c, &self.a, &mut self.scratch);
+                for (s, zl) in self.scratch.iter_mut().zip(z) {
+                    *s = zl - *s;
+                }
+                let k = projection.gain.as_slice(); // m x r, column-major
+                for (l, res) in self.scratch.iter().enumerate() {
+                    let col = &k[l * m..(l + 1) * m];
+                    let step = self.sigma * res;
+                    for (aj, kj) in self.a.iter_mut().zip(col) {
+                        *aj += step * kj;
+                    }
+                }
+                Ok(())
+            }
+            (SchemeKind::SingleBitSign, Payload::SignBit(bit)) => {
+                projection.add_first_row(self.sigma * bit_value(*bit), &mut self.a);
+                Ok(())
+            }
+            (SchemeKind::SingleBitProjection, Payload::ProjectionBit(bit)) => {
+                let ca = projection.first_row_dot(&self.a);
+                if sign_bit(ca) != *bit {
+                    // gamma = 2: project onto the hyperplane c^T a = 0, then back to the sphere.
+                    let mut next = self.a.clone();
+                    projection.add_first_row(-ca / projection.first_row_norm_sq, &mut next);
+                    let norm = dot(&next, &next).sqrt();
+                    // a parallel to c (probability zero) leaves nothing to normalize: keep a.
+                    if norm > 1e-300 && norm.is_finite() {
+                        self.a
+                            .iter_mut()
+                            .zip(&next)
+                            .for_each(|(aj, nj)| *aj = nj / norm);
+                    }
+                }
+                Ok(())
+            }
+            _ => Err(wrong()),
+        }
+    }
+}
+
+fn check_values(v: &[f64], expected: usize) -> Result<(), DecodeError> {
+    if v.len() != expected {
+        return Err(DecodeError::WrongDimension {
+            expected,
+            got: v.len(),
+        });
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(DecodeError::NotFinite);
+    }
+    Ok(())
+}
+
+/// ATC combination at node `i`:
+/// `w_i = lambda_ii phi_i + s_i sum_{k != i} lambda_ik a_k`, with `s_i = ||phi_i||` for
+/// `single-bit-projection` (its replicas are unit vectors) and `1` otherwise;
+/// `no-cooperation` gives `w_i = phi_i`. `neighbours` yields `(lambda_ik, a_k)`.
+pub fn combine<'a>(
+    kind: SchemeKind,
+    self_weight: f64,
+    phi: &[f64],
+    neighbours: impl IntoIterator<Item = (f64, &'a [f64])>,
+    w: &mut [f64],
+) {
+    if kind == SchemeKind::NoCooperation {
+        w.copy_from_slice(phi);
+        return;
+    }
+    let scale = if kind == SchemeKind::SingleBitProjection {
+        dot(phi, phi).sqrt()
+    } else {
+        1.0
+    };
+    w.iter_mut()
+        .zip(phi)
+        .for_each(|(wj, pj)| *wj = self_weight * pj);
+    for (lambda, a) in neighbours {
+        let coef = scale * lambda;
+        w.iter_mut().zip(a).for_each(|(wj, aj)| *wj += coef * aj);
+    }
+}
+
+/// LMS adaptation `phi = w + mu u (d - u^T w)`; returns the a-priori error `e = d - u^T w`.
+#[inline]
+pub fn adapt(w: &[f64], u: &[f64], d: f64, mu: f64, phi: &mut [f64]) -> f64 {
+    let e = d - dot(u, w);
+    let g = mu * e;
+    for ((p, wj), uj) in phi.iter_mut().zip(w).zip(u) {
+        *p = wj + g * uj;
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::projection::ProjectionSource;
+    use approx::assert_relative_eq;
+    use proptest::prelude::*;
+
+    fn projection(t: u64, rows: usize, m: usize, std: f64, gain: bool) -> Projection {
+        let mut g = Vec::new();
+        ProjectionSource::new(17).fill_standard(t, rows, m, &mut g);
+        Projection::from_standard(&g, rows, m, std, gain)
+    }
+
+    #[test]
+    fn names_and_bits() {
+        assert_eq!(
+            SchemeKind::ReducedDim { r: 3 }.to_string(),
+            "reduced-dim-r3"
+        );
+        assert_eq!(SchemeKind::Full.payload_bits(6), 384);
+        assert_eq!(SchemeKind::SingleBitSign.payload_bits(6), 1);
+        assert_eq!(
+            SchemeKind::parse("reduced-dim", Some(2)).unwrap(),
+            SchemeKind::ReducedDim { r: 2 }
+        );
+        assert!(SchemeKind::parse("quantum", None).is_err());
+    }
+
+    #[test]
+    fn full_rank_reduced_dim_with_unit_sigma_reconstructs_in_one_step() {
+        let m = 6;
+        let kind = SchemeKind::ReducedDim { r: m };
+        let phi = [0.3, -1.2, 2.5, 0.0, 4.0, -0.7];
+        let p = projection(1, m, m, 0.5, true);
+        let mut enc = Encoder::new(kind, m, 1.0);
+        let mut dec = Decoder::new(kind, m, 1.0);
+        let mut msg = Payload::Nothing;
+        enc.encode(&phi, &p, &mut msg);
+        dec.apply(&msg, &p).unwrap();
+        for (a, b) in dec.estimate().iter().zip(&phi) {
+            assert_relative_eq!(a, b, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn decoder_rejects_bad_payloads_without_changing() {
+        let m = 4;
+        let p = projection(1, 2, m, 0.5, true);
+        let mut dec = Decoder::new(SchemeKind::ReducedDim { r: 2 }, m, 0.5);
+        let before = dec.clone();
+        assert_eq!(
+            dec.apply(&Payload::Projected(vec![1.0]), &p),
+            Err(DecodeError::WrongDimension {
+                expected: 2,
+                got: 1
+            })
+        );
+        assert_eq!(
+            dec.apply(&Payload::Projected(vec![1.0, f64::NAN]), &p),
+            Err(DecodeError::NotFinite)
+        );
+        assert!(matches!(
+            dec.apply(&Payload::SignBit(true), &p),
+            Err(DecodeError::WrongScheme { .. })
+        ));
+        assert_eq!(dec, before);
+    }
+
+    #[test]
+    fn combine_rules() {
+        let phi = [3.0, 4.0];
+        let a = [1.0, 0.0];
+        let mut w = [0.0; 2];
+        combine(SchemeKind::Full, 0.5, &phi, [(0.5, &a[..])], &mut w);
+        assert_eq!(w, [2.0, 2.0]);
+        combine(
+            SchemeKind::SingleBitProjection,
+            0.5,
+            &phi,
+            [(0.5, &a[..])],
+            &mut w,
+        );
+        assert_eq!(w, [1.5 + 2.5, 2.0]);
+        combine(
+            SchemeKind::NoCooperation,
+            0.5,
+            &phi,
+            [(0.5, &a[..])],
+            &mut w,
+        );
+        assert_eq!(w, phi);
+    }
+
+    fn vector(m: usize) -> impl Strategy<Value = Vec<f64>> {
+        prop::collection::vec(-10.0f64..10.0, m)
+    }
+
+    proptest! {
+        /// The sender's replica of single-bit-sign equals every receiver's, whatever it sends.
+        #[test]
+        fn sign_sender_and_receivers_agree(
+            phis in prop::collection::vec(vector(5), 1..40),
+            sigma in 0.001f64..1.0,
+            t0 in 1u64..10_000,
+        ) {
+            let kind = SchemeKind::SingleBitSign;
+            let mut enc = Encoder::new(kind, 5, sigma);
+            let mut receivers = vec![Decoder::new(kind, 5, sigma); 3];
+            let mut msg = Payload::Nothing;
+            for (i, phi) in phis.iter().enumerate() {
+                let p = projection(t0 + i as u64, 1, 5, 0.1, false);
+                enc.encode(phi, &p, &mut msg);
+                for r in &mut receivers {
+                    r.apply(&msg, &p).unwrap();
+                }
+            }
+            for r in &receivers {
+                prop_assert_eq!(r.estimate(), enc.replica().unwrap());
+            }
+        }
+
+        /// single-bit-projection replicas stay unit-norm and land on the bit's side of c.
+        #[test]
+        fn projection_replica_is_unit_and_respects_the_bit(
+            phis in prop::collection::vec(vector(6), 1..40),
+            t0 in 1u64..10_000,
+        ) {
+            let kind = SchemeKind::SingleBitProjection;
+            let mut enc = Encoder::new(kind, 6, 0.0);
+            let mut dec = Decoder::new(kind, 6, 0.0);
+            let mut msg = Payload::Nothing;
+            for (i, phi) in phis.iter().enumerate() {
+                let p = projection(t0 + i as u64, 1, 6, 0.1, false);
+                enc.encode(phi, &p, &mut msg);
+                dec.apply(&msg, &p).unwrap();
+                let a = dec.estimate();
+                prop_assert!((dot(a, a).sqrt() - 1.0).abs() < 1e-12);
+                let Payload::ProjectionBit(bit) = msg else { unreachable!() };
+                // after an update the replica is on the bit's closed half-space:
+                // c^T a >= 0 for a `+` bit, c^T a <= 0 (the boundary, as in the paper) for `-`.
+                let ca = p.first_row_dot(a) / p.first_row_norm_sq.sqrt();
+                if bit { prop_assert!(ca >= -1e-12) } else { prop_assert!(ca <= 1e-12) }
+            }
+        }
+
+        /// reduced-dim: after an update with sigma = 1 the replica satisfies C a = z exactly.
+        #[test]
+        fn reduced_dim_meets_the_constraint(phi in vector(6), r in 1usize..=6, t in 1u64..1000) {
+            let kind = SchemeKind::ReducedDim { r };
+            let p = projection(t, r, 6, 0.5, true);
+            let mut enc = Encoder::new(kind, 6, 1.0);
+            let mut dec = Decoder::new(kind, 6, 1.0);
+            dec.set_estimate(&[1.0, -2.0, 0.5, 0.0, 3.0, 1.0]);
+            let mut msg = Payload::Nothing;
+            enc.encode(&phi, &p, &mut msg);
+            dec.apply(&msg, &p).unwrap();
+            let Payload::Projected(z) = &msg else { unreachable!() };
+            let mut ca = vec![0.0; r];
+            project(&p.c, dec.estimate(), &mut ca);
+            for (x, y) in ca.iter().zip(z) {
+                prop_assert!((x - y).abs() < 1e-8 * (1.0 + y.abs()));
+            }
+        }
+
+        /// Full reconstruction is lossless.
+        #[test]
+        fn full_round_trips(phi in vector(7)) {
+            let p = Projection::none();
+            let mut enc = Encoder::new(SchemeKind::Full, 7, 1.0);
+            let mut dec = Decoder::new(SchemeKind::Full, 7, 1.0);
+            let mut msg = Payload::Nothing;
+            enc.encode(&phi, &p, &mut msg);
+            dec.apply(&msg, &p).unwrap();
+            prop_assert_eq!(dec.estimate(), &phi[..]);
+            prop_assert_eq!(msg.bits(), 7 * 64);
+        }
+    }
+}
