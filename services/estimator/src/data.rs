@@ -1,16 +1,16 @@
 //! The data model `d_i(t) = w_o^T u_i(t) + v_i(t)` and its seeded random streams.
 //!
 //! Derivation (streams as in [`crate::rng`]), for a trial seed `S`:
-//! * **Scenario draws**, domain `Scenario`, stream 0: first `m` standard normals (pairs, the odd
-//!   one discarded) give `w_o` when it is drawn (`N(0, I_m)`), then one uniform per node gives
-//!   `beta_i ~ U[0, 1)` when the noise factors are drawn.
+//! * **Scenario draws**, domain `Scenario`, stream 0: the first `m` standard normals give `w_o`
+//!   (`N(0, I_m)`, always drawn, used unless the target is fixed), then one uniform per node
+//!   gives `beta_i ~ U[0, 1)` when the noise factors are drawn.
 //! * **Observations of node `k`** (1-based id), domain `Data`, stream `k`: iteration `t`
-//!   (1-based) uses `m + 1` standard normals `z_0..z_m`, starting at `u64` number
-//!   `(t - 1) * P` with `P = 2 * ceil((m + 1) / 2)`; `u_k(t) = sqrt(var_u) (z_0..z_{m-1})` and
+//!   (1-based) uses the `m + 1` standard normals `z_0..z_m` that start at `u64` number
+//!   `(t - 1) (m + 1)`; `u_k(t) = sqrt(var_u) (z_0..z_{m-1})` and
 //!   `v_k(t) = sqrt(var_v,k) z_m`. So any iteration can be drawn first (random access), and a
 //!   networked node draws exactly what the simulator draws for it.
 
-use crate::rng::{Domain, Stream, u64s_for_normals};
+use crate::rng::{Domain, Stream};
 
 /// How the unknown `w_o` is chosen for each trial.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,7 +123,7 @@ impl NodeSource {
             next_t: 1,
             u_std: spec.regressor_variance.sqrt(),
             noise_std: noise_variance.sqrt(),
-            per_iteration: u64s_for_normals(m + 1),
+            per_iteration: m as u64 + 1,
             buf: vec![0.0; m + 1],
         }
     }

@@ -10,7 +10,7 @@
 //!
 //! | module | holds |
 //! |---|---|
-//! | [`rng`] | ChaCha20 streams by `(seed, domain, stream)`, uniforms and Box–Muller normals (the exact derivation) |
+//! | [`rng`] | ChaCha8 streams by `(seed, domain, stream)`, uniforms and inverse-CDF normals (the exact derivation) |
 //! | [`projection`] | the synchronized projections `C(t)`, `c(t)` |
 //! | [`data`] | the data model `d_i(t) = w_o^T u_i(t) + v_i(t)` and each node's observation stream |
 //! | [`topology`] | connected graphs: edge lists, ring, grid, random geometric |
@@ -24,7 +24,7 @@
 //! ## Reproducing the random numbers elsewhere
 //!
 //! For a trial seed `S` (trial `r` of a scenario with seed `S0` has `S = S0 + r`):
-//! * ChaCha20 key = `S` (8 bytes LE) ‖ domain tag (8 bytes LE) ‖ 16 zero bytes; the stream
+//! * ChaCha8 key = `S` (8 bytes LE) ‖ domain tag (8 bytes LE) ‖ 16 zero bytes; the stream
 //!   number is the 64-bit nonce; `u64`s are pairs of 32-bit keystream words, low word first
 //!   ([`rng`]).
 //! * `w_o` then `beta_i`: domain 1, stream 0 ([`data`]).

@@ -8,7 +8,7 @@
 //! networked node keeps one per neighbour and gets the same numbers.
 
 use crate::projection::Projection;
-use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, combine};
+use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, combine, squared_distance};
 use crate::weights::CombinationWeights;
 
 /// Per-node parameters of a scheme (validated by the scenario).
@@ -89,30 +89,37 @@ impl SchemeNetwork {
         target: &[f64],
     ) -> f64 {
         let m = self.m;
-        let n = self.nodes();
-        for k in 0..n {
-            let range = k * m..(k + 1) * m;
-            adapt(
-                &self.w[range.clone()],
-                &u[range.clone()],
-                d[k],
-                self.mu[k],
-                &mut self.phi[range.clone()],
-            );
-            if self.kind.cooperates() && self.kind != SchemeKind::Full {
-                self.encoders[k].encode(&self.phi[range], projection, &mut self.payloads[k]);
+        let kind = self.kind;
+        let Self {
+            mu,
+            w,
+            phi,
+            encoders,
+            decoders,
+            payloads,
+            ..
+        } = self;
+        // Adapt, then (for the compressed schemes) encode and apply the payload to the replica.
+        let exchanges = kind.cooperates() && kind != SchemeKind::Full;
+        let nodes = w
+            .chunks_exact(m)
+            .zip(phi.chunks_exact_mut(m))
+            .zip(u.chunks_exact(m).zip(d));
+        for (k, ((wk, phik), (uk, &dk))) in nodes.enumerate() {
+            adapt(wk, uk, dk, mu[k], phik);
+            if exchanges {
+                encoders[k].encode(phik, projection, &mut payloads[k]);
                 // A payload made by our own encoder always decodes.
-                let _ = self.decoders[k].apply(&self.payloads[k], projection);
+                let _ = decoders[k].apply(&payloads[k], projection);
             }
         }
+        // Combine and measure.
+        let phi: &[f64] = phi;
         let mut msd = 0.0;
-        for i in 0..n {
-            let range = i * m..(i + 1) * m;
-            let phi = &self.phi;
-            let decoders = &self.decoders;
+        for (i, wi) in w.chunks_exact_mut(m).enumerate() {
             let neighbours = weights.neighbour_weights(i).iter().map(|&(k, lambda)| {
                 // `full` replicas are exact copies of phi_k: read phi_k directly.
-                let a = if self.kind == SchemeKind::Full {
+                let a = if kind == SchemeKind::Full {
                     &phi[k * m..(k + 1) * m]
                 } else {
                     decoders[k].estimate()
@@ -120,18 +127,14 @@ impl SchemeNetwork {
                 (lambda, a)
             });
             combine(
-                self.kind,
+                kind,
                 weights.self_weight(i),
-                &phi[range.clone()],
+                &phi[i * m..(i + 1) * m],
                 neighbours,
-                &mut self.w[range.clone()],
+                wi,
             );
-            msd += self.w[range]
-                .iter()
-                .zip(target)
-                .map(|(wj, tj)| (tj - wj) * (tj - wj))
-                .sum::<f64>();
+            msd += squared_distance(wi, target);
         }
-        msd / n as f64
+        msd / self.mu.len() as f64
     }
 }

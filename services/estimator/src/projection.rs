@@ -49,6 +49,8 @@ pub struct Projection {
     pub gain: DMatrix<f64>,
     /// `||c||^2` of the first row.
     pub first_row_norm_sq: f64,
+    /// The first row `c(t)`, contiguous.
+    first_row: Vec<f64>,
 }
 
 impl Projection {
@@ -58,34 +60,57 @@ impl Projection {
             c: DMatrix::zeros(0, 0),
             gain: DMatrix::zeros(0, 0),
             first_row_norm_sq: 0.0,
+            first_row: Vec::new(),
         }
     }
 
     /// Builds the projection of one iteration from the standard normals `g` (row-major, at least
     /// `rows * m` values), scaled by `std`. `with_gain` also computes `C^T (C C^T)^-1`.
     pub fn from_standard(g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) -> Self {
-        let c = DMatrix::from_row_slice(rows, m, &g[..rows * m]) * std;
-        let first_row_norm_sq = c.row(0).norm_squared();
-        let gain = if with_gain {
-            let cct = &c * c.transpose();
-            // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
-            // A numerically singular draw falls back to the pseudo-inverse, which is the
-            // minimum-disturbance solution on the row space that C does span.
-            match cct.clone().cholesky() {
-                Some(chol) => c.transpose() * chol.inverse(),
-                None => c
-                    .clone()
-                    .pseudo_inverse(1e-12)
-                    .unwrap_or_else(|_| c.transpose() * 0.0),
-            }
-        } else {
-            DMatrix::zeros(0, 0)
-        };
-        Self {
-            c,
-            gain,
-            first_row_norm_sq,
+        let mut p = Self::none();
+        p.refill(g, rows, m, std, with_gain);
+        p
+    }
+
+    /// [`from_standard`](Self::from_standard) into existing buffers (no allocation when the
+    /// shape is unchanged: this runs once per scheme and iteration).
+    pub fn refill(&mut self, g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) {
+        if self.c.shape() != (rows, m) {
+            self.c = DMatrix::zeros(rows, m);
         }
+        for i in 0..rows {
+            for j in 0..m {
+                self.c[(i, j)] = std * g[i * m + j];
+            }
+        }
+        self.first_row.clear();
+        self.first_row.extend(g[..m].iter().map(|x| std * x));
+        self.first_row_norm_sq = crate::scheme::dot(&self.first_row, &self.first_row);
+        if !with_gain {
+            return;
+        }
+        if rows == 1 {
+            // K = c / ||c||^2
+            if self.gain.shape() != (m, 1) {
+                self.gain = DMatrix::zeros(m, 1);
+            }
+            for j in 0..m {
+                self.gain[(j, 0)] = self.first_row[j] / self.first_row_norm_sq;
+            }
+            return;
+        }
+        let cct = &self.c * self.c.transpose();
+        // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
+        // A numerically singular draw falls back to the pseudo-inverse, the minimum-disturbance
+        // solution on the row space that C does span.
+        self.gain = match cct.cholesky() {
+            Some(chol) => self.c.transpose() * chol.inverse(),
+            None => self
+                .c
+                .clone()
+                .pseudo_inverse(1e-12)
+                .unwrap_or_else(|_| DMatrix::zeros(m, rows)),
+        };
     }
 
     /// The single-bit projection vector `c(t)` (row 0 of `C(t)`).

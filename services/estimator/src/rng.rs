@@ -1,27 +1,27 @@
 //! Seeded, random-access random streams.
 //!
-//! Every random number in diffusion-net comes from a ChaCha20 keystream (`rand_chacha`), so that
+//! Every random number in diffusion-net comes from a ChaCha8 keystream (`rand_chacha`), so that
 //! the simulator, every networked node and any other implementation can reproduce the same
 //! numbers from `(seed, domain, stream, position)` without talking to each other. The derivation
 //! is part of the public contract and is spelled out here so it can be reimplemented:
 //!
 //! * **Key.** 32 bytes: bytes 0..8 are the 64-bit seed, little-endian; bytes 8..16 are the
 //!   domain tag (a `u64`, little-endian, see [`Domain`]); bytes 16..32 are zero.
-//! * **Stream.** The ChaCha20 64-bit nonce ("stream" in `rand_chacha`), with the original
-//!   Bernstein layout: state words 12–13 are the 64-bit block counter (starting at 0),
-//!   words 14–15 the stream number.
+//! * **Cipher.** ChaCha with 8 rounds, original Bernstein layout: state words 12–13 are the
+//!   64-bit block counter (starting at 0), words 14–15 the 64-bit stream number (nonce).
 //! * **Words.** The keystream is read as 32-bit little-endian words; the i-th `u64` is
 //!   `word[2i] | word[2i+1] << 32`.
 //! * **Uniforms.** A `u64` `x` gives `U = (x >> 11) * 2^-53` in `[0, 1)`.
-//! * **Normals.** Standard normals come in pairs from two consecutive `u64`s `x1, x2`
-//!   (Box–Muller): `u1 = ((x1 >> 11) + 1) * 2^-53` in `(0, 1]`, `u2 = (x2 >> 11) * 2^-53`,
-//!   `rho = sqrt(-2 ln u1)`, `z1 = rho cos(2 pi u2)`, `z2 = rho sin(2 pi u2)`. A draw of an odd
-//!   number of normals discards the last `z2`.
+//! * **Normals.** One `u64` `x` per normal, by inversion: `p = ((x >> 11) + 0.5) * 2^-53` in
+//!   `(0, 1)`, `z = Phi^-1(p)` with Wichura's algorithm AS 241 (PPND16, *Applied Statistics*
+//!   37(3), 1988; the algorithm of R's `qnorm`), evaluated exactly as in [`std_normal_quantile`].
 //!
-//! Box–Muller is used instead of `rand_distr`'s ziggurat on purpose: it is a four-line formula
-//! another implementation can reproduce bit-for-bit (up to the platform's `ln`/`cos`/`sin`).
+//! Inversion is used instead of `rand_distr`'s ziggurat on purpose: it consumes a fixed number
+//! of words per normal (so any position can be sought directly) and it is a published formula
+//! another implementation can reproduce (up to the platform's `ln`/`sqrt` in the tails, and
+//! the compiler's fusing of multiply-adds).
 
-use rand_chacha::ChaCha20Rng;
+use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 
 /// What a stream is used for; the tag goes into the key, so streams of different domains are
@@ -42,10 +42,10 @@ pub enum Domain {
 /// 2^-53: converts the top 53 bits of a `u64` into a double in `[0, 1)`.
 const TWO_POW_M53: f64 = 1.0 / (1u64 << 53) as f64;
 
-/// A ChaCha20 stream positioned by `(seed, domain, stream)`, with the conversions above.
+/// A ChaCha8 stream positioned by `(seed, domain, stream)`, with the conversions above.
 #[derive(Debug, Clone)]
 pub struct Stream {
-    rng: ChaCha20Rng,
+    rng: ChaCha8Rng,
 }
 
 impl Stream {
@@ -54,7 +54,7 @@ impl Stream {
         let mut key = [0u8; 32];
         key[..8].copy_from_slice(&seed.to_le_bytes());
         key[8..16].copy_from_slice(&(domain as u64).to_le_bytes());
-        let mut rng = ChaCha20Rng::from_seed(key);
+        let mut rng = ChaCha8Rng::from_seed(key);
         rng.set_stream(stream);
         Self { rng }
     }
@@ -76,34 +76,112 @@ impl Stream {
         (self.next_u64() >> 11) as f64 * TWO_POW_M53
     }
 
-    /// The next pair of independent standard normals (consumes two `u64`s).
+    /// The next standard normal (consumes one `u64`).
     #[inline]
-    pub fn normal_pair(&mut self) -> (f64, f64) {
-        let u1 = ((self.next_u64() >> 11) + 1) as f64 * TWO_POW_M53;
-        let u2 = (self.next_u64() >> 11) as f64 * TWO_POW_M53;
-        let rho = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        (rho * c, rho * s)
+    pub fn normal(&mut self) -> f64 {
+        let p = ((self.next_u64() >> 11) as f64 + 0.5) * TWO_POW_M53;
+        std_normal_quantile(p)
     }
 
-    /// Fills `out` with standard normals, each multiplied by `scale`
-    /// (consumes `2 * ceil(out.len() / 2)` `u64`s).
+    /// Fills `out` with standard normals, each multiplied by `scale` (one `u64` each).
     pub fn fill_normals(&mut self, out: &mut [f64], scale: f64) {
-        let mut chunks = out.chunks_exact_mut(2);
-        for pair in &mut chunks {
-            let (a, b) = self.normal_pair();
-            pair[0] = a * scale;
-            pair[1] = b * scale;
-        }
-        if let [last] = chunks.into_remainder() {
-            *last = self.normal_pair().0 * scale;
+        for x in out {
+            *x = self.normal() * scale;
         }
     }
 }
 
-/// Number of `u64`s that `fill_normals` consumes for `count` normals.
-pub const fn u64s_for_normals(count: usize) -> u64 {
-    count.div_ceil(2) as u64 * 2
+/// Coefficients of AS 241 (PPND16), lowest order first, as published by Wichura (1988).
+#[allow(clippy::excessive_precision)]
+mod as241 {
+    pub const A: [f64; 8] = [
+        3.3871328727963666080e0,
+        1.3314166789178437745e+2,
+        1.9715909503065514427e+3,
+        1.3731693765509461125e+4,
+        4.5921953931549871457e+4,
+        6.7265770927008700853e+4,
+        3.3430575583588128105e+4,
+        2.5090809287301226727e+3,
+    ];
+    pub const B: [f64; 8] = [
+        1.0,
+        4.2313330701600911252e+1,
+        6.8718700749205790830e+2,
+        5.3941960214247511077e+3,
+        2.1213794301586595867e+4,
+        3.9307895800092710610e+4,
+        2.8729085735721942674e+4,
+        5.2264952788528545610e+3,
+    ];
+    pub const C: [f64; 8] = [
+        1.42343711074968357734e0,
+        4.63033784615654529590e0,
+        5.76949722146069140550e0,
+        3.64784832476320460504e0,
+        1.27045825245236838258e0,
+        2.41780725177450611770e-1,
+        2.27238449892691845833e-2,
+        7.74545014278341407640e-4,
+    ];
+    pub const D: [f64; 8] = [
+        1.0,
+        2.05319162663775882187e0,
+        1.67638483018380384940e0,
+        6.89767334985100004550e-1,
+        1.48103976427480074590e-1,
+        1.51986665636164571966e-2,
+        5.47593808499534494600e-4,
+        1.05075007164441684324e-9,
+    ];
+    pub const E: [f64; 8] = [
+        6.65790464350110377720e0,
+        5.46378491116411436990e0,
+        1.78482653991729133580e0,
+        2.96560571828504891230e-1,
+        2.65321895265761230930e-2,
+        1.24266094738807843860e-3,
+        2.71155556874348757815e-5,
+        2.01033439929228813265e-7,
+    ];
+    pub const F: [f64; 8] = [
+        1.0,
+        5.99832206555887937690e-1,
+        1.36929880922735805310e-1,
+        1.48753612908506148525e-2,
+        7.86869131145613259100e-4,
+        1.84631831751005468180e-5,
+        1.42151175831644588870e-7,
+        2.04426310338993978564e-15,
+    ];
+}
+
+/// `c[0] + c[1] x + ... + c[7] x^7` by Horner's rule.
+#[inline]
+fn horner(c: &[f64; 8], x: f64) -> f64 {
+    c.iter().rev().fold(0.0, |acc, &ci| acc * x + ci)
+}
+
+/// `Phi^-1(p)` for `p` in `(0, 1)`: Wichura's AS 241 (PPND16), relative accuracy about 1e-16.
+/// Central region `|p - 0.5| <= 0.425`: `q A(r) / B(r)` with `r = 0.180625 - q^2`; tails:
+/// `r = sqrt(-ln(min(p, 1 - p)))`, then `C(r - 1.6) / D(r - 1.6)` for `r <= 5`, else
+/// `E(r - 5) / F(r - 5)`, negated for `p < 0.5`. Polynomials by Horner's rule (no fused
+/// multiply-add).
+#[inline]
+pub fn std_normal_quantile(p: f64) -> f64 {
+    let q = p - 0.5;
+    if q.abs() <= 0.425 {
+        let r = 0.180625 - q * q;
+        return q * horner(&as241::A, r) / horner(&as241::B, r);
+    }
+    let tail = if q < 0.0 { p } else { 1.0 - p };
+    let r = (-tail.ln()).sqrt();
+    let z = if r <= 5.0 {
+        horner(&as241::C, r - 1.6) / horner(&as241::D, r - 1.6)
+    } else {
+        horner(&as241::E, r - 5.0) / horner(&as241::F, r - 5.0)
+    };
+    if q < 0.0 { -z } else { z }
 }
 
 #[cfg(test)]
@@ -156,20 +234,34 @@ mod tests {
         assert!((mean - 0.5).abs() < 0.01);
     }
 
-    /// Pins the derivation: if this vector changes, every recorded run changes with it.
     #[test]
-    fn reference_vector_is_stable() {
-        let mut s = Stream::new(1, Domain::Projection, 1);
-        let mut z = [0.0; 3];
-        s.fill_normals(&mut z, 1.0);
-        let again = {
-            let mut s = Stream::new(1, Domain::Projection, 1);
-            let (a, b) = s.normal_pair();
-            let (c, _) = s.normal_pair();
-            [a, b, c]
-        };
-        assert_eq!(z, again);
-        assert_eq!(u64s_for_normals(3), 4);
-        assert_eq!(u64s_for_normals(6), 6);
+    fn quantile_matches_known_values() {
+        // Reference values from an independent AS 241 implementation (CPython's
+        // `statistics.NormalDist().inv_cdf`), covering the three regions.
+        let cases = [
+            (0.5, 0.0),
+            (0.975, 1.959_963_984_540_053_6),
+            (0.025, -1.959_963_984_540_053_8),
+            (0.841_344_746_068_542_9, 1.0),
+            (1e-10, -6.361_340_902_404_056),
+            (1e-300, -37.047_096_299_361_2),
+        ];
+        for (p, z) in cases {
+            let got = std_normal_quantile(p);
+            assert!(
+                (got - z).abs() <= 1e-13 * z.abs().max(1.0),
+                "Phi^-1({p}) = {got}, want {z}"
+            );
+        }
+    }
+
+    #[test]
+    fn fixed_consumption_per_normal() {
+        let mut a = Stream::new(1, Domain::Projection, 1);
+        let mut z = [0.0; 5];
+        a.fill_normals(&mut z, 1.0);
+        let mut b = Stream::new(1, Domain::Projection, 1);
+        b.seek_u64(3);
+        assert_eq!(b.normal(), z[3]);
     }
 }

@@ -66,6 +66,7 @@ impl Scenario {
     pub fn paper_fig3() -> Self {
         paper(
             "paper-fig3",
+            PAPER_FIG3_ITERATIONS,
             vec![
                 RawScheme::paper("no-cooperation", None),
                 RawScheme::paper("full", None),
@@ -80,7 +81,7 @@ impl Scenario {
     pub fn paper_fig4() -> Self {
         let mut schemes = vec![RawScheme::paper("full", None)];
         schemes.extend((1..=6).map(|r| RawScheme::paper("reduced-dim", Some(r))));
-        paper("paper-fig4", schemes)
+        paper("paper-fig4", PAPER_FIG4_ITERATIONS, schemes)
     }
 
     pub fn nodes(&self) -> usize {
@@ -97,10 +98,10 @@ impl Scenario {
     }
 }
 
-fn paper(name: &str, schemes: Vec<RawScheme>) -> Scenario {
+fn paper(name: &str, iterations: u64, schemes: Vec<RawScheme>) -> Scenario {
     RawScenario {
         name: Some(name.to_string()),
-        iterations: Some(DEFAULT_ITERATIONS),
+        iterations: Some(iterations),
         trials: Some(DEFAULT_TRIALS),
         seed: Some(DEFAULT_SEED),
         topology: RawTopology::Paper {},
@@ -112,7 +113,11 @@ fn paper(name: &str, schemes: Vec<RawScheme>) -> Scenario {
     .expect("the paper scenarios are valid")
 }
 
-/// Defaults of the paper scenarios (and of files that leave them out).
+/// Iterations of `paper-fig3`: enough for the slowest scheme (single-bit-sign) to settle.
+pub const PAPER_FIG3_ITERATIONS: u64 = 10_000;
+/// Iterations of `paper-fig4`: every reduced-dim rank settles within a few hundred.
+pub const PAPER_FIG4_ITERATIONS: u64 = 2_000;
+/// Defaults of files that leave them out.
 pub const DEFAULT_ITERATIONS: u64 = 3000;
 pub const DEFAULT_TRIALS: u64 = 100;
 pub const DEFAULT_SEED: u64 = 1;

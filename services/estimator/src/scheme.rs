@@ -150,9 +150,36 @@ impl Payload {
     }
 }
 
+/// `a^T b`, summed in two interleaved halves (shorter dependency chains than a serial sum).
 #[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let (mut even, mut odd) = (0.0, 0.0);
+    let mut pairs_a = a.chunks_exact(2);
+    let mut pairs_b = b.chunks_exact(2);
+    for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
+        even += x[0] * y[0];
+        odd += x[1] * y[1];
+    }
+    if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
+        even += x * y;
+    }
+    even + odd
+}
+
+/// `||a - b||^2`.
+#[inline]
+pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    let (mut even, mut odd) = (0.0, 0.0);
+    let mut pairs_a = a.chunks_exact(2);
+    let mut pairs_b = b.chunks_exact(2);
+    for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
+        even += (x[0] - y[0]) * (x[0] - y[0]);
+        odd += (x[1] - y[1]) * (x[1] - y[1]);
+    }
+    if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
+        even += (x - y) * (x - y);
+    }
+    even + odd
 }
 
 /// `sign(x)` with `sign(0) = +1`, as a bit (`true` for `+1`).
@@ -328,15 +355,14 @@ impl Decoder {
                 let ca = projection.first_row_dot(&self.a);
                 if sign_bit(ca) != *bit {
                     // gamma = 2: project onto the hyperplane c^T a = 0, then back to the sphere.
-                    let mut next = self.a.clone();
-                    projection.add_first_row(-ca / projection.first_row_norm_sq, &mut next);
-                    let norm = dot(&next, &next).sqrt();
+                    // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
+                    let alpha = ca / projection.first_row_norm_sq;
+                    let norm_sq = dot(&self.a, &self.a) - ca * alpha;
                     // a parallel to c (probability zero) leaves nothing to normalize: keep a.
-                    if norm > 1e-300 && norm.is_finite() {
-                        self.a
-                            .iter_mut()
-                            .zip(&next)
-                            .for_each(|(aj, nj)| *aj = nj / norm);
+                    if norm_sq > 1e-300 && norm_sq.is_finite() {
+                        projection.add_first_row(-alpha, &mut self.a);
+                        let inv = 1.0 / dot(&self.a, &self.a).sqrt();
+                        self.a.iter_mut().for_each(|aj| *aj *= inv);
                     }
                 }
                 Ok(())

@@ -147,7 +147,7 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
                     for (a, x) in acc.iter_mut().zip(&msd) {
                         a[t] += x;
                     }
-                    if (t as u64 + 1) % PROGRESS_EVERY == 0 {
+                    if (t as u64 + 1).is_multiple_of(PROGRESS_EVERY) {
                         progress(PROGRESS_EVERY);
                     }
                 }
