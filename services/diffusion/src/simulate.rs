@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use diffusion_estimator::analysis::analyze_scheme;
+use diffusion_estimator::analysis::{SchemeAnalysis, analyze_scheme};
 use diffusion_estimator::sim::{SimOutput, db, simulate, summarize};
 use diffusion_estimator::{ConfigError, Scenario};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -69,8 +69,12 @@ pub fn run(args: Args) -> Result<()> {
         .unwrap_or_else(|| Path::new("out").join(&scenario.name));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
 
-    for spec in &scenario.schemes {
-        let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
+    let analyses: Vec<SchemeAnalysis> = scenario
+        .schemes
+        .iter()
+        .map(|spec| analyze_scheme(&scenario.weights, &scenario.data, spec))
+        .collect();
+    for (spec, a) in scenario.schemes.iter().zip(&analyses) {
         if !a.mean_stable {
             eprintln!(
                 "warning: {} is not mean-stable (spectral radius {:.4}); its MSD may diverge",
@@ -108,7 +112,7 @@ pub fn run(args: Args) -> Result<()> {
     bar.finish_and_clear();
 
     write_csv(&out.join("msd.csv"), &output)?;
-    let summary = summary(&scenario, &output);
+    let summary = summary(&scenario, &analyses, &output);
     std::fs::write(
         out.join("summary.json"),
         serde_json::to_string_pretty(&summary)? + "\n",
@@ -147,11 +151,10 @@ fn write_csv(path: &Path, output: &SimOutput) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
-fn summary(scenario: &Scenario, output: &SimOutput) -> Value {
+fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput) -> Value {
     let mut schemes = Map::new();
-    for (spec, curve) in scenario.schemes.iter().zip(&output.msd) {
+    for ((spec, curve), a) in scenario.schemes.iter().zip(&output.msd).zip(analyses) {
         let s = summarize(curve);
-        let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
         let mut entry = json!({
             "scheme": spec.kind.name(),
             "payload_bits_per_node_iteration": spec.kind.payload_bits(scenario.dimension()),
@@ -201,7 +204,7 @@ fn table(summary: &Value) -> String {
                 s,
                 "{:<24} {:>10} {:>12} {:>14} {:>10}",
                 label,
-                e["payload_bits_per_node_iteration"],
+                e["payload_bits_per_node_iteration"].to_string(),
                 num(&e["steady_state_msd_db"]),
                 e["iterations_to_within_1db_of_steady_state"]
                     .as_u64()

@@ -85,9 +85,7 @@ pub fn analyze_scheme(
         weights.matrix().clone()
     };
     let contraction: Vec<f64> = spec.mu.iter().map(|mu| 1.0 - mu * r_u).collect();
-    let adaptation = spectral_radius(&DMatrix::from_fn(n, n, |i, k| {
-        contraction[i] * lambda[(i, k)]
-    }));
+    let adaptation = adaptation_radius(&lambda, &contraction);
     let max_abs = |v: Vec<f64>| v.into_iter().map(f64::abs).fold(0.0, f64::max);
     let (reconstruction, step_factor, note) = match kind {
         SchemeKind::NoCooperation | SchemeKind::Full => (None, None, None),
@@ -122,7 +120,7 @@ pub fn analyze_scheme(
         .flatten()
         .fold(0.0, f64::max);
     let theory = |fourth: bool| {
-        matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation)
+        (matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation) && n <= THEORY_MAX_NODES)
             .then(|| steady_state_msd(&lambda, data, &spec.mu, fourth))
             .flatten()
             .map(db)
@@ -138,6 +136,49 @@ pub fn analyze_scheme(
         theory_steady_state_msd_db_second_order: theory(false),
         note,
     }
+}
+
+/// Largest network for which the theoretical MSD is computed (the `N x N` fixed point costs
+/// `O(N^3)` per step); larger networks report none.
+pub const THEORY_MAX_NODES: usize = 200;
+
+/// Largest network whose adaptation block is decomposed exactly (Schur); beyond, see
+/// [`adaptation_radius`].
+const EXACT_EIGEN_MAX_NODES: usize = 300;
+
+/// `rho(diag(c) Lambda)` for a row-stochastic, non-negative `Lambda`.
+///
+/// Equal `c_i` give `|c|` exactly (`rho(Lambda) = 1`). Otherwise small networks are
+/// decomposed exactly; large ones use power iteration on `diag(|c|) Lambda`, whose Perron root
+/// bounds the spectral radius from above (and equals it when every `c_i >= 0`).
+pub fn adaptation_radius(lambda: &DMatrix<f64>, c: &[f64]) -> f64 {
+    let n = lambda.nrows();
+    if n == 0 {
+        return 0.0;
+    }
+    if c.iter().all(|&x| x == c[0]) {
+        return c[0].abs();
+    }
+    if n <= EXACT_EIGEN_MAX_NODES {
+        return spectral_radius(&DMatrix::from_fn(n, n, |i, k| c[i] * lambda[(i, k)]));
+    }
+    let a = DMatrix::from_fn(n, n, |i, k| c[i].abs() * lambda[(i, k)]);
+    let mut x = nalgebra::DVector::from_element(n, 1.0);
+    let mut estimate = 0.0;
+    for _ in 0..10_000 {
+        let y = &a * &x;
+        let norm = y.amax();
+        if norm == 0.0 {
+            return 0.0;
+        }
+        let done = (norm - estimate).abs() <= 1e-12 * norm;
+        estimate = norm;
+        x = y / norm;
+        if done {
+            break;
+        }
+    }
+    estimate
 }
 
 /// Spectral radius of a square matrix (Schur decomposition).
@@ -246,6 +287,25 @@ mod tests {
         let a = analyze_scheme(&s.weights, &s.data, &s.schemes[1]);
         assert!(!a.mean_stable);
         assert!(a.theory_steady_state_msd_db.is_none());
+    }
+
+    #[test]
+    fn adaptation_radius_paths_agree() {
+        let t = crate::topology::Topology::random_geometric(40, 0.3, 2).unwrap();
+        let w = CombinationWeights::new(&crate::weights::CombinationRule::Metropolis, &t).unwrap();
+        let c: Vec<f64> = (0..40).map(|i| 0.9 + 0.002 * i as f64).collect();
+        let exact = spectral_radius(&DMatrix::from_fn(40, 40, |i, k| c[i] * w.matrix()[(i, k)]));
+        assert_relative_eq!(adaptation_radius(w.matrix(), &c), exact, epsilon = 1e-12);
+        assert_relative_eq!(adaptation_radius(w.matrix(), &[0.97; 40]), 0.97);
+        // the power-iteration path on a large network equals the exact value for c >= 0
+        let big = crate::topology::Topology::random_geometric(400, 0.12, 2).unwrap();
+        let wb =
+            CombinationWeights::new(&crate::weights::CombinationRule::Metropolis, &big).unwrap();
+        let cb: Vec<f64> = (0..400).map(|i| 0.9 + 0.0002 * i as f64).collect();
+        let exact = spectral_radius(&DMatrix::from_fn(400, 400, |i, k| {
+            cb[i] * wb.matrix()[(i, k)]
+        }));
+        assert_relative_eq!(adaptation_radius(wb.matrix(), &cb), exact, epsilon = 1e-9);
     }
 
     #[test]
