@@ -4,11 +4,12 @@
 //! * **Scenario draws**, domain `Scenario`, stream 0: the first `m` standard normals give `w_o`
 //!   (`N(0, I_m)`, always drawn, used unless the target is fixed), then one uniform per node
 //!   gives `beta_i ~ U[0, 1)` when the noise factors are drawn.
-//! * **Observations of node `k`** (1-based id), domain `Data`, stream `k`: iteration `t`
-//!   (1-based) uses the `m + 1` standard normals `z_0..z_m` that start at `u64` number
-//!   `(t - 1) (m + 1)`; `u_k(t) = sqrt(var_u) (z_0..z_{m-1})` and
-//!   `v_k(t) = sqrt(var_v,k) z_m`. So any iteration can be drawn first (random access), and a
-//!   networked node draws exactly what the simulator draws for it.
+//! * **Observations of node `k`** (1-based id), domain `Data`, stream `k`, read in order with
+//!   `rand_distr`'s ziggurat ([`Stream::ziggurat_normal`]): iteration `t` (1-based) takes the
+//!   next `m + 1` standard normals `z_0..z_m`; `u_k(t) = sqrt(var_u) (z_0..z_{m-1})` and
+//!   `v_k(t) = sqrt(var_v,k) z_m`. Asking for an iteration out of order replays the stream
+//!   (`O(t)`, about 40 ns per iteration skipped at m = 6), so a networked node draws exactly
+//!   what the simulator draws for it, whatever iteration it starts at.
 
 use crate::rng::{Domain, Stream};
 
@@ -106,43 +107,51 @@ pub struct TrialDraw {
 /// The observation stream of one node: `(u_k(t), d_k(t))` for any `t`.
 #[derive(Debug, Clone)]
 pub struct NodeSource {
+    seed: u64,
+    index: usize,
     stream: Stream,
     next_t: u64,
     u_std: f64,
     noise_std: f64,
-    per_iteration: u64,
-    buf: Vec<f64>,
 }
 
 impl NodeSource {
     /// The source of node `index` (0-based; its stream is the 1-based id).
     pub fn new(seed: u64, index: usize, spec: &DataSpec, noise_variance: f64) -> Self {
-        let m = spec.dimension;
         Self {
-            stream: Stream::new(seed, Domain::Data, index as u64 + 1),
+            seed,
+            index,
+            stream: Self::stream(seed, index),
             next_t: 1,
             u_std: spec.regressor_variance.sqrt(),
             noise_std: noise_variance.sqrt(),
-            per_iteration: m as u64 + 1,
-            buf: vec![0.0; m + 1],
         }
+    }
+
+    fn stream(seed: u64, index: usize) -> Stream {
+        Stream::new(seed, Domain::Data, index as u64 + 1)
     }
 
     /// Writes `u_k(t)` into `u` (length `m`) and returns `d_k(t)` for the unknown `target`.
     pub fn sample(&mut self, t: u64, target: &[f64], u: &mut [f64]) -> f64 {
         debug_assert!(t >= 1, "iterations are 1-based");
-        if t != self.next_t {
-            self.stream.seek_u64((t - 1) * self.per_iteration);
+        if t < self.next_t {
+            self.stream = Self::stream(self.seed, self.index);
+            self.next_t = 1;
+        }
+        while self.next_t < t {
+            for _ in 0..=u.len() {
+                self.stream.ziggurat_normal();
+            }
+            self.next_t += 1;
         }
         self.next_t = t + 1;
-        self.stream.fill_normals(&mut self.buf, 1.0);
-        let (z, noise) = self.buf.split_at(u.len());
-        let mut d = noise[0] * self.noise_std;
-        for ((uj, zj), wj) in u.iter_mut().zip(z).zip(target) {
-            *uj = zj * self.u_std;
+        let mut d = 0.0;
+        for (uj, wj) in u.iter_mut().zip(target) {
+            *uj = self.stream.ziggurat_normal() * self.u_std;
             d += *uj * wj;
         }
-        d
+        d + self.stream.ziggurat_normal() * self.noise_std
     }
 }
 

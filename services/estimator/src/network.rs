@@ -1,14 +1,16 @@
 //! One ATC network running one scheme, stepped one iteration at a time.
 //!
-//! This is the synchronous, deterministic heart of both the simulator and the lockstep
-//! networked mode: given every node's observation of iteration `t` and the shared projection of
-//! `t`, [`SchemeNetwork::step`] runs adapt → encode → decode → combine for all nodes. Because
-//! every neighbour of node `k` applies the same payload to identical replicas, the simulator
-//! keeps one receiver-side replica per sender (a real [`Decoder`], fed the real payload); the
-//! networked node keeps one per neighbour and gets the same numbers.
+//! This is the synchronous, deterministic heart of the simulator: given every node's
+//! observation of iteration `t` and the shared projection of `t`, [`SchemeNetwork::step`] runs
+//! adapt → encode → decode → combine for all nodes. Every neighbour of node `k` applies the same
+//! payload to an identical replica, so the simulator keeps one receiver-side replica per sender
+//! (and, for `single-bit-sign`, the sender's own copy separately, as a real sender would). The
+//! arithmetic is the shared [`kernel`] of the scheme module, so a network of real
+//! [`Encoder`](crate::scheme::Encoder)/[`Decoder`](crate::scheme::Decoder) pairs computes the
+//! same numbers (a test checks it bit for bit).
 
 use crate::projection::Projection;
-use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, combine, squared_distance};
+use crate::scheme::{SchemeKind, adapt, combine, kernel, squared_distance};
 use crate::weights::CombinationWeights;
 
 /// Per-node parameters of a scheme (validated by the scenario).
@@ -25,38 +27,48 @@ pub struct SchemeSpec {
     pub projection_std: f64,
 }
 
-/// State of all nodes of one network under one scheme.
+/// State of all nodes of one network under one scheme (node-major flat arrays).
 #[derive(Debug, Clone)]
 pub struct SchemeNetwork {
     kind: SchemeKind,
     m: usize,
     mu: Vec<f64>,
-    /// Node estimates `w_i`, node-major (`n * m`).
+    sigma: Vec<f64>,
+    /// Node estimates `w_i`.
     w: Vec<f64>,
-    /// Intermediate estimates `phi_i`, node-major.
+    /// Intermediate estimates `phi_i`.
     phi: Vec<f64>,
-    encoders: Vec<Encoder>,
-    decoders: Vec<Decoder>,
-    payloads: Vec<Payload>,
+    /// Receiver-side replicas `a_k` (identical at every neighbour of `k`).
+    replicas: Vec<f64>,
+    /// `single-bit-sign`: the senders' own replicas.
+    sender_replicas: Vec<f64>,
+    /// One payload `z` (reduced-dim) and the decoder's scratch.
+    z: Vec<f64>,
+    scratch: Vec<f64>,
 }
 
 impl SchemeNetwork {
     /// All estimates at zero, all replicas in their initial state.
     pub fn new(spec: &SchemeSpec, nodes: usize, m: usize) -> Self {
         let kind = spec.kind;
+        let replicas: Vec<f64> = (0..nodes).flat_map(|_| kind.initial_replica(m)).collect();
+        let sender_replicas = if kind == SchemeKind::SingleBitSign {
+            replicas.clone()
+        } else {
+            Vec::new()
+        };
+        let r = kind.projection_rows();
         Self {
             kind,
             m,
             mu: spec.mu.clone(),
+            sigma: spec.sigma.clone(),
             w: vec![0.0; nodes * m],
             phi: vec![0.0; nodes * m],
-            encoders: (0..nodes)
-                .map(|k| Encoder::new(kind, m, spec.sigma[k]))
-                .collect(),
-            decoders: (0..nodes)
-                .map(|k| Decoder::new(kind, m, spec.sigma[k]))
-                .collect(),
-            payloads: vec![Payload::Nothing; nodes],
+            replicas,
+            sender_replicas,
+            z: vec![0.0; r],
+            scratch: vec![0.0; r],
         }
     }
 
@@ -73,9 +85,14 @@ impl SchemeNetwork {
         &self.w[i * self.m..(i + 1) * self.m]
     }
 
-    /// The replica all neighbours of node `k` hold of its `phi_k`.
+    /// The replica every neighbour of node `k` holds of its `phi_k`.
     pub fn replica(&self, k: usize) -> &[f64] {
-        self.decoders[k].estimate()
+        let range = k * self.m..(k + 1) * self.m;
+        if self.kind == SchemeKind::Full {
+            &self.phi[range]
+        } else {
+            &self.replicas[range]
+        }
     }
 
     /// One iteration. `u` holds every node's regressor (node-major, `n * m`), `d` the
@@ -92,40 +109,66 @@ impl SchemeNetwork {
         let kind = self.kind;
         let Self {
             mu,
+            sigma,
             w,
             phi,
-            encoders,
-            decoders,
-            payloads,
+            replicas,
+            sender_replicas,
+            z,
+            scratch,
             ..
         } = self;
-        // Adapt, then (for the compressed schemes) encode and apply the payload to the replica.
-        let exchanges = kind.cooperates() && kind != SchemeKind::Full;
+        // Adapt, then encode and apply the payload to the replica. The match is outside the
+        // node loop so each scheme runs a tight loop of its own kernel.
         let nodes = w
             .chunks_exact(m)
             .zip(phi.chunks_exact_mut(m))
-            .zip(u.chunks_exact(m).zip(d));
-        for (k, ((wk, phik), (uk, &dk))) in nodes.enumerate() {
-            adapt(wk, uk, dk, mu[k], phik);
-            if exchanges {
-                encoders[k].encode(phik, projection, &mut payloads[k]);
-                // A payload made by our own encoder always decodes.
-                let _ = decoders[k].apply(&payloads[k], projection);
+            .zip(u.chunks_exact(m).zip(d))
+            .zip(replicas.chunks_exact_mut(m))
+            .enumerate();
+        match kind {
+            SchemeKind::NoCooperation | SchemeKind::Full => {
+                for (k, (((wk, phik), (uk, &dk)), _)) in nodes {
+                    adapt(wk, uk, dk, mu[k], phik);
+                }
+            }
+            SchemeKind::ReducedDim { .. } => {
+                for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
+                    adapt(wk, uk, dk, mu[k], phik);
+                    kernel::reduced_encode(projection, phik, z);
+                    kernel::reduced_decode(projection, sigma[k], z, ak, scratch);
+                }
+            }
+            SchemeKind::SingleBitSign => {
+                for ((k, (((wk, phik), (uk, &dk)), ak)), sk) in
+                    nodes.zip(sender_replicas.chunks_exact_mut(m))
+                {
+                    adapt(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::sign_encode(projection, sigma[k], phik, sk);
+                    kernel::sign_decode(projection, sigma[k], bit, ak);
+                }
+            }
+            SchemeKind::SingleBitProjection => {
+                for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
+                    adapt(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::projection_encode(projection, phik);
+                    kernel::projection_decode(projection, bit, ak);
+                }
             }
         }
-        // Combine and measure.
+        // Combine and measure. `full` replicas are exact copies of phi_k: read phi directly.
         let phi: &[f64] = phi;
+        let source: &[f64] = if kind == SchemeKind::Full {
+            phi
+        } else {
+            replicas
+        };
         let mut msd = 0.0;
         for (i, wi) in w.chunks_exact_mut(m).enumerate() {
-            let neighbours = weights.neighbour_weights(i).iter().map(|&(k, lambda)| {
-                // `full` replicas are exact copies of phi_k: read phi_k directly.
-                let a = if kind == SchemeKind::Full {
-                    &phi[k * m..(k + 1) * m]
-                } else {
-                    decoders[k].estimate()
-                };
-                (lambda, a)
-            });
+            let neighbours = weights
+                .neighbour_weights(i)
+                .iter()
+                .map(|&(k, lambda)| (lambda, &source[k * m..(k + 1) * m]));
             combine(
                 kind,
                 weights.self_weight(i),
@@ -135,6 +178,136 @@ impl SchemeNetwork {
             );
             msd += squared_distance(wi, target);
         }
-        msd / self.mu.len() as f64
+        msd / mu.len() as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::NodeSource;
+    use crate::projection::ProjectionSource;
+    use crate::scenario::Scenario;
+    use crate::scheme::{Decoder, Encoder, Payload};
+
+    /// The network with one real `Encoder` per node and one real `Decoder` per directed link,
+    /// exchanging `Payload`s, as the networked nodes do.
+    struct LinkedNetwork {
+        kind: SchemeKind,
+        m: usize,
+        w: Vec<Vec<f64>>,
+        encoders: Vec<Encoder>,
+        /// decoders[i][j]: node i's replica of its j-th neighbour.
+        decoders: Vec<Vec<Decoder>>,
+    }
+
+    impl LinkedNetwork {
+        fn new(spec: &SchemeSpec, weights: &CombinationWeights, m: usize) -> Self {
+            let n = weights.len();
+            Self {
+                kind: spec.kind,
+                m,
+                w: vec![vec![0.0; m]; n],
+                encoders: (0..n)
+                    .map(|k| Encoder::new(spec.kind, m, spec.sigma[k]))
+                    .collect(),
+                decoders: (0..n)
+                    .map(|i| {
+                        weights
+                            .neighbour_weights(i)
+                            .iter()
+                            .map(|&(k, _)| Decoder::new(spec.kind, m, spec.sigma[k]))
+                            .collect()
+                    })
+                    .collect(),
+            }
+        }
+
+        fn step(
+            &mut self,
+            spec: &SchemeSpec,
+            weights: &CombinationWeights,
+            u: &[f64],
+            d: &[f64],
+            p: &Projection,
+        ) {
+            let m = self.m;
+            let n = self.w.len();
+            let mut phi = vec![vec![0.0; m]; n];
+            let mut sent = vec![Payload::Nothing; n];
+            for k in 0..n {
+                adapt(
+                    &self.w[k],
+                    &u[k * m..(k + 1) * m],
+                    d[k],
+                    spec.mu[k],
+                    &mut phi[k],
+                );
+                self.encoders[k].encode(&phi[k], p, &mut sent[k]);
+            }
+            for i in 0..n {
+                for (j, &(k, _)) in weights.neighbour_weights(i).iter().enumerate() {
+                    self.decoders[i][j].apply(&sent[k], p).unwrap();
+                }
+                let neighbours = weights
+                    .neighbour_weights(i)
+                    .iter()
+                    .zip(&self.decoders[i])
+                    .map(|(&(_, lambda), dec)| (lambda, dec.estimate()));
+                combine(
+                    self.kind,
+                    weights.self_weight(i),
+                    &phi[i],
+                    neighbours,
+                    &mut self.w[i],
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn simulator_network_equals_linked_encoders_and_decoders() {
+        let mut scenario = Scenario::paper_fig4();
+        scenario.schemes.extend(Scenario::paper_fig3().schemes);
+        let (n, m) = (scenario.nodes(), scenario.dimension());
+        let seed = 3;
+        let draw = scenario.data.draw_trial(n, seed);
+        let source = ProjectionSource::new(seed);
+        for spec in &scenario.schemes {
+            let mut fast = SchemeNetwork::new(spec, n, m);
+            let mut linked = LinkedNetwork::new(spec, &scenario.weights, m);
+            let mut sources: Vec<NodeSource> = (0..n)
+                .map(|k| NodeSource::new(seed, k, &scenario.data, draw.noise_variance[k]))
+                .collect();
+            let (mut u, mut d, mut g) = (vec![0.0; n * m], vec![0.0; n], Vec::new());
+            let mut p = Projection::none();
+            let rows = spec.kind.projection_rows();
+            for t in 1..=150 {
+                for (k, src) in sources.iter_mut().enumerate() {
+                    d[k] = src.sample(t, &draw.target, &mut u[k * m..(k + 1) * m]);
+                }
+                if rows > 0 {
+                    source.fill_standard(t, rows, m, &mut g);
+                    p.refill(
+                        &g,
+                        rows,
+                        m,
+                        spec.projection_std,
+                        matches!(spec.kind, SchemeKind::ReducedDim { .. }),
+                    );
+                }
+                fast.step(&scenario.weights, &u, &d, &p, &draw.target);
+                linked.step(spec, &scenario.weights, &u, &d, &p);
+            }
+            for i in 0..n {
+                assert_eq!(
+                    fast.estimate(i),
+                    &linked.w[i][..],
+                    "{} node {}",
+                    spec.label,
+                    i + 1
+                );
+            }
+        }
     }
 }

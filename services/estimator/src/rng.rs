@@ -16,10 +16,11 @@
 //!   `(0, 1)`, `z = Phi^-1(p)` with Wichura's algorithm AS 241 (PPND16, *Applied Statistics*
 //!   37(3), 1988; the algorithm of R's `qnorm`), evaluated exactly as in [`std_normal_quantile`].
 //!
-//! Inversion is used instead of `rand_distr`'s ziggurat on purpose: it consumes a fixed number
-//! of words per normal (so any position can be sought directly) and it is a published formula
-//! another implementation can reproduce (up to the platform's `ln`/`sqrt` in the tails, and
-//! the compiler's fusing of multiply-adds).
+//! Inversion is used for everything another implementation must reproduce (the projections):
+//! it consumes a fixed number of words per normal (so any position can be sought directly) and
+//! it is a published formula (exact up to the platform's `ln`/`sqrt` in the tails). The
+//! per-node observation streams, which are only read in order and dominate the simulator's
+//! cost, use `rand_distr`'s faster ziggurat instead ([`Stream::ziggurat_normal`]).
 
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
@@ -81,6 +82,15 @@ impl Stream {
     pub fn normal(&mut self) -> f64 {
         let p = ((self.next_u64() >> 11) as f64 + 0.5) * TWO_POW_M53;
         std_normal_quantile(p)
+    }
+
+    /// The next standard normal by `rand_distr`'s ziggurat (`StandardNormal`, rand_distr 0.5):
+    /// about three times faster than [`normal`](Self::normal) but consuming a variable number of
+    /// words, so a position can only be reached by replaying the stream. Used for the
+    /// per-node observation streams, which are read sequentially.
+    #[inline]
+    pub fn ziggurat_normal(&mut self) -> f64 {
+        rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, &mut self.rng)
     }
 
     /// Fills `out` with standard normals, each multiplied by `scale` (one `u64` each).

@@ -193,6 +193,80 @@ fn bit_value(b: bool) -> f64 {
     if b { 1.0 } else { -1.0 }
 }
 
+/// The per-scheme arithmetic on plain slices. [`Encoder`], [`Decoder`] and the simulator's
+/// [`SchemeNetwork`](crate::network::SchemeNetwork) all call these, so every path computes the
+/// same numbers.
+pub mod kernel {
+    use super::{bit_value, dot, project, sign_bit};
+    use crate::projection::Projection;
+
+    /// `reduced-dim` sender: `z = C phi`.
+    #[inline]
+    pub fn reduced_encode(projection: &Projection, phi: &[f64], z: &mut [f64]) {
+        project(&projection.c, phi, z);
+    }
+
+    /// `reduced-dim` receiver (NLMS): `a += sigma C^T (C C^T)^-1 (z - C a)`; `scratch` holds
+    /// `r` values.
+    #[inline]
+    pub fn reduced_decode(
+        projection: &Projection,
+        sigma: f64,
+        z: &[f64],
+        a: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        let m = a.len();
+        project(&projection.c, a, scratch);
+        let k = projection.gain.as_slice(); // m x r, column-major
+        for (l, (s, zl)) in scratch.iter().zip(z).enumerate() {
+            let step = sigma * (zl - s);
+            for (aj, kj) in a.iter_mut().zip(&k[l * m..(l + 1) * m]) {
+                *aj += step * kj;
+            }
+        }
+    }
+
+    /// `single-bit-sign` sender: the bit `sign(c^T (phi - a)) >= 0`, and the sender's replica
+    /// `a` takes the same sign-LMS step as every receiver's.
+    #[inline]
+    pub fn sign_encode(projection: &Projection, sigma: f64, phi: &[f64], a: &mut [f64]) -> bool {
+        let bit = sign_bit(projection.first_row_dot(phi) - projection.first_row_dot(a));
+        sign_decode(projection, sigma, bit, a);
+        bit
+    }
+
+    /// `single-bit-sign` receiver: `a += sigma sign c`.
+    #[inline]
+    pub fn sign_decode(projection: &Projection, sigma: f64, bit: bool, a: &mut [f64]) {
+        projection.add_first_row(sigma * bit_value(bit), a);
+    }
+
+    /// `single-bit-projection` sender: the bit `sign(c^T phi) >= 0`.
+    #[inline]
+    pub fn projection_encode(projection: &Projection, phi: &[f64]) -> bool {
+        sign_bit(projection.first_row_dot(phi))
+    }
+
+    /// `single-bit-projection` receiver: if `a` is on the wrong side of `c`, project it onto the
+    /// hyperplane `c^T a = 0` (the paper's `gamma = 2` case) and renormalize.
+    #[inline]
+    pub fn projection_decode(projection: &Projection, bit: bool, a: &mut [f64]) {
+        let ca = projection.first_row_dot(a);
+        if sign_bit(ca) != bit {
+            // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
+            let alpha = ca / projection.first_row_norm_sq;
+            let norm_sq = dot(a, a) - ca * alpha;
+            // a parallel to c (probability zero) leaves nothing to normalize: keep a.
+            if norm_sq > 1e-300 && norm_sq.is_finite() {
+                projection.add_first_row(-alpha, a);
+                let inv = 1.0 / dot(a, a).sqrt();
+                a.iter_mut().for_each(|aj| *aj *= inv);
+            }
+        }
+    }
+}
+
 /// The sending side of a scheme at node `k`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Encoder {
@@ -236,17 +310,17 @@ impl Encoder {
                 let mut v = out.take_buffer();
                 v.clear();
                 v.resize(r, 0.0);
-                project(&projection.c, phi, &mut v);
+                kernel::reduced_encode(projection, phi, &mut v);
                 Payload::Projected(v)
             }
-            SchemeKind::SingleBitSign => {
-                let eps = projection.first_row_dot(phi) - projection.first_row_dot(&self.replica);
-                let bit = sign_bit(eps);
-                projection.add_first_row(self.sigma * bit_value(bit), &mut self.replica);
-                Payload::SignBit(bit)
-            }
+            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode(
+                projection,
+                self.sigma,
+                phi,
+                &mut self.replica,
+            )),
             SchemeKind::SingleBitProjection => {
-                Payload::ProjectionBit(sign_bit(projection.first_row_dot(phi)))
+                Payload::ProjectionBit(kernel::projection_encode(projection, phi))
             }
         };
     }
@@ -330,41 +404,17 @@ impl Decoder {
             }
             (SchemeKind::ReducedDim { r }, Payload::Projected(z)) => {
                 check_values(z, r)?;
-                // residual = z - C a; a += sigma K residual
                 self.scratch.clear();
                 self.scratch.resize(r, 0.0);
-                project(&projection.c, &self.a, &mut self.scratch);
-                for (s, zl) in self.scratch.iter_mut().zip(z) {
-                    *s = zl - *s;
-                }
-                let k = projection.gain.as_slice(); // m x r, column-major
-                for (l, res) in self.scratch.iter().enumerate() {
-                    let col = &k[l * m..(l + 1) * m];
-                    let step = self.sigma * res;
-                    for (aj, kj) in self.a.iter_mut().zip(col) {
-                        *aj += step * kj;
-                    }
-                }
+                kernel::reduced_decode(projection, self.sigma, z, &mut self.a, &mut self.scratch);
                 Ok(())
             }
             (SchemeKind::SingleBitSign, Payload::SignBit(bit)) => {
-                projection.add_first_row(self.sigma * bit_value(*bit), &mut self.a);
+                kernel::sign_decode(projection, self.sigma, *bit, &mut self.a);
                 Ok(())
             }
             (SchemeKind::SingleBitProjection, Payload::ProjectionBit(bit)) => {
-                let ca = projection.first_row_dot(&self.a);
-                if sign_bit(ca) != *bit {
-                    // gamma = 2: project onto the hyperplane c^T a = 0, then back to the sphere.
-                    // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
-                    let alpha = ca / projection.first_row_norm_sq;
-                    let norm_sq = dot(&self.a, &self.a) - ca * alpha;
-                    // a parallel to c (probability zero) leaves nothing to normalize: keep a.
-                    if norm_sq > 1e-300 && norm_sq.is_finite() {
-                        projection.add_first_row(-alpha, &mut self.a);
-                        let inv = 1.0 / dot(&self.a, &self.a).sqrt();
-                        self.a.iter_mut().for_each(|aj| *aj *= inv);
-                    }
-                }
+                kernel::projection_decode(projection, *bit, &mut self.a);
                 Ok(())
             }
             _ => Err(wrong()),
