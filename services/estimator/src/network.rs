@@ -223,6 +223,7 @@ mod tests {
             }
         }
 
+        #[allow(clippy::needless_range_loop)] // parallel per-node arrays, indexed by node
         fn step(
             &mut self,
             spec: &SchemeSpec,
