@@ -51,6 +51,9 @@ pub struct Projection {
     pub first_row_norm_sq: f64,
     /// The first row `c(t)`, contiguous.
     first_row: Vec<f64>,
+    /// Work buffers for the gain (reused every iteration): `C C^T`, and `(C C^T)^-1 C`.
+    gram: DMatrix<f64>,
+    solved: DMatrix<f64>,
 }
 
 impl Projection {
@@ -61,6 +64,8 @@ impl Projection {
             gain: DMatrix::zeros(0, 0),
             first_row_norm_sq: 0.0,
             first_row: Vec::new(),
+            gram: DMatrix::zeros(0, 0),
+            solved: DMatrix::zeros(0, 0),
         }
     }
 
@@ -99,18 +104,33 @@ impl Projection {
             }
             return;
         }
-        let cct = &self.c * self.c.transpose();
-        // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
-        // A numerically singular draw falls back to the pseudo-inverse, the minimum-disturbance
-        // solution on the row space that C does span.
-        self.gain = match cct.cholesky() {
-            Some(chol) => self.c.transpose() * chol.inverse(),
-            None => self
-                .c
-                .clone()
-                .pseudo_inverse(1e-12)
-                .unwrap_or_else(|_| DMatrix::zeros(m, rows)),
-        };
+        if self.gain.shape() != (m, rows) {
+            self.gain = DMatrix::zeros(m, rows);
+            self.gram = DMatrix::zeros(rows, rows);
+            self.solved = DMatrix::zeros(rows, m);
+        }
+        // K^T = (C C^T)^-1 C by a Cholesky solve, in the reused buffers.
+        self.c.mul_to(&self.c.transpose(), &mut self.gram);
+        self.solved.copy_from(&self.c);
+        let gram = std::mem::replace(&mut self.gram, DMatrix::zeros(0, 0));
+        match gram.cholesky() {
+            Some(chol) => {
+                chol.solve_mut(&mut self.solved);
+                self.solved.transpose_to(&mut self.gain);
+                self.gram = chol.unpack();
+            }
+            None => {
+                // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
+                // A numerically singular draw falls back to the pseudo-inverse: the
+                // minimum-disturbance solution on the row space that C does span.
+                self.gain = self
+                    .c
+                    .clone()
+                    .pseudo_inverse(1e-12)
+                    .unwrap_or_else(|_| DMatrix::zeros(m, rows));
+                self.gram = DMatrix::zeros(rows, rows);
+            }
+        }
     }
 
     /// The single-bit projection vector `c(t)` (row 0 of `C(t)`).

@@ -97,8 +97,7 @@ impl<'a> Trial<'a> {
             let rows = spec.kind.projection_rows();
             if rows > 0 {
                 let with_gain = matches!(spec.kind, crate::scheme::SchemeKind::ReducedDim { .. });
-                self.scheme_projections[s] =
-                    Projection::from_standard(&self.g, rows, m, spec.projection_std, with_gain);
+                self.scheme_projections[s].refill(&self.g, rows, m, spec.projection_std, with_gain);
             }
             msd[s] = self.networks[s].step(
                 &self.scenario.weights,
