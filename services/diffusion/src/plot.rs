@@ -13,6 +13,20 @@ use plotters::style::FontStyle;
 
 const FONT: &str = "sans-serif";
 
+/// Matplotlib's "tab10" colours: distinct and readable on white.
+const COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
 fn register_font() -> Result<()> {
     static ONCE: Once = Once::new();
     let mut result = Ok(());
@@ -58,6 +72,8 @@ pub fn msd_png(path: &Path, title: &str, output: &SimOutput) -> Result<()> {
     chart
         .configure_mesh()
         .x_desc("iteration")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
         .y_desc("MSD (dB)")
         .label_style((FONT, 16))
         .axis_desc_style((FONT, 18))
@@ -66,7 +82,7 @@ pub fn msd_png(path: &Path, title: &str, output: &SimOutput) -> Result<()> {
     // Long runs are thinned to at most ~4000 points per line (the curve shape is unchanged).
     let stride = (curves.first().map_or(1, Vec::len) / 4000).max(1);
     for (i, (label, curve)) in output.labels.iter().zip(&curves).enumerate() {
-        let color = Palette99::pick(i).to_rgba();
+        let color = COLORS[i % COLORS.len()];
         let points = curve
             .iter()
             .enumerate()

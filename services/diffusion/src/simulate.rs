@@ -122,7 +122,7 @@ pub fn run(args: Args) -> Result<()> {
 
     let node_iterations = scenario.nodes() as f64 * total as f64 * scenario.schemes.len() as f64;
     if !args.quiet {
-        print!("{}", table(&summary));
+        print!("{}", table(&scenario, &summary));
         println!("wrote {}/{{msd.csv,summary.json,msd.png}}", out.display());
     }
     eprintln!(
@@ -192,13 +192,15 @@ fn finite(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
 }
 
-fn table(summary: &Value) -> String {
+/// The summary as a table, schemes in scenario order.
+fn table(scenario: &Scenario, summary: &Value) -> String {
     let mut s = format!(
         "{:<24} {:>10} {:>12} {:>14} {:>10}\n",
         "scheme", "bits/iter", "steady (dB)", "within 1 dB at", "theory"
     );
-    if let Some(schemes) = summary["schemes"].as_object() {
-        for (label, e) in schemes {
+    {
+        for label in scenario.labels() {
+            let e = &summary["schemes"][&label];
             let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
             let _ = writeln!(
                 s,
