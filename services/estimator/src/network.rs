@@ -10,7 +10,7 @@
 //! same numbers (a test checks it bit for bit).
 
 use crate::projection::Projection;
-use crate::scheme::{SchemeKind, adapt, combine, kernel, squared_distance};
+use crate::scheme::{SchemeKind, kernel};
 use crate::weights::CombinationWeights;
 
 /// Per-node parameters of a scheme (validated by the scenario).
@@ -105,7 +105,29 @@ impl SchemeNetwork {
         projection: &Projection,
         target: &[f64],
     ) -> f64 {
-        let m = self.m;
+        // The same code compiled for the common small dimensions: with `m` known at compile
+        // time the per-node vector loops unroll and vectorize. `0` is the general case.
+        macro_rules! dispatch {
+            ($($m:literal)*) => {
+                match self.m {
+                    $($m => self.step_for::<$m>(weights, u, d, projection, target),)*
+                    _ => self.step_for::<0>(weights, u, d, projection, target),
+                }
+            };
+        }
+        dispatch!(2 3 4 5 6 8 10 12 16)
+    }
+
+    #[inline(always)]
+    fn step_for<const M: usize>(
+        &mut self,
+        weights: &CombinationWeights,
+        u: &[f64],
+        d: &[f64],
+        projection: &Projection,
+        target: &[f64],
+    ) -> f64 {
+        let m = if M == 0 { self.m } else { M };
         let kind = self.kind;
         let Self {
             mu,
@@ -129,30 +151,30 @@ impl SchemeNetwork {
         match kind {
             SchemeKind::NoCooperation | SchemeKind::Full => {
                 for (k, (((wk, phik), (uk, &dk)), _)) in nodes {
-                    adapt(wk, uk, dk, mu[k], phik);
+                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
                 }
             }
             SchemeKind::ReducedDim { .. } => {
                 for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
-                    adapt(wk, uk, dk, mu[k], phik);
-                    kernel::reduced_encode(projection, phik, z);
-                    kernel::reduced_decode(projection, sigma[k], z, ak, scratch);
+                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
+                    kernel::reduced_encode::<M>(projection, phik, z);
+                    kernel::reduced_decode::<M>(projection, sigma[k], z, ak, scratch);
                 }
             }
             SchemeKind::SingleBitSign => {
                 for ((k, (((wk, phik), (uk, &dk)), ak)), sk) in
                     nodes.zip(sender_replicas.chunks_exact_mut(m))
                 {
-                    adapt(wk, uk, dk, mu[k], phik);
-                    let bit = kernel::sign_encode(projection, sigma[k], phik, sk);
-                    kernel::sign_decode(projection, sigma[k], bit, ak);
+                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::sign_encode::<M>(projection, sigma[k], phik, sk);
+                    kernel::sign_decode::<M>(projection, sigma[k], bit, ak);
                 }
             }
             SchemeKind::SingleBitProjection => {
                 for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
-                    adapt(wk, uk, dk, mu[k], phik);
-                    let bit = kernel::projection_encode(projection, phik);
-                    kernel::projection_decode(projection, bit, ak);
+                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::projection_encode::<M>(projection, phik);
+                    kernel::projection_decode::<M>(projection, bit, ak);
                 }
             }
         }
@@ -169,14 +191,14 @@ impl SchemeNetwork {
                 .neighbour_weights(i)
                 .iter()
                 .map(|&(k, lambda)| (lambda, &source[k * m..(k + 1) * m]));
-            combine(
+            kernel::combine::<M>(
                 kind,
                 weights.self_weight(i),
                 &phi[i * m..(i + 1) * m],
                 neighbours,
                 wi,
             );
-            msd += squared_distance(wi, target);
+            msd += kernel::squared_distance::<M>(wi, target);
         }
         msd / mu.len() as f64
     }
@@ -188,7 +210,7 @@ mod tests {
     use crate::data::NodeSource;
     use crate::projection::ProjectionSource;
     use crate::scenario::Scenario;
-    use crate::scheme::{Decoder, Encoder, Payload};
+    use crate::scheme::{Decoder, Encoder, Payload, adapt, combine};
 
     /// The network with one real `Encoder` per node and one real `Decoder` per directed link,
     /// exchanging `Payload`s, as the networked nodes do.

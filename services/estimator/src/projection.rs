@@ -138,8 +138,14 @@ impl Projection {
         self.c.row(0).transpose()
     }
 
+    /// The first row `c(t)`, contiguous.
+    #[inline(always)]
+    pub fn first_row(&self) -> &[f64] {
+        &self.first_row
+    }
+
     /// `c(t)^T x` with the first row.
-    #[inline]
+    #[inline(always)]
     pub fn first_row_dot(&self, x: &[f64]) -> f64 {
         let rows = self.c.nrows();
         // column-major storage: element (0, j) sits at j * rows.
@@ -151,7 +157,7 @@ impl Projection {
     }
 
     /// `x += alpha * c(t)` with the first row.
-    #[inline]
+    #[inline(always)]
     pub fn add_first_row(&self, alpha: f64, x: &mut [f64]) {
         let rows = self.c.nrows();
         let data = self.c.as_slice();

@@ -150,45 +150,25 @@ impl Payload {
     }
 }
 
-/// `a^T b`, summed in two interleaved halves (shorter dependency chains than a serial sum).
-#[inline]
+/// `a^T b`.
+#[inline(always)]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let (mut even, mut odd) = (0.0, 0.0);
-    let mut pairs_a = a.chunks_exact(2);
-    let mut pairs_b = b.chunks_exact(2);
-    for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
-        even += x[0] * y[0];
-        odd += x[1] * y[1];
-    }
-    if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
-        even += x * y;
-    }
-    even + odd
+    kernel::dot::<0>(a, b)
 }
 
 /// `||a - b||^2`.
-#[inline]
+#[inline(always)]
 pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
-    let (mut even, mut odd) = (0.0, 0.0);
-    let mut pairs_a = a.chunks_exact(2);
-    let mut pairs_b = b.chunks_exact(2);
-    for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
-        even += (x[0] - y[0]) * (x[0] - y[0]);
-        odd += (x[1] - y[1]) * (x[1] - y[1]);
-    }
-    if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
-        even += (x - y) * (x - y);
-    }
-    even + odd
+    kernel::squared_distance::<0>(a, b)
 }
 
 /// `sign(x)` with `sign(0) = +1`, as a bit (`true` for `+1`).
-#[inline]
+#[inline(always)]
 fn sign_bit(x: f64) -> bool {
     x >= 0.0
 }
 
-#[inline]
+#[inline(always)]
 fn bit_value(b: bool) -> f64 {
     if b { 1.0 } else { -1.0 }
 }
@@ -196,72 +176,212 @@ fn bit_value(b: bool) -> f64 {
 /// The per-scheme arithmetic on plain slices. [`Encoder`], [`Decoder`] and the simulator's
 /// [`SchemeNetwork`](crate::network::SchemeNetwork) all call these, so every path computes the
 /// same numbers.
+///
+/// Every function takes the dimension as a const parameter `M`: `0` means "the length of the
+/// slices" (what the encoders and decoders use); the simulator instantiates the common small
+/// dimensions, for which the vector loops unroll completely. The arithmetic and its order are
+/// the same for every `M`, so all instantiations give bit-identical results.
 pub mod kernel {
-    use super::{bit_value, dot, project, sign_bit};
+    use super::{bit_value, sign_bit};
     use crate::projection::Projection;
 
+    /// `x` with its length fixed to `M` at compile time (`M = 0`: unchanged).
+    #[inline(always)]
+    pub fn fixed<const M: usize>(x: &[f64]) -> &[f64] {
+        if M > 0 { &x[..M] } else { x }
+    }
+
+    /// Mutable [`fixed`].
+    #[inline(always)]
+    pub fn fixed_mut<const M: usize>(x: &mut [f64]) -> &mut [f64] {
+        if M > 0 { &mut x[..M] } else { x }
+    }
+
+    /// `a^T b`, summed in two interleaved halves (shorter dependency chains than a serial sum).
+    #[inline(always)]
+    pub fn dot<const M: usize>(a: &[f64], b: &[f64]) -> f64 {
+        let (a, b) = (fixed::<M>(a), fixed::<M>(b));
+        let (mut even, mut odd) = (0.0, 0.0);
+        let mut pairs_a = a.chunks_exact(2);
+        let mut pairs_b = b.chunks_exact(2);
+        for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
+            even += x[0] * y[0];
+            odd += x[1] * y[1];
+        }
+        if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
+            even += x * y;
+        }
+        even + odd
+    }
+
+    /// `||a - b||^2`, summed like [`dot`].
+    #[inline(always)]
+    pub fn squared_distance<const M: usize>(a: &[f64], b: &[f64]) -> f64 {
+        let (a, b) = (fixed::<M>(a), fixed::<M>(b));
+        let (mut even, mut odd) = (0.0, 0.0);
+        let mut pairs_a = a.chunks_exact(2);
+        let mut pairs_b = b.chunks_exact(2);
+        for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
+            even += (x[0] - y[0]) * (x[0] - y[0]);
+            odd += (x[1] - y[1]) * (x[1] - y[1]);
+        }
+        if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
+            even += (x - y) * (x - y);
+        }
+        even + odd
+    }
+
+    /// `x += alpha y`.
+    #[inline(always)]
+    pub fn axpy<const M: usize>(alpha: f64, y: &[f64], x: &mut [f64]) {
+        for (xj, yj) in fixed_mut::<M>(x).iter_mut().zip(fixed::<M>(y)) {
+            *xj += alpha * yj;
+        }
+    }
+
+    /// `out = C x` for a column-major `r x m` matrix.
+    #[inline(always)]
+    pub fn project<const M: usize>(c: &nalgebra::DMatrix<f64>, x: &[f64], out: &mut [f64]) {
+        let r = c.nrows();
+        let data = c.as_slice();
+        if let [o] = out {
+            // one row: a dot product (column-major storage of one row is contiguous)
+            *o = dot::<M>(&data[..fixed::<M>(x).len()], x);
+            return;
+        }
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for (j, xj) in fixed::<M>(x).iter().enumerate() {
+            let col = &data[j * r..(j + 1) * r];
+            for (o, cij) in out.iter_mut().zip(col) {
+                *o += cij * xj;
+            }
+        }
+    }
+
+    /// LMS adaptation `phi = w + mu u (d - u^T w)`; returns the a-priori error `e = d - u^T w`.
+    #[inline(always)]
+    pub fn adapt<const M: usize>(w: &[f64], u: &[f64], d: f64, mu: f64, phi: &mut [f64]) -> f64 {
+        let e = d - dot::<M>(u, w);
+        let g = mu * e;
+        for ((p, wj), uj) in fixed_mut::<M>(phi)
+            .iter_mut()
+            .zip(fixed::<M>(w))
+            .zip(fixed::<M>(u))
+        {
+            *p = wj + g * uj;
+        }
+        e
+    }
+
+    /// ATC combination, see [`super::combine`].
+    #[inline(always)]
+    pub fn combine<'a, const M: usize>(
+        kind: super::SchemeKind,
+        self_weight: f64,
+        phi: &[f64],
+        neighbours: impl IntoIterator<Item = (f64, &'a [f64])>,
+        w: &mut [f64],
+    ) {
+        let (phi, w) = (fixed::<M>(phi), fixed_mut::<M>(w));
+        if kind == super::SchemeKind::NoCooperation {
+            w.copy_from_slice(phi);
+            return;
+        }
+        let scale = if kind == super::SchemeKind::SingleBitProjection {
+            dot::<M>(phi, phi).sqrt()
+        } else {
+            1.0
+        };
+        w.iter_mut()
+            .zip(phi)
+            .for_each(|(wj, pj)| *wj = self_weight * pj);
+        for (lambda, a) in neighbours {
+            axpy::<M>(scale * lambda, a, w);
+        }
+    }
+
     /// `reduced-dim` sender: `z = C phi`.
-    #[inline]
-    pub fn reduced_encode(projection: &Projection, phi: &[f64], z: &mut [f64]) {
-        project(&projection.c, phi, z);
+    #[inline(always)]
+    pub fn reduced_encode<const M: usize>(projection: &Projection, phi: &[f64], z: &mut [f64]) {
+        if let [z0] = z {
+            *z0 = dot::<M>(projection.first_row(), phi);
+        } else {
+            project::<M>(&projection.c, phi, z);
+        }
     }
 
     /// `reduced-dim` receiver (NLMS): `a += sigma C^T (C C^T)^-1 (z - C a)`; `scratch` holds
     /// `r` values.
-    #[inline]
-    pub fn reduced_decode(
+    #[inline(always)]
+    pub fn reduced_decode<const M: usize>(
         projection: &Projection,
         sigma: f64,
         z: &[f64],
         a: &mut [f64],
         scratch: &mut [f64],
     ) {
+        let a = fixed_mut::<M>(a);
         let m = a.len();
-        project(&projection.c, a, scratch);
         let k = projection.gain.as_slice(); // m x r, column-major
+        if let ([z0], [_]) = (z, &scratch[..]) {
+            // r = 1: K = c / ||c||^2
+            let step = sigma * (z0 - dot::<M>(projection.first_row(), a));
+            axpy::<M>(step, k, a);
+            return;
+        }
+        project::<M>(&projection.c, a, scratch);
         for (l, (s, zl)) in scratch.iter().zip(z).enumerate() {
-            let step = sigma * (zl - s);
-            for (aj, kj) in a.iter_mut().zip(&k[l * m..(l + 1) * m]) {
-                *aj += step * kj;
-            }
+            axpy::<M>(sigma * (zl - s), &k[l * m..(l + 1) * m], a);
         }
     }
 
     /// `single-bit-sign` sender: the bit `sign(c^T (phi - a)) >= 0`, and the sender's replica
     /// `a` takes the same sign-LMS step as every receiver's.
-    #[inline]
-    pub fn sign_encode(projection: &Projection, sigma: f64, phi: &[f64], a: &mut [f64]) -> bool {
-        let bit = sign_bit(projection.first_row_dot(phi) - projection.first_row_dot(a));
-        sign_decode(projection, sigma, bit, a);
+    #[inline(always)]
+    pub fn sign_encode<const M: usize>(
+        projection: &Projection,
+        sigma: f64,
+        phi: &[f64],
+        a: &mut [f64],
+    ) -> bool {
+        let c = projection.first_row();
+        let bit = sign_bit(dot::<M>(c, phi) - dot::<M>(c, a));
+        sign_decode::<M>(projection, sigma, bit, a);
         bit
     }
 
     /// `single-bit-sign` receiver: `a += sigma sign c`.
-    #[inline]
-    pub fn sign_decode(projection: &Projection, sigma: f64, bit: bool, a: &mut [f64]) {
-        projection.add_first_row(sigma * bit_value(bit), a);
+    #[inline(always)]
+    pub fn sign_decode<const M: usize>(
+        projection: &Projection,
+        sigma: f64,
+        bit: bool,
+        a: &mut [f64],
+    ) {
+        axpy::<M>(sigma * bit_value(bit), projection.first_row(), a);
     }
 
     /// `single-bit-projection` sender: the bit `sign(c^T phi) >= 0`.
-    #[inline]
-    pub fn projection_encode(projection: &Projection, phi: &[f64]) -> bool {
-        sign_bit(projection.first_row_dot(phi))
+    #[inline(always)]
+    pub fn projection_encode<const M: usize>(projection: &Projection, phi: &[f64]) -> bool {
+        sign_bit(dot::<M>(projection.first_row(), phi))
     }
 
     /// `single-bit-projection` receiver: if `a` is on the wrong side of `c`, project it onto the
     /// hyperplane `c^T a = 0` (the paper's `gamma = 2` case) and renormalize.
-    #[inline]
-    pub fn projection_decode(projection: &Projection, bit: bool, a: &mut [f64]) {
-        let ca = projection.first_row_dot(a);
+    #[inline(always)]
+    pub fn projection_decode<const M: usize>(projection: &Projection, bit: bool, a: &mut [f64]) {
+        let c = projection.first_row();
+        let ca = dot::<M>(c, a);
         if sign_bit(ca) != bit {
             // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
             let alpha = ca / projection.first_row_norm_sq;
-            let norm_sq = dot(a, a) - ca * alpha;
+            let norm_sq = dot::<M>(a, a) - ca * alpha;
             // a parallel to c (probability zero) leaves nothing to normalize: keep a.
             if norm_sq > 1e-300 && norm_sq.is_finite() {
-                projection.add_first_row(-alpha, a);
-                let inv = 1.0 / dot(a, a).sqrt();
-                a.iter_mut().for_each(|aj| *aj *= inv);
+                axpy::<M>(-alpha, c, a);
+                let inv = 1.0 / dot::<M>(a, a).sqrt();
+                fixed_mut::<M>(a).iter_mut().for_each(|aj| *aj *= inv);
             }
         }
     }
@@ -310,17 +430,17 @@ impl Encoder {
                 let mut v = out.take_buffer();
                 v.clear();
                 v.resize(r, 0.0);
-                kernel::reduced_encode(projection, phi, &mut v);
+                kernel::reduced_encode::<0>(projection, phi, &mut v);
                 Payload::Projected(v)
             }
-            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode(
+            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode::<0>(
                 projection,
                 self.sigma,
                 phi,
                 &mut self.replica,
             )),
             SchemeKind::SingleBitProjection => {
-                Payload::ProjectionBit(kernel::projection_encode(projection, phi))
+                Payload::ProjectionBit(kernel::projection_encode::<0>(projection, phi))
             }
         };
     }
@@ -335,20 +455,6 @@ impl Encoder {
         if self.kind == SchemeKind::SingleBitSign {
             self.replica.clear();
             self.replica.extend_from_slice(replica);
-        }
-    }
-}
-
-/// `out = C x` for a column-major `r x m` matrix.
-#[inline]
-fn project(c: &nalgebra::DMatrix<f64>, x: &[f64], out: &mut [f64]) {
-    let r = c.nrows();
-    let data = c.as_slice();
-    out.iter_mut().for_each(|o| *o = 0.0);
-    for (j, xj) in x.iter().enumerate() {
-        let col = &data[j * r..(j + 1) * r];
-        for (o, cij) in out.iter_mut().zip(col) {
-            *o += cij * xj;
         }
     }
 }
@@ -406,15 +512,21 @@ impl Decoder {
                 check_values(z, r)?;
                 self.scratch.clear();
                 self.scratch.resize(r, 0.0);
-                kernel::reduced_decode(projection, self.sigma, z, &mut self.a, &mut self.scratch);
+                kernel::reduced_decode::<0>(
+                    projection,
+                    self.sigma,
+                    z,
+                    &mut self.a,
+                    &mut self.scratch,
+                );
                 Ok(())
             }
             (SchemeKind::SingleBitSign, Payload::SignBit(bit)) => {
-                kernel::sign_decode(projection, self.sigma, *bit, &mut self.a);
+                kernel::sign_decode::<0>(projection, self.sigma, *bit, &mut self.a);
                 Ok(())
             }
             (SchemeKind::SingleBitProjection, Payload::ProjectionBit(bit)) => {
-                kernel::projection_decode(projection, *bit, &mut self.a);
+                kernel::projection_decode::<0>(projection, *bit, &mut self.a);
                 Ok(())
             }
             _ => Err(wrong()),
@@ -439,6 +551,7 @@ fn check_values(v: &[f64], expected: usize) -> Result<(), DecodeError> {
 /// `w_i = lambda_ii phi_i + s_i sum_{k != i} lambda_ik a_k`, with `s_i = ||phi_i||` for
 /// `single-bit-projection` (its replicas are unit vectors) and `1` otherwise;
 /// `no-cooperation` gives `w_i = phi_i`. `neighbours` yields `(lambda_ik, a_k)`.
+#[inline(always)]
 pub fn combine<'a>(
     kind: SchemeKind,
     self_weight: f64,
@@ -446,33 +559,13 @@ pub fn combine<'a>(
     neighbours: impl IntoIterator<Item = (f64, &'a [f64])>,
     w: &mut [f64],
 ) {
-    if kind == SchemeKind::NoCooperation {
-        w.copy_from_slice(phi);
-        return;
-    }
-    let scale = if kind == SchemeKind::SingleBitProjection {
-        dot(phi, phi).sqrt()
-    } else {
-        1.0
-    };
-    w.iter_mut()
-        .zip(phi)
-        .for_each(|(wj, pj)| *wj = self_weight * pj);
-    for (lambda, a) in neighbours {
-        let coef = scale * lambda;
-        w.iter_mut().zip(a).for_each(|(wj, aj)| *wj += coef * aj);
-    }
+    kernel::combine::<0>(kind, self_weight, phi, neighbours, w);
 }
 
 /// LMS adaptation `phi = w + mu u (d - u^T w)`; returns the a-priori error `e = d - u^T w`.
-#[inline]
+#[inline(always)]
 pub fn adapt(w: &[f64], u: &[f64], d: f64, mu: f64, phi: &mut [f64]) -> f64 {
-    let e = d - dot(u, w);
-    let g = mu * e;
-    for ((p, wj), uj) in phi.iter_mut().zip(w).zip(u) {
-        *p = wj + g * uj;
-    }
-    e
+    kernel::adapt::<0>(w, u, d, mu, phi)
 }
 
 #[cfg(test)]
@@ -633,7 +726,7 @@ mod tests {
             dec.apply(&msg, &p).unwrap();
             let Payload::Projected(z) = &msg else { unreachable!() };
             let mut ca = vec![0.0; r];
-            project(&p.c, dec.estimate(), &mut ca);
+            kernel::project::<0>(&p.c, dec.estimate(), &mut ca);
             for (x, y) in ca.iter().zip(z) {
                 prop_assert!((x - y).abs() < 1e-8 * (1.0 + y.abs()));
             }
