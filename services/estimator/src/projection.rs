@@ -49,11 +49,63 @@ pub struct Projection {
     pub gain: DMatrix<f64>,
     /// `||c||^2` of the first row.
     pub first_row_norm_sq: f64,
-    /// The first row `c(t)`, contiguous.
-    first_row: Vec<f64>,
-    /// Work buffers for the gain (reused every iteration): `C C^T`, and `(C C^T)^-1 C`.
-    gram: DMatrix<f64>,
-    solved: DMatrix<f64>,
+    /// `C(t)` row-major (`r * m`): row `l` is contiguous; row 0 is `c(t)`.
+    rows_major: Vec<f64>,
+    /// Work buffer for the gain (reused every iteration): the Cholesky factor of `C C^T`.
+    gram: Vec<f64>,
+}
+
+/// Writes `K = C^T (C C^T)^-1` (column-major `m x r`) for the row-major `r x m` matrix `c`.
+/// Returns `false` (and leaves `gain` unspecified) if `C C^T` is not numerically positive
+/// definite.
+fn cholesky_gain(c: &[f64], r: usize, m: usize, l: &mut Vec<f64>, gain: &mut [f64]) -> bool {
+    let row = |i: usize| &c[i * m..(i + 1) * m];
+    l.clear();
+    l.resize(r * r, 0.0);
+    // Gram matrix G = C C^T and its Cholesky factor G = L L^T (row-major lower triangle).
+    for i in 0..r {
+        for k in 0..=i {
+            let mut sum = crate::scheme::dot(row(i), row(k));
+            for p in 0..k {
+                sum -= l[i * r + p] * l[k * r + p];
+            }
+            if i == k {
+                if !(sum > 1e-14 * crate::scheme::dot(row(i), row(i))) {
+                    return false;
+                }
+                l[i * r + i] = sum.sqrt();
+            } else {
+                l[i * r + k] = sum / l[k * r + k];
+            }
+        }
+    }
+    // Row j of K solves G x = c_j (the j-th column of C): forward then back substitution.
+    let mut x = [0.0f64; 64];
+    let x = if r <= x.len() {
+        &mut x[..r]
+    } else {
+        return false;
+    };
+    for j in 0..m {
+        for i in 0..r {
+            let mut v = c[i * m + j];
+            for p in 0..i {
+                v -= l[i * r + p] * x[p];
+            }
+            x[i] = v / l[i * r + i];
+        }
+        for i in (0..r).rev() {
+            let mut v = x[i];
+            for p in i + 1..r {
+                v -= l[p * r + i] * x[p];
+            }
+            x[i] = v / l[i * r + i];
+        }
+        for (i, xi) in x.iter().enumerate() {
+            gain[i * m + j] = *xi;
+        }
+    }
+    true
 }
 
 impl Projection {
@@ -63,9 +115,8 @@ impl Projection {
             c: DMatrix::zeros(0, 0),
             gain: DMatrix::zeros(0, 0),
             first_row_norm_sq: 0.0,
-            first_row: Vec::new(),
-            gram: DMatrix::zeros(0, 0),
-            solved: DMatrix::zeros(0, 0),
+            rows_major: Vec::new(),
+            gram: Vec::new(),
         }
     }
 
@@ -88,9 +139,10 @@ impl Projection {
                 self.c[(i, j)] = std * g[i * m + j];
             }
         }
-        self.first_row.clear();
-        self.first_row.extend(g[..m].iter().map(|x| std * x));
-        self.first_row_norm_sq = crate::scheme::dot(&self.first_row, &self.first_row);
+        self.rows_major.clear();
+        self.rows_major
+            .extend(g[..rows * m].iter().map(|x| std * x));
+        self.first_row_norm_sq = crate::scheme::dot(self.first_row(), self.first_row());
         if !with_gain {
             return;
         }
@@ -100,36 +152,32 @@ impl Projection {
                 self.gain = DMatrix::zeros(m, 1);
             }
             for j in 0..m {
-                self.gain[(j, 0)] = self.first_row[j] / self.first_row_norm_sq;
+                self.gain[(j, 0)] = self.rows_major[j] / self.first_row_norm_sq;
             }
             return;
         }
         if self.gain.shape() != (m, rows) {
             self.gain = DMatrix::zeros(m, rows);
-            self.gram = DMatrix::zeros(rows, rows);
-            self.solved = DMatrix::zeros(rows, m);
         }
-        // K^T = (C C^T)^-1 C by a Cholesky solve, in the reused buffers.
-        self.c.mul_to(&self.c.transpose(), &mut self.gram);
-        self.solved.copy_from(&self.c);
-        let gram = std::mem::replace(&mut self.gram, DMatrix::zeros(0, 0));
-        match gram.cholesky() {
-            Some(chol) => {
-                chol.solve_mut(&mut self.solved);
-                self.solved.transpose_to(&mut self.gain);
-                self.gram = chol.unpack();
-            }
-            None => {
-                // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
-                // A numerically singular draw falls back to the pseudo-inverse: the
-                // minimum-disturbance solution on the row space that C does span.
-                self.gain = self
-                    .c
-                    .clone()
-                    .pseudo_inverse(1e-12)
-                    .unwrap_or_else(|_| DMatrix::zeros(m, rows));
-                self.gram = DMatrix::zeros(rows, rows);
-            }
+        // K = C^T (C C^T)^-1: Cholesky factor L of the r x r Gram matrix, then for every
+        // column c_j of C solve L L^T x = c_j, which is row j of K. The matrices are at most
+        // m x m, so plain loops over reused buffers beat general dense routines by far here
+        // (this runs once per scheme and iteration).
+        if !cholesky_gain(
+            &self.rows_major,
+            rows,
+            m,
+            &mut self.gram,
+            self.gain.as_mut_slice(),
+        ) {
+            // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
+            // A numerically singular draw falls back to the pseudo-inverse: the
+            // minimum-disturbance solution on the row space that C does span.
+            self.gain = self
+                .c
+                .clone()
+                .pseudo_inverse(1e-12)
+                .unwrap_or_else(|_| DMatrix::zeros(m, rows));
         }
     }
 
@@ -141,7 +189,15 @@ impl Projection {
     /// The first row `c(t)`, contiguous.
     #[inline(always)]
     pub fn first_row(&self) -> &[f64] {
-        &self.first_row
+        let m = self.c.ncols();
+        &self.rows_major[..m]
+    }
+
+    /// Row `l` of `C(t)`, contiguous.
+    #[inline(always)]
+    pub fn row(&self, l: usize) -> &[f64] {
+        let m = self.c.ncols();
+        &self.rows_major[l * m..(l + 1) * m]
     }
 
     /// `c(t)^T x` with the first row.

@@ -239,22 +239,11 @@ pub mod kernel {
         }
     }
 
-    /// `out = C x` for a column-major `r x m` matrix.
+    /// `out = C x`, one dot product per row of `C`.
     #[inline(always)]
-    pub fn project<const M: usize>(c: &nalgebra::DMatrix<f64>, x: &[f64], out: &mut [f64]) {
-        let r = c.nrows();
-        let data = c.as_slice();
-        if let [o] = out {
-            // one row: a dot product (column-major storage of one row is contiguous)
-            *o = dot::<M>(&data[..fixed::<M>(x).len()], x);
-            return;
-        }
-        out.iter_mut().for_each(|o| *o = 0.0);
-        for (j, xj) in fixed::<M>(x).iter().enumerate() {
-            let col = &data[j * r..(j + 1) * r];
-            for (o, cij) in out.iter_mut().zip(col) {
-                *o += cij * xj;
-            }
+    pub fn project<const M: usize>(projection: &Projection, x: &[f64], out: &mut [f64]) {
+        for (l, o) in out.iter_mut().enumerate() {
+            *o = dot::<M>(projection.row(l), x);
         }
     }
 
@@ -303,11 +292,7 @@ pub mod kernel {
     /// `reduced-dim` sender: `z = C phi`.
     #[inline(always)]
     pub fn reduced_encode<const M: usize>(projection: &Projection, phi: &[f64], z: &mut [f64]) {
-        if let [z0] = z {
-            *z0 = dot::<M>(projection.first_row(), phi);
-        } else {
-            project::<M>(&projection.c, phi, z);
-        }
+        project::<M>(projection, phi, z);
     }
 
     /// `reduced-dim` receiver (NLMS): `a += sigma C^T (C C^T)^-1 (z - C a)`; `scratch` holds
@@ -323,13 +308,7 @@ pub mod kernel {
         let a = fixed_mut::<M>(a);
         let m = a.len();
         let k = projection.gain.as_slice(); // m x r, column-major
-        if let ([z0], [_]) = (z, &scratch[..]) {
-            // r = 1: K = c / ||c||^2
-            let step = sigma * (z0 - dot::<M>(projection.first_row(), a));
-            axpy::<M>(step, k, a);
-            return;
-        }
-        project::<M>(&projection.c, a, scratch);
+        project::<M>(projection, a, scratch);
         for (l, (s, zl)) in scratch.iter().zip(z).enumerate() {
             axpy::<M>(sigma * (zl - s), &k[l * m..(l + 1) * m], a);
         }
@@ -726,7 +705,7 @@ mod tests {
             dec.apply(&msg, &p).unwrap();
             let Payload::Projected(z) = &msg else { unreachable!() };
             let mut ca = vec![0.0; r];
-            kernel::project::<0>(&p.c, dec.estimate(), &mut ca);
+            kernel::project::<0>(&p, dec.estimate(), &mut ca);
             for (x, y) in ca.iter().zip(z) {
                 prop_assert!((x - y).abs() < 1e-8 * (1.0 + y.abs()));
             }
