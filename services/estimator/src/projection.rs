@@ -70,7 +70,9 @@ fn cholesky_gain(c: &[f64], r: usize, m: usize, l: &mut Vec<f64>, gain: &mut [f6
                 sum -= l[i * r + p] * l[k * r + p];
             }
             if i == k {
-                if !(sum > 1e-14 * crate::scheme::dot(row(i), row(i))) {
+                // not positive definite (or NaN): let the caller fall back
+                let positive = sum > 1e-14 * crate::scheme::dot(row(i), row(i));
+                if !positive {
                     return false;
                 }
                 l[i * r + i] = sum.sqrt();
