@@ -248,6 +248,18 @@ mod tests {
     }
 
     #[test]
+    fn singular_draw_falls_back_to_the_pseudo_inverse() {
+        // two equal rows: C C^T is singular, the Cholesky path refuses it
+        let row = [0.3, -1.0, 0.7, 0.2];
+        let g: Vec<f64> = row.iter().chain(&row).copied().collect();
+        let p = Projection::from_standard(&g, 2, 4, 1.0, true);
+        assert!(p.gain.iter().all(|x| x.is_finite()));
+        // C K C = C (K is a generalized inverse)
+        let ckc = &p.c * &p.gain * &p.c;
+        assert_relative_eq!(ckc, p.c.clone(), epsilon = 1e-10);
+    }
+
+    #[test]
     fn gain_is_right_inverse() {
         let src = ProjectionSource::new(5);
         let mut g = Vec::new();
