@@ -41,23 +41,13 @@ pub fn run(args: Args) -> Result<()> {
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(t) = args.iterations {
         if t == 0 {
-            return Err(ConfigError::OutOfRange {
-                what: "--iterations".into(),
-                expected: "at least 1",
-                value: "0".into(),
-            }
-            .into());
+            return Err(ConfigError::out_of_range("--iterations", "at least 1", 0).into());
         }
         scenario.iterations = t;
     }
     if let Some(r) = args.trials {
         if r == 0 {
-            return Err(ConfigError::OutOfRange {
-                what: "--trials".into(),
-                expected: "at least 1",
-                value: "0".into(),
-            }
-            .into());
+            return Err(ConfigError::out_of_range("--trials", "at least 1", 0).into());
         }
         scenario.trials = r;
     }
@@ -198,22 +188,19 @@ fn table(scenario: &Scenario, summary: &Value) -> String {
         "{:<24} {:>10} {:>12} {:>14} {:>10}\n",
         "scheme", "bits/iter", "steady (dB)", "within 1 dB at", "theory"
     );
-    {
-        for label in scenario.labels() {
-            let e = &summary["schemes"][&label];
-            let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
-            let _ = writeln!(
-                s,
-                "{:<24} {:>10} {:>12} {:>14} {:>10}",
-                label,
-                e["payload_bits_per_node_iteration"].to_string(),
-                num(&e["steady_state_msd_db"]),
-                e["iterations_to_within_1db_of_steady_state"]
-                    .as_u64()
-                    .map_or("-".into(), |t| t.to_string()),
-                num(&e["theory_steady_state_msd_db"]),
-            );
-        }
+    let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    for label in scenario.labels() {
+        let e = &summary["schemes"][&label];
+        let within = e["iterations_to_within_1db_of_steady_state"].as_u64();
+        let _ = writeln!(
+            s,
+            "{:<24} {:>10} {:>12} {:>14} {:>10}",
+            label,
+            e["payload_bits_per_node_iteration"].to_string(),
+            num(&e["steady_state_msd_db"]),
+            within.map_or("-".into(), |t| t.to_string()),
+            num(&e["theory_steady_state_msd_db"]),
+        );
     }
     s
 }

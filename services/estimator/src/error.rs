@@ -56,7 +56,8 @@ pub enum ConfigError {
 }
 
 impl ConfigError {
-    pub(crate) fn out_of_range(
+    /// A value outside its allowed range.
+    pub fn out_of_range(
         what: impl Into<String>,
         expected: &'static str,
         value: impl ToString,
