@@ -253,6 +253,34 @@ enum RawDraw {
     Values(Vec<f64>),
 }
 
+impl RawDraw {
+    /// `None` for the distribution called `name` (`named` describes the accepted forms); the
+    /// values otherwise, checked to have `len` entries that are finite and pass `ok`
+    /// (described by `expected`).
+    fn resolve(
+        self,
+        what: &str,
+        (name, named): (&str, &'static str),
+        len: usize,
+        expected: &'static str,
+        ok: impl Fn(f64) -> bool,
+    ) -> Result<Option<Vec<f64>>, ConfigError> {
+        match self {
+            Self::Named(s) if s == name => Ok(None),
+            Self::Named(s) => Err(ConfigError::out_of_range(what, named, s)),
+            Self::Values(v) if v.len() != len => Err(ConfigError::WrongLength {
+                what: what.to_string(),
+                expected: len,
+                got: v.len(),
+            }),
+            Self::Values(v) => match v.iter().find(|&&x| !(x.is_finite() && ok(x))) {
+                Some(bad) => Err(ConfigError::out_of_range(what, expected, bad)),
+                None => Ok(Some(v)),
+            },
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScheme {
@@ -398,59 +426,25 @@ impl RawData {
                 self.noise_scale,
             ));
         }
-        let beta = match self.beta {
-            RawDraw::Named(s) if s == "uniform" => NoiseSpec::Uniform,
-            RawDraw::Named(s) => {
-                return Err(ConfigError::out_of_range(
-                    "data.beta",
-                    "\"uniform\" or a list",
-                    s,
-                ));
-            }
-            RawDraw::Values(v) if v.len() != n => {
-                return Err(ConfigError::WrongLength {
-                    what: "data.beta".into(),
-                    expected: n,
-                    got: v.len(),
-                });
-            }
-            RawDraw::Values(v) => {
-                if let Some(bad) = v.iter().find(|b| !(b.is_finite() && **b >= 0.0)) {
-                    return Err(ConfigError::out_of_range(
-                        "data.beta",
-                        "non-negative and finite",
-                        bad,
-                    ));
-                }
-                NoiseSpec::Fixed(v)
-            }
+        let beta = match self.beta.resolve(
+            "data.beta",
+            ("uniform", "\"uniform\" or a list"),
+            n,
+            "non-negative and finite",
+            |b| b >= 0.0,
+        )? {
+            None => NoiseSpec::Uniform,
+            Some(v) => NoiseSpec::Fixed(v),
         };
-        let target = match self.target {
-            RawDraw::Named(s) if s == "gaussian" => TargetSpec::Gaussian,
-            RawDraw::Named(s) => {
-                return Err(ConfigError::out_of_range(
-                    "data.target",
-                    "\"gaussian\" or a list",
-                    s,
-                ));
-            }
-            RawDraw::Values(v) if v.len() != m => {
-                return Err(ConfigError::WrongLength {
-                    what: "data.target".into(),
-                    expected: m,
-                    got: v.len(),
-                });
-            }
-            RawDraw::Values(v) => {
-                if v.iter().any(|x| !x.is_finite()) {
-                    return Err(ConfigError::out_of_range(
-                        "data.target",
-                        "finite",
-                        "a non-finite value",
-                    ));
-                }
-                TargetSpec::Fixed(v)
-            }
+        let target = match self.target.resolve(
+            "data.target",
+            ("gaussian", "\"gaussian\" or a list"),
+            m,
+            "finite",
+            |_| true,
+        )? {
+            None => TargetSpec::Gaussian,
+            Some(v) => TargetSpec::Fixed(v),
         };
         Ok(DataSpec {
             dimension: m,
