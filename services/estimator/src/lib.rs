@@ -15,6 +15,7 @@
 //! | [`data`] | the data model `d_i(t) = w_o^T u_i(t) + v_i(t)` and each node's observation stream |
 //! | [`topology`] | connected graphs: edge lists, ring, grid, random geometric |
 //! | [`weights`] | combination rules and the checked combination matrix |
+//! | [`lanes`] | the kernels' number type: one trial (`f64`) or several in lockstep |
 //! | [`scheme`] | the exchange schemes as encoder/decoder pairs, LMS adaptation and ATC combination |
 //! | [`network`] | one network under one scheme, stepped an iteration at a time |
 //! | [`scenario`] | scenario files (TOML) and built-ins, checked into a [`Scenario`] |
@@ -36,6 +37,7 @@
 pub mod analysis;
 pub mod data;
 pub mod error;
+pub mod lanes;
 pub mod network;
 pub mod projection;
 pub mod rng;

@@ -9,7 +9,7 @@
 //! [`Encoder`](crate::scheme::Encoder)/[`Decoder`](crate::scheme::Decoder) pairs computes the
 //! same numbers (a test checks it bit for bit).
 
-use crate::projection::Projection;
+use crate::lanes::{ProjectionView, Real};
 use crate::scheme::{SchemeKind, kernel};
 use crate::weights::CombinationWeights;
 
@@ -27,31 +27,35 @@ pub struct SchemeSpec {
     pub projection_std: f64,
 }
 
-/// State of all nodes of one network under one scheme (node-major flat arrays).
+/// State of all nodes of one network under one scheme (node-major flat arrays), for one trial
+/// (`R = f64`) or four in lockstep (`R = Lanes4`).
 #[derive(Debug, Clone)]
-pub struct SchemeNetwork {
+pub struct SchemeNetwork<R: Real = f64> {
     kind: SchemeKind,
     m: usize,
     mu: Vec<f64>,
     sigma: Vec<f64>,
     /// Node estimates `w_i`.
-    w: Vec<f64>,
+    w: Vec<R>,
     /// Intermediate estimates `phi_i`.
-    phi: Vec<f64>,
+    phi: Vec<R>,
     /// Receiver-side replicas `a_k` (identical at every neighbour of `k`).
-    replicas: Vec<f64>,
+    replicas: Vec<R>,
     /// `single-bit-sign`: the senders' own replicas.
-    sender_replicas: Vec<f64>,
+    sender_replicas: Vec<R>,
     /// One payload `z` (reduced-dim) and the decoder's scratch.
-    z: Vec<f64>,
-    scratch: Vec<f64>,
+    z: Vec<R>,
+    scratch: Vec<R>,
 }
 
-impl SchemeNetwork {
+impl<R: Real> SchemeNetwork<R> {
     /// All estimates at zero, all replicas in their initial state.
     pub fn new(spec: &SchemeSpec, nodes: usize, m: usize) -> Self {
         let kind = spec.kind;
-        let replicas: Vec<f64> = (0..nodes).flat_map(|_| kind.initial_replica(m)).collect();
+        let replicas: Vec<R> = (0..nodes)
+            .flat_map(|_| kind.initial_replica(m))
+            .map(R::splat)
+            .collect();
         let sender_replicas = if kind == SchemeKind::SingleBitSign {
             replicas.clone()
         } else {
@@ -63,12 +67,12 @@ impl SchemeNetwork {
             m,
             mu: spec.mu.clone(),
             sigma: spec.sigma.clone(),
-            w: vec![0.0; nodes * m],
-            phi: vec![0.0; nodes * m],
+            w: vec![R::splat(0.0); nodes * m],
+            phi: vec![R::splat(0.0); nodes * m],
             replicas,
             sender_replicas,
-            z: vec![0.0; r],
-            scratch: vec![0.0; r],
+            z: vec![R::splat(0.0); r],
+            scratch: vec![R::splat(0.0); r],
         }
     }
 
@@ -81,12 +85,12 @@ impl SchemeNetwork {
     }
 
     /// Estimate `w_i` of node `i` (0-based).
-    pub fn estimate(&self, i: usize) -> &[f64] {
+    pub fn estimate(&self, i: usize) -> &[R] {
         &self.w[i * self.m..(i + 1) * self.m]
     }
 
     /// The replica every neighbour of node `k` holds of its `phi_k`.
-    pub fn replica(&self, k: usize) -> &[f64] {
+    pub fn replica(&self, k: usize) -> &[R] {
         let range = k * self.m..(k + 1) * self.m;
         if self.kind == SchemeKind::Full {
             &self.phi[range]
@@ -100,11 +104,11 @@ impl SchemeNetwork {
     pub fn step(
         &mut self,
         weights: &CombinationWeights,
-        u: &[f64],
-        d: &[f64],
-        projection: &Projection,
-        target: &[f64],
-    ) -> f64 {
+        u: &[R],
+        d: &[R],
+        projection: &ProjectionView<R>,
+        target: &[R],
+    ) -> R {
         // The same code compiled for the common small dimensions: with `m` known at compile
         // time the per-node vector loops unroll and vectorize. `0` is the general case.
         macro_rules! dispatch {
@@ -122,11 +126,11 @@ impl SchemeNetwork {
     fn step_for<const M: usize>(
         &mut self,
         weights: &CombinationWeights,
-        u: &[f64],
-        d: &[f64],
-        projection: &Projection,
-        target: &[f64],
-    ) -> f64 {
+        u: &[R],
+        d: &[R],
+        projection: &ProjectionView<R>,
+        target: &[R],
+    ) -> R {
         let m = if M == 0 { self.m } else { M };
         let kind = self.kind;
         let Self {
@@ -151,56 +155,56 @@ impl SchemeNetwork {
         match kind {
             SchemeKind::NoCooperation | SchemeKind::Full => {
                 for (k, (((wk, phik), (uk, &dk)), _)) in nodes {
-                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
                 }
             }
             SchemeKind::ReducedDim { .. } => {
                 for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
-                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
-                    kernel::reduced_encode::<M>(projection, phik, z);
-                    kernel::reduced_decode::<M>(projection, sigma[k], z, ak, scratch);
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    kernel::reduced_encode::<M, R>(projection, phik, z);
+                    kernel::reduced_decode::<M, R>(projection, sigma[k], z, ak, scratch);
                 }
             }
             SchemeKind::SingleBitSign => {
                 for ((k, (((wk, phik), (uk, &dk)), ak)), sk) in
                     nodes.zip(sender_replicas.chunks_exact_mut(m))
                 {
-                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
-                    let bit = kernel::sign_encode::<M>(projection, sigma[k], phik, sk);
-                    kernel::sign_decode::<M>(projection, sigma[k], bit, ak);
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::sign_encode::<M, R>(projection, sigma[k], phik, sk);
+                    kernel::sign_decode::<M, R>(projection, sigma[k], bit, ak);
                 }
             }
             SchemeKind::SingleBitProjection => {
                 for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
-                    kernel::adapt::<M>(wk, uk, dk, mu[k], phik);
-                    let bit = kernel::projection_encode::<M>(projection, phik);
-                    kernel::projection_decode::<M>(projection, bit, ak);
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    let bit = kernel::projection_encode::<M, R>(projection, phik);
+                    kernel::projection_decode::<M, R>(projection, bit, ak);
                 }
             }
         }
         // Combine and measure. `full` replicas are exact copies of phi_k: read phi directly.
-        let phi: &[f64] = phi;
-        let source: &[f64] = if kind == SchemeKind::Full {
+        let phi: &[R] = phi;
+        let source: &[R] = if kind == SchemeKind::Full {
             phi
         } else {
             replicas
         };
-        let mut msd = 0.0;
+        let mut msd = R::splat(0.0);
         for (i, wi) in w.chunks_exact_mut(m).enumerate() {
             let neighbours = weights
                 .neighbour_weights(i)
                 .iter()
                 .map(|&(k, lambda)| (lambda, &source[k * m..(k + 1) * m]));
-            kernel::combine::<M>(
+            kernel::combine::<M, R>(
                 kind,
                 weights.self_weight(i),
                 &phi[i * m..(i + 1) * m],
                 neighbours,
                 wi,
             );
-            msd += kernel::squared_distance::<M>(wi, target);
+            msd = msd + kernel::squared_distance::<M, R>(wi, target);
         }
-        msd / mu.len() as f64
+        msd / R::splat(mu.len() as f64)
     }
 }
 
@@ -208,7 +212,7 @@ impl SchemeNetwork {
 mod tests {
     use super::*;
     use crate::data::NodeSource;
-    use crate::projection::ProjectionSource;
+    use crate::projection::{Projection, ProjectionSource};
     use crate::scenario::Scenario;
     use crate::scheme::{Decoder, Encoder, Payload, adapt, combine};
 
@@ -319,7 +323,7 @@ mod tests {
                         matches!(spec.kind, SchemeKind::ReducedDim { .. }),
                     );
                 }
-                fast.step(&scenario.weights, &u, &d, &p, &draw.target);
+                fast.step(&scenario.weights, &u, &d, &p.view(), &draw.target);
                 linked.step(spec, &scenario.weights, &u, &d, &p);
             }
             for i in 0..n {

@@ -43,8 +43,9 @@ impl ProjectionSource {
 /// once per iteration and shared by all nodes.
 #[derive(Debug, Clone)]
 pub struct Projection {
-    /// `C(t)`, `r x m` (for the single-bit schemes `r = 1`: `c(t)^T`).
-    pub c: DMatrix<f64>,
+    /// Rows `r` and columns `m` of `C(t)` (for the single-bit schemes `r = 1`).
+    rows: usize,
+    m: usize,
     /// `K = C^T (C C^T)^-1`, `m x r` (only for reduced-dim; empty otherwise).
     pub gain: DMatrix<f64>,
     /// `||c||^2` of the first row.
@@ -114,7 +115,8 @@ impl Projection {
     /// An empty projection for schemes that use none.
     pub fn none() -> Self {
         Self {
-            c: DMatrix::zeros(0, 0),
+            rows: 0,
+            m: 0,
             gain: DMatrix::zeros(0, 0),
             first_row_norm_sq: 0.0,
             rows_major: Vec::new(),
@@ -133,14 +135,8 @@ impl Projection {
     /// [`from_standard`](Self::from_standard) into existing buffers (no allocation when the
     /// shape is unchanged: this runs once per scheme and iteration).
     pub fn refill(&mut self, g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) {
-        if self.c.shape() != (rows, m) {
-            self.c = DMatrix::zeros(rows, m);
-        }
-        for i in 0..rows {
-            for j in 0..m {
-                self.c[(i, j)] = std * g[i * m + j];
-            }
-        }
+        self.rows = rows;
+        self.m = m;
         self.rows_major.clear();
         self.rows_major
             .extend(g[..rows * m].iter().map(|x| std * x));
@@ -176,52 +172,48 @@ impl Projection {
             // A numerically singular draw falls back to the pseudo-inverse: the
             // minimum-disturbance solution on the row space that C does span.
             self.gain = self
-                .c
-                .clone()
+                .matrix()
                 .pseudo_inverse(1e-12)
                 .unwrap_or_else(|_| DMatrix::zeros(m, rows));
         }
     }
 
+    /// What the kernels read of this projection.
+    #[inline(always)]
+    pub fn view(&self) -> crate::lanes::ProjectionView<'_, f64> {
+        crate::lanes::ProjectionView {
+            rows: &self.rows_major,
+            gain: self.gain.as_slice(),
+            first_row_norm_sq: self.first_row_norm_sq,
+            m: self.m,
+        }
+    }
+
+    /// `C(t)` as a matrix (`r x m`).
+    pub fn matrix(&self) -> DMatrix<f64> {
+        DMatrix::from_row_slice(self.rows, self.m, &self.rows_major)
+    }
+
     /// The single-bit projection vector `c(t)` (row 0 of `C(t)`).
     pub fn vector(&self) -> DVector<f64> {
-        self.c.row(0).transpose()
+        DVector::from_column_slice(self.first_row())
     }
 
     /// The first row `c(t)`, contiguous.
     #[inline(always)]
     pub fn first_row(&self) -> &[f64] {
-        let m = self.c.ncols();
-        &self.rows_major[..m]
+        &self.rows_major[..self.m]
     }
 
     /// Row `l` of `C(t)`, contiguous.
     #[inline(always)]
     pub fn row(&self, l: usize) -> &[f64] {
-        let m = self.c.ncols();
-        &self.rows_major[l * m..(l + 1) * m]
+        &self.rows_major[l * self.m..(l + 1) * self.m]
     }
 
     /// `c(t)^T x` with the first row.
-    #[inline(always)]
     pub fn first_row_dot(&self, x: &[f64]) -> f64 {
-        let rows = self.c.nrows();
-        // column-major storage: element (0, j) sits at j * rows.
-        let data = self.c.as_slice();
-        x.iter()
-            .enumerate()
-            .map(|(j, xj)| data[j * rows] * xj)
-            .sum()
-    }
-
-    /// `x += alpha * c(t)` with the first row.
-    #[inline(always)]
-    pub fn add_first_row(&self, alpha: f64, x: &mut [f64]) {
-        let rows = self.c.nrows();
-        let data = self.c.as_slice();
-        for (j, xj) in x.iter_mut().enumerate() {
-            *xj += alpha * data[j * rows];
-        }
+        crate::scheme::dot(self.first_row(), x)
     }
 }
 
@@ -255,8 +247,9 @@ mod tests {
         let p = Projection::from_standard(&g, 2, 4, 1.0, true);
         assert!(p.gain.iter().all(|x| x.is_finite()));
         // C K C = C (K is a generalized inverse)
-        let ckc = &p.c * &p.gain * &p.c;
-        assert_relative_eq!(ckc, p.c.clone(), epsilon = 1e-10);
+        let c = p.matrix();
+        let ckc = &c * &p.gain * &c;
+        assert_relative_eq!(ckc, c, epsilon = 1e-10);
     }
 
     #[test]
@@ -265,7 +258,7 @@ mod tests {
         let mut g = Vec::new();
         src.fill_standard(3, 4, 6, &mut g);
         let p = Projection::from_standard(&g, 4, 6, 0.5, true);
-        let id = &p.c * &p.gain;
+        let id = p.matrix() * &p.gain;
         assert_relative_eq!(id, DMatrix::identity(4, 4), epsilon = 1e-10);
         let v = p.vector();
         assert_relative_eq!(p.first_row_norm_sq, v.norm_squared());

@@ -153,215 +153,244 @@ impl Payload {
 /// `a^T b`.
 #[inline(always)]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    kernel::dot::<0>(a, b)
+    kernel::dot::<0, f64>(a, b)
 }
 
 /// `||a - b||^2`.
 #[inline(always)]
 pub fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
-    kernel::squared_distance::<0>(a, b)
-}
-
-/// `sign(x)` with `sign(0) = +1`, as a bit (`true` for `+1`).
-#[inline(always)]
-fn sign_bit(x: f64) -> bool {
-    x >= 0.0
-}
-
-#[inline(always)]
-fn bit_value(b: bool) -> f64 {
-    if b { 1.0 } else { -1.0 }
+    kernel::squared_distance::<0, f64>(a, b)
 }
 
 /// The per-scheme arithmetic on plain slices. [`Encoder`], [`Decoder`] and the simulator's
 /// [`SchemeNetwork`](crate::network::SchemeNetwork) all call these, so every path computes the
 /// same numbers.
 ///
-/// Every function takes the dimension as a const parameter `M`: `0` means "the length of the
-/// slices" (what the encoders and decoders use); the simulator instantiates the common small
-/// dimensions, for which the vector loops unroll completely. The arithmetic and its order are
-/// the same for every `M`, so all instantiations give bit-identical results.
+/// Every function is generic over the number type `R` ([`Real`]: `f64` for one trial, or
+/// [`Lanes`](crate::lanes::Lanes) for several trials in lockstep) and takes the dimension as a
+/// const parameter `M`: `0` means "the length of the slices"; the simulator instantiates the
+/// common small dimensions, for which the vector loops unroll completely. The operations and
+/// their order are the same for every `R` and `M`, so all instantiations agree bit for bit.
 pub mod kernel {
-    use super::{bit_value, sign_bit};
-    use crate::projection::Projection;
+    use crate::lanes::{ProjectionView, Real};
 
     /// `x` with its length fixed to `M` at compile time (`M = 0`: unchanged).
     #[inline(always)]
-    pub fn fixed<const M: usize>(x: &[f64]) -> &[f64] {
+    pub fn fixed<const M: usize, R>(x: &[R]) -> &[R] {
         if M > 0 { &x[..M] } else { x }
     }
 
     /// Mutable [`fixed`].
     #[inline(always)]
-    pub fn fixed_mut<const M: usize>(x: &mut [f64]) -> &mut [f64] {
+    pub fn fixed_mut<const M: usize, R>(x: &mut [R]) -> &mut [R] {
         if M > 0 { &mut x[..M] } else { x }
     }
 
     /// `a^T b`, summed in two interleaved halves (shorter dependency chains than a serial sum).
     #[inline(always)]
-    pub fn dot<const M: usize>(a: &[f64], b: &[f64]) -> f64 {
-        let (a, b) = (fixed::<M>(a), fixed::<M>(b));
-        let (mut even, mut odd) = (0.0, 0.0);
+    pub fn dot<const M: usize, R: Real>(a: &[R], b: &[R]) -> R {
+        let (a, b) = (fixed::<M, R>(a), fixed::<M, R>(b));
+        let (mut even, mut odd) = (R::splat(0.0), R::splat(0.0));
         let mut pairs_a = a.chunks_exact(2);
         let mut pairs_b = b.chunks_exact(2);
         for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
-            even += x[0] * y[0];
-            odd += x[1] * y[1];
+            even = even + x[0] * y[0];
+            odd = odd + x[1] * y[1];
         }
         if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
-            even += x * y;
+            even = even + *x * *y;
         }
         even + odd
     }
 
     /// `||a - b||^2`, summed like [`dot`].
     #[inline(always)]
-    pub fn squared_distance<const M: usize>(a: &[f64], b: &[f64]) -> f64 {
-        let (a, b) = (fixed::<M>(a), fixed::<M>(b));
-        let (mut even, mut odd) = (0.0, 0.0);
+    pub fn squared_distance<const M: usize, R: Real>(a: &[R], b: &[R]) -> R {
+        let (a, b) = (fixed::<M, R>(a), fixed::<M, R>(b));
+        let (mut even, mut odd) = (R::splat(0.0), R::splat(0.0));
         let mut pairs_a = a.chunks_exact(2);
         let mut pairs_b = b.chunks_exact(2);
         for (x, y) in (&mut pairs_a).zip(&mut pairs_b) {
-            even += (x[0] - y[0]) * (x[0] - y[0]);
-            odd += (x[1] - y[1]) * (x[1] - y[1]);
+            even = even + (x[0] - y[0]) * (x[0] - y[0]);
+            odd = odd + (x[1] - y[1]) * (x[1] - y[1]);
         }
         if let ([x], [y]) = (pairs_a.remainder(), pairs_b.remainder()) {
-            even += (x - y) * (x - y);
+            even = even + (*x - *y) * (*x - *y);
         }
         even + odd
     }
 
     /// `x += alpha y`.
     #[inline(always)]
-    pub fn axpy<const M: usize>(alpha: f64, y: &[f64], x: &mut [f64]) {
-        for (xj, yj) in fixed_mut::<M>(x).iter_mut().zip(fixed::<M>(y)) {
-            *xj += alpha * yj;
+    pub fn axpy<const M: usize, R: Real>(alpha: R, y: &[R], x: &mut [R]) {
+        for (xj, yj) in fixed_mut::<M, R>(x).iter_mut().zip(fixed::<M, R>(y)) {
+            *xj = *xj + alpha * *yj;
         }
     }
 
     /// `out = C x`, one dot product per row of `C`.
     #[inline(always)]
-    pub fn project<const M: usize>(projection: &Projection, x: &[f64], out: &mut [f64]) {
+    pub fn project<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
+        x: &[R],
+        out: &mut [R],
+    ) {
         for (l, o) in out.iter_mut().enumerate() {
-            *o = dot::<M>(projection.row(l), x);
+            *o = dot::<M, R>(projection.row(l), x);
         }
     }
 
     /// LMS adaptation `phi = w + mu u (d - u^T w)`; returns the a-priori error `e = d - u^T w`.
     #[inline(always)]
-    pub fn adapt<const M: usize>(w: &[f64], u: &[f64], d: f64, mu: f64, phi: &mut [f64]) -> f64 {
-        let e = d - dot::<M>(u, w);
-        let g = mu * e;
-        for ((p, wj), uj) in fixed_mut::<M>(phi)
-            .iter_mut()
-            .zip(fixed::<M>(w))
-            .zip(fixed::<M>(u))
-        {
-            *p = wj + g * uj;
+    pub fn adapt<const M: usize, R: Real>(w: &[R], u: &[R], d: R, mu: f64, phi: &mut [R]) -> R {
+        let e = d - dot::<M, R>(u, w);
+        let g = R::splat(mu) * e;
+        let (w, u) = (fixed::<M, R>(w), fixed::<M, R>(u));
+        for ((p, wj), uj) in fixed_mut::<M, R>(phi).iter_mut().zip(w).zip(u) {
+            *p = *wj + g * *uj;
         }
         e
     }
 
     /// ATC combination, see [`super::combine`].
     #[inline(always)]
-    pub fn combine<'a, const M: usize>(
+    pub fn combine<'a, const M: usize, R: Real>(
         kind: super::SchemeKind,
         self_weight: f64,
-        phi: &[f64],
-        neighbours: impl IntoIterator<Item = (f64, &'a [f64])>,
-        w: &mut [f64],
+        phi: &[R],
+        neighbours: impl IntoIterator<Item = (f64, &'a [R])>,
+        w: &mut [R],
     ) {
-        let (phi, w) = (fixed::<M>(phi), fixed_mut::<M>(w));
+        let (phi, w) = (fixed::<M, R>(phi), fixed_mut::<M, R>(w));
         if kind == super::SchemeKind::NoCooperation {
             w.copy_from_slice(phi);
             return;
         }
         let scale = if kind == super::SchemeKind::SingleBitProjection {
-            dot::<M>(phi, phi).sqrt()
+            dot::<M, R>(phi, phi).sqrt()
         } else {
-            1.0
+            R::splat(1.0)
         };
+        let lambda_ii = R::splat(self_weight);
         w.iter_mut()
             .zip(phi)
-            .for_each(|(wj, pj)| *wj = self_weight * pj);
+            .for_each(|(wj, pj)| *wj = lambda_ii * *pj);
         for (lambda, a) in neighbours {
-            axpy::<M>(scale * lambda, a, w);
+            axpy::<M, R>(scale * R::splat(lambda), a, w);
         }
+    }
+
+    /// `sign` as a number: `+1` where the mask is set, `-1` elsewhere.
+    #[inline(always)]
+    fn bit_value<R: Real>(bit: R::Mask) -> R {
+        R::select(bit, R::splat(1.0), R::splat(-1.0))
     }
 
     /// `reduced-dim` sender: `z = C phi`.
     #[inline(always)]
-    pub fn reduced_encode<const M: usize>(projection: &Projection, phi: &[f64], z: &mut [f64]) {
-        project::<M>(projection, phi, z);
+    pub fn reduced_encode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
+        phi: &[R],
+        z: &mut [R],
+    ) {
+        project::<M, R>(projection, phi, z);
     }
 
     /// `reduced-dim` receiver (NLMS): `a += sigma C^T (C C^T)^-1 (z - C a)`; `scratch` holds
     /// `r` values.
     #[inline(always)]
-    pub fn reduced_decode<const M: usize>(
-        projection: &Projection,
+    pub fn reduced_decode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
         sigma: f64,
-        z: &[f64],
-        a: &mut [f64],
-        scratch: &mut [f64],
+        z: &[R],
+        a: &mut [R],
+        scratch: &mut [R],
     ) {
-        let a = fixed_mut::<M>(a);
+        let a = fixed_mut::<M, R>(a);
         let m = a.len();
-        let k = projection.gain.as_slice(); // m x r, column-major
-        project::<M>(projection, a, scratch);
+        project::<M, R>(projection, a, scratch);
         for (l, (s, zl)) in scratch.iter().zip(z).enumerate() {
-            axpy::<M>(sigma * (zl - s), &k[l * m..(l + 1) * m], a);
+            axpy::<M, R>(
+                R::splat(sigma) * (*zl - *s),
+                &projection.gain[l * m..(l + 1) * m],
+                a,
+            );
         }
     }
 
     /// `single-bit-sign` sender: the bit `sign(c^T (phi - a)) >= 0`, and the sender's replica
     /// `a` takes the same sign-LMS step as every receiver's.
     #[inline(always)]
-    pub fn sign_encode<const M: usize>(
-        projection: &Projection,
+    pub fn sign_encode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
         sigma: f64,
-        phi: &[f64],
-        a: &mut [f64],
-    ) -> bool {
+        phi: &[R],
+        a: &mut [R],
+    ) -> R::Mask {
         let c = projection.first_row();
-        let bit = sign_bit(dot::<M>(c, phi) - dot::<M>(c, a));
-        sign_decode::<M>(projection, sigma, bit, a);
+        let bit = (dot::<M, R>(c, phi) - dot::<M, R>(c, a)).non_negative();
+        sign_decode::<M, R>(projection, sigma, bit, a);
         bit
     }
 
     /// `single-bit-sign` receiver: `a += sigma sign c`.
     #[inline(always)]
-    pub fn sign_decode<const M: usize>(
-        projection: &Projection,
+    pub fn sign_decode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
         sigma: f64,
-        bit: bool,
-        a: &mut [f64],
+        bit: R::Mask,
+        a: &mut [R],
     ) {
-        axpy::<M>(sigma * bit_value(bit), projection.first_row(), a);
+        axpy::<M, R>(
+            R::splat(sigma) * bit_value::<R>(bit),
+            projection.first_row(),
+            a,
+        );
     }
 
     /// `single-bit-projection` sender: the bit `sign(c^T phi) >= 0`.
     #[inline(always)]
-    pub fn projection_encode<const M: usize>(projection: &Projection, phi: &[f64]) -> bool {
-        sign_bit(dot::<M>(projection.first_row(), phi))
+    pub fn projection_encode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
+        phi: &[R],
+    ) -> R::Mask {
+        dot::<M, R>(projection.first_row(), phi).non_negative()
     }
 
     /// `single-bit-projection` receiver: if `a` is on the wrong side of `c`, project it onto the
     /// hyperplane `c^T a = 0` (the paper's `gamma = 2` case) and renormalize.
     #[inline(always)]
-    pub fn projection_decode<const M: usize>(projection: &Projection, bit: bool, a: &mut [f64]) {
+    pub fn projection_decode<const M: usize, R: Real>(
+        projection: &ProjectionView<R>,
+        bit: R::Mask,
+        a: &mut [R],
+    ) {
         let c = projection.first_row();
-        let ca = dot::<M>(c, a);
-        if sign_bit(ca) != bit {
-            // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
-            let alpha = ca / projection.first_row_norm_sq;
-            let norm_sq = dot::<M>(a, a) - ca * alpha;
-            // a parallel to c (probability zero) leaves nothing to normalize: keep a.
-            if norm_sq > 1e-300 && norm_sq.is_finite() {
-                axpy::<M>(-alpha, c, a);
-                let inv = 1.0 / dot::<M>(a, a).sqrt();
-                fixed_mut::<M>(a).iter_mut().for_each(|aj| *aj *= inv);
-            }
+        let ca = dot::<M, R>(c, a);
+        // ||a - alpha c||^2 = ||a||^2 - (c^T a)^2 / ||c||^2 with alpha = c^T a / ||c||^2.
+        let alpha = ca / projection.first_row_norm_sq;
+        let norm_sq = dot::<M, R>(a, a) - ca * alpha;
+        // a parallel to c (probability zero) leaves nothing to normalize: keep a.
+        let update = R::mask_and(
+            R::mask_ne(ca.non_negative(), bit),
+            norm_sq.finite_above(1e-300),
+        );
+        if !R::any(update) {
+            return;
+        }
+        // In place: lanes that do not update keep `a` exactly (select) and are scaled by 1.
+        let a = fixed_mut::<M, R>(a);
+        let minus_alpha = R::splat(0.0) - alpha;
+        for (aj, cj) in a.iter_mut().zip(fixed::<M, R>(c)) {
+            *aj = R::select(update, *aj + minus_alpha * *cj, *aj);
+        }
+        let inv = R::select(
+            update,
+            R::splat(1.0) / dot::<M, R>(a, a).sqrt(),
+            R::splat(1.0),
+        );
+        for aj in a.iter_mut() {
+            *aj = *aj * inv;
         }
     }
 }
@@ -409,17 +438,17 @@ impl Encoder {
                 let mut v = out.take_buffer();
                 v.clear();
                 v.resize(r, 0.0);
-                kernel::reduced_encode::<0>(projection, phi, &mut v);
+                kernel::reduced_encode::<0, f64>(&projection.view(), phi, &mut v);
                 Payload::Projected(v)
             }
-            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode::<0>(
-                projection,
+            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode::<0, f64>(
+                &projection.view(),
                 self.sigma,
                 phi,
                 &mut self.replica,
             )),
             SchemeKind::SingleBitProjection => {
-                Payload::ProjectionBit(kernel::projection_encode::<0>(projection, phi))
+                Payload::ProjectionBit(kernel::projection_encode::<0, f64>(&projection.view(), phi))
             }
         };
     }
@@ -491,8 +520,8 @@ impl Decoder {
                 check_values(z, r)?;
                 self.scratch.clear();
                 self.scratch.resize(r, 0.0);
-                kernel::reduced_decode::<0>(
-                    projection,
+                kernel::reduced_decode::<0, f64>(
+                    &projection.view(),
                     self.sigma,
                     z,
                     &mut self.a,
@@ -501,11 +530,11 @@ impl Decoder {
                 Ok(())
             }
             (SchemeKind::SingleBitSign, Payload::SignBit(bit)) => {
-                kernel::sign_decode::<0>(projection, self.sigma, *bit, &mut self.a);
+                kernel::sign_decode::<0, f64>(&projection.view(), self.sigma, *bit, &mut self.a);
                 Ok(())
             }
             (SchemeKind::SingleBitProjection, Payload::ProjectionBit(bit)) => {
-                kernel::projection_decode::<0>(projection, *bit, &mut self.a);
+                kernel::projection_decode::<0, f64>(&projection.view(), *bit, &mut self.a);
                 Ok(())
             }
             _ => Err(wrong()),
@@ -538,13 +567,13 @@ pub fn combine<'a>(
     neighbours: impl IntoIterator<Item = (f64, &'a [f64])>,
     w: &mut [f64],
 ) {
-    kernel::combine::<0>(kind, self_weight, phi, neighbours, w);
+    kernel::combine::<0, f64>(kind, self_weight, phi, neighbours, w);
 }
 
 /// LMS adaptation `phi = w + mu u (d - u^T w)`; returns the a-priori error `e = d - u^T w`.
 #[inline(always)]
 pub fn adapt(w: &[f64], u: &[f64], d: f64, mu: f64, phi: &mut [f64]) -> f64 {
-    kernel::adapt::<0>(w, u, d, mu, phi)
+    kernel::adapt::<0, f64>(w, u, d, mu, phi)
 }
 
 #[cfg(test)]
@@ -705,7 +734,7 @@ mod tests {
             dec.apply(&msg, &p).unwrap();
             let Payload::Projected(z) = &msg else { unreachable!() };
             let mut ca = vec![0.0; r];
-            kernel::project::<0>(&p, dec.estimate(), &mut ca);
+            kernel::project::<0, f64>(&p.view(), dec.estimate(), &mut ca);
             for (x, y) in ca.iter().zip(z) {
                 prop_assert!((x - y).abs() < 1e-8 * (1.0 + y.abs()));
             }

@@ -9,6 +9,7 @@
 use rayon::prelude::*;
 
 use crate::data::{NodeSource, TrialDraw};
+use crate::lanes::{Lanes4, ProjectionView, Real};
 use crate::network::SchemeNetwork;
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
@@ -103,8 +104,166 @@ impl<'a> Trial<'a> {
                 &self.scenario.weights,
                 &self.u,
                 &self.d,
-                &self.scheme_projections[s],
+                &self.scheme_projections[s].view(),
                 target,
+            );
+        }
+    }
+}
+
+/// Trials run side by side by [`Batch`] (the lanes of [`Lanes4`]).
+pub const LANES: usize = 4;
+const B: usize = LANES;
+
+/// [`LANES`] trials of a scenario stepped in lockstep: the same kernels as [`Trial`] on
+/// [`Lanes4`], so each arithmetic instruction serves four trials. Lane `b` computes exactly
+/// what `Trial::new(scenario, seeds[b])` computes (a test checks it bit for bit).
+pub struct Batch<'a> {
+    scenario: &'a Scenario,
+    sources: Vec<[NodeSource; B]>,
+    projections: [ProjectionSource; B],
+    networks: Vec<SchemeNetwork<Lanes4>>,
+    /// Per scheme: one scalar projection per lane, and their lanes packed for the kernels.
+    lane_projections: Vec<[Projection; B]>,
+    packed: Vec<PackedProjection>,
+    target: Vec<Lanes4>,
+    lane_targets: [Vec<f64>; B],
+    u: Vec<Lanes4>,
+    d: Vec<Lanes4>,
+    u_lane: Vec<f64>,
+    /// `u` of one node, lane-major, while the lanes are drawn.
+    u_lanes: Vec<[f64; B]>,
+    g: [Vec<f64>; B],
+    g_rows: usize,
+    t: u64,
+}
+
+/// The lanes of four projections, laid out as a [`ProjectionView`] reads them.
+#[derive(Debug, Clone)]
+struct PackedProjection {
+    rows: Vec<Lanes4>,
+    gain: Vec<Lanes4>,
+    first_row_norm_sq: Lanes4,
+}
+
+impl<'a> Batch<'a> {
+    /// The trials with seeds `seeds`.
+    pub fn new(scenario: &'a Scenario, seeds: [u64; B]) -> Self {
+        let n = scenario.nodes();
+        let m = scenario.dimension();
+        let draws = seeds.map(|seed| scenario.data.draw_trial(n, seed));
+        let sources = (0..n)
+            .map(|k| {
+                std::array::from_fn(|b| {
+                    NodeSource::new(seeds[b], k, &scenario.data, draws[b].noise_variance[k])
+                })
+            })
+            .collect();
+        let target = (0..m)
+            .map(|j| Lanes4::from_array(std::array::from_fn(|b| draws[b].target[j])))
+            .collect();
+        let networks = scenario
+            .schemes
+            .iter()
+            .map(|s| SchemeNetwork::new(s, n, m))
+            .collect();
+        let g_rows = scenario
+            .schemes
+            .iter()
+            .map(|s| s.kind.projection_rows())
+            .max()
+            .unwrap_or(0);
+        Self {
+            scenario,
+            sources,
+            projections: seeds.map(ProjectionSource::new),
+            networks,
+            lane_projections: scenario
+                .schemes
+                .iter()
+                .map(|_| std::array::from_fn(|_| Projection::none()))
+                .collect(),
+            packed: scenario
+                .schemes
+                .iter()
+                .map(|_| PackedProjection {
+                    rows: Vec::new(),
+                    gain: Vec::new(),
+                    first_row_norm_sq: Lanes4::splat(0.0),
+                })
+                .collect(),
+            target,
+            lane_targets: draws.map(|d| d.target),
+            u: vec![Lanes4::splat(0.0); n * m],
+            d: vec![Lanes4::splat(0.0); n],
+            u_lane: vec![0.0; m],
+            u_lanes: vec![[0.0; B]; m],
+            g: std::array::from_fn(|_| Vec::new()),
+            g_rows,
+            t: 0,
+        }
+    }
+
+    /// Runs the next iteration; writes each scheme's network MSD (one per lane) into `msd`.
+    pub fn step(&mut self, msd: &mut [Lanes4]) {
+        self.t += 1;
+        let t = self.t;
+        let m = self.scenario.dimension();
+        let u_lanes = &mut self.u_lanes;
+        for (k, lanes) in self.sources.iter_mut().enumerate() {
+            let mut d = [0.0; B];
+            for (b, src) in lanes.iter_mut().enumerate() {
+                d[b] = src.sample(t, &self.lane_targets[b], &mut self.u_lane);
+                for (j, uj) in self.u_lane.iter().enumerate() {
+                    u_lanes[j][b] = *uj;
+                }
+            }
+            self.d[k] = Lanes4::from_array(d);
+            for (j, uj) in u_lanes.iter().enumerate() {
+                self.u[k * m + j] = Lanes4::from_array(*uj);
+            }
+        }
+        if self.g_rows > 0 {
+            for (source, g) in self.projections.iter().zip(&mut self.g) {
+                source.fill_standard(t, self.g_rows, m, g);
+            }
+        }
+        for (s, spec) in self.scenario.schemes.iter().enumerate() {
+            let rows = spec.kind.projection_rows();
+            if rows > 0 {
+                let with_gain = matches!(spec.kind, crate::scheme::SchemeKind::ReducedDim { .. });
+                for (p, g) in self.lane_projections[s].iter_mut().zip(&self.g) {
+                    p.refill(g, rows, m, spec.projection_std, with_gain);
+                }
+                let lanes = &self.lane_projections[s];
+                let packed = &mut self.packed[s];
+                let views = lanes.each_ref().map(Projection::view);
+                packed.rows.clear();
+                packed.rows.extend(
+                    (0..views[0].rows.len())
+                        .map(|i| Lanes4::from_array(std::array::from_fn(|b| views[b].rows[i]))),
+                );
+                packed.gain.clear();
+                packed.gain.extend(
+                    (0..views[0].gain.len())
+                        .map(|i| Lanes4::from_array(std::array::from_fn(|b| views[b].gain[i]))),
+                );
+                packed.first_row_norm_sq =
+                    Lanes4::from_array(std::array::from_fn(|b| views[b].first_row_norm_sq));
+            }
+            let packed = &self.packed[s];
+            let view = ProjectionView {
+                rows: &packed.rows,
+                gain: &packed.gain,
+                first_row_norm_sq: packed.first_row_norm_sq,
+                m,
+            };
+            msd[s] = self.networks[s].step(
+                &self.scenario.weights,
+                &self.u,
+                &self.d,
+                &view,
+                &self.target,
             );
         }
     }
@@ -129,8 +288,15 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
     let schemes = scenario.schemes.len();
     let iterations = scenario.iterations as usize;
     // Fixed chunking of the trials (depends only on the trial count, not on the threads):
-    // at most 64 chunks, each summed in trial order, then the chunks in chunk order.
-    let chunk = scenario.trials.div_ceil(64).max(1);
+    // at most 64 chunks, each summed in trial order, then the chunks in chunk order. With
+    // enough trials the chunks are whole multiples of LANES so they run as batches; with few,
+    // one trial per chunk keeps every core busy.
+    let lanes = LANES as u64;
+    let chunk = if scenario.trials >= 2 * lanes {
+        scenario.trials.div_ceil(64).div_ceil(lanes) * lanes
+    } else {
+        1
+    };
     let chunks = scenario.trials.div_ceil(chunk);
     let partial: Vec<Vec<Vec<f64>>> = (0..chunks)
         .into_par_iter()
@@ -139,7 +305,29 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
             let mut msd = vec![0.0; schemes];
             let first = c * chunk;
             let last = ((c + 1) * chunk).min(scenario.trials);
-            for r in first..last {
+            // Groups of LANES trials in lockstep, the rest one by one; either way each trial's
+            // curve is added in trial order, so the sums do not depend on the grouping.
+            let mut r = first;
+            let mut lanes = vec![Lanes4::splat(0.0); schemes];
+            while r + LANES as u64 <= last {
+                let seeds: [u64; LANES] =
+                    std::array::from_fn(|b| scenario.seed.wrapping_add(r + b as u64));
+                let mut batch = Batch::new(scenario, seeds);
+                for t in 0..iterations {
+                    batch.step(&mut lanes);
+                    for (a, x) in acc.iter_mut().zip(&lanes) {
+                        for lane in x.to_array() {
+                            a[t] += lane;
+                        }
+                    }
+                    if (t as u64 + 1).is_multiple_of(PROGRESS_EVERY) {
+                        progress(PROGRESS_EVERY * LANES as u64);
+                    }
+                }
+                progress((scenario.iterations % PROGRESS_EVERY) * LANES as u64);
+                r += LANES as u64;
+            }
+            for r in r..last {
                 let mut trial = Trial::new(scenario, scenario.seed.wrapping_add(r));
                 for t in 0..iterations {
                     trial.step(&mut msd);
@@ -252,6 +440,36 @@ mod tests {
             trial.step(&mut msd);
             for (curve, x) in out.msd.iter().zip(&msd) {
                 assert_eq!(curve[t], *x);
+            }
+        }
+    }
+
+    /// Every lane of a batch is bit-identical to the single trial with its seed, for all
+    /// schemes, for a dimension with a compiled kernel (6) and one without (7, 17).
+    #[test]
+    fn batch_lanes_equal_single_trials() {
+        for m in [6, 7, 17] {
+            let mut s = Scenario::paper_fig4();
+            s.schemes.extend(Scenario::paper_fig3().schemes);
+            s.data.dimension = m;
+            for spec in &mut s.schemes {
+                if let crate::scheme::SchemeKind::ReducedDim { r } = &mut spec.kind {
+                    *r = (*r).min(m);
+                }
+            }
+            let seeds = [11, 12, 13, 14];
+            let mut batch = Batch::new(&s, seeds);
+            let mut singles: Vec<Trial> = seeds.iter().map(|&seed| Trial::new(&s, seed)).collect();
+            let mut lanes = vec![Lanes4::splat(0.0); s.schemes.len()];
+            let mut msd = vec![0.0; s.schemes.len()];
+            for _ in 0..120 {
+                batch.step(&mut lanes);
+                for (b, single) in singles.iter_mut().enumerate() {
+                    single.step(&mut msd);
+                    for (x, lane) in msd.iter().zip(&lanes) {
+                        assert_eq!(*x, lane.to_array()[b], "m = {m}, lane {b}");
+                    }
+                }
             }
         }
     }
