@@ -52,18 +52,22 @@ pub struct Projection {
     pub first_row_norm_sq: f64,
     /// `C(t)` row-major (`r * m`): row `l` is contiguous; row 0 is `c(t)`.
     rows_major: Vec<f64>,
-    /// Work buffer for the gain (reused every iteration): the Cholesky factor of `C C^T`.
+    /// Work buffer for the gain (reused every iteration): the Cholesky factor of `C C^T`,
+    /// its inverted diagonal and one solution vector.
     gram: Vec<f64>,
 }
 
 /// Writes `K = C^T (C C^T)^-1` (column-major `m x r`) for the row-major `r x m` matrix `c`.
 /// Returns `false` (and leaves `gain` unspecified) if `C C^T` is not numerically positive
 /// definite.
-fn cholesky_gain(c: &[f64], r: usize, m: usize, l: &mut Vec<f64>, gain: &mut [f64]) -> bool {
+fn cholesky_gain(c: &[f64], r: usize, m: usize, work: &mut Vec<f64>, gain: &mut [f64]) -> bool {
     let row = |i: usize| &c[i * m..(i + 1) * m];
-    l.clear();
-    l.resize(r * r, 0.0);
-    // Gram matrix G = C C^T and its Cholesky factor G = L L^T (row-major lower triangle).
+    // work = [L (r x r, row-major lower triangle) | 1 / diag(L) (r) | x (r)]
+    work.clear();
+    work.resize(r * r + 2 * r, 0.0);
+    let (l, rest) = work.split_at_mut(r * r);
+    let (inv_diag, x) = rest.split_at_mut(r);
+    // Gram matrix G = C C^T and its Cholesky factor G = L L^T.
     for i in 0..r {
         for k in 0..=i {
             let mut sum = crate::scheme::dot(row(i), row(k));
@@ -77,32 +81,27 @@ fn cholesky_gain(c: &[f64], r: usize, m: usize, l: &mut Vec<f64>, gain: &mut [f6
                     return false;
                 }
                 l[i * r + i] = sum.sqrt();
+                inv_diag[i] = 1.0 / l[i * r + i];
             } else {
-                l[i * r + k] = sum / l[k * r + k];
+                l[i * r + k] = sum * inv_diag[k];
             }
         }
     }
     // Row j of K solves G x = c_j (the j-th column of C): forward then back substitution.
-    let mut x = [0.0f64; 64];
-    let x = if r <= x.len() {
-        &mut x[..r]
-    } else {
-        return false;
-    };
     for j in 0..m {
         for i in 0..r {
             let mut v = c[i * m + j];
             for p in 0..i {
                 v -= l[i * r + p] * x[p];
             }
-            x[i] = v / l[i * r + i];
+            x[i] = v * inv_diag[i];
         }
         for i in (0..r).rev() {
             let mut v = x[i];
             for p in i + 1..r {
                 v -= l[p * r + i] * x[p];
             }
-            x[i] = v / l[i * r + i];
+            x[i] = v * inv_diag[i];
         }
         for (i, xi) in x.iter().enumerate() {
             gain[i * m + j] = *xi;
