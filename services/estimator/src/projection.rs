@@ -52,54 +52,94 @@ pub struct Projection {
     pub first_row_norm_sq: f64,
     /// `C(t)` row-major (`r * m`): row `l` is contiguous; row 0 is `c(t)`.
     rows_major: Vec<f64>,
-    /// Work buffer for the gain (reused every iteration): the Cholesky factor of `C C^T`,
-    /// its inverted diagonal and one solution vector.
-    gram: Vec<f64>,
+    /// Reused every iteration (reduced-dim with `r > 1`): the Cholesky factor of `C C^T`, its
+    /// inverted diagonal, the forward solutions, and how many leading rows factorized.
+    factor: Vec<f64>,
+    inv_diag: Vec<f64>,
+    forward: Vec<f64>,
+    factored_rows: usize,
 }
 
-/// Writes `K = C^T (C C^T)^-1` (column-major `m x r`) for the row-major `r x m` matrix `c`.
-/// Returns `false` (and leaves `gain` unspecified) if `C C^T` is not numerically positive
-/// definite.
-fn cholesky_gain(c: &[f64], r: usize, m: usize, work: &mut Vec<f64>, gain: &mut [f64]) -> bool {
+/// The Cholesky factorization `C C^T = L L^T` of the row-major `r x m` matrix `c`, and the
+/// forward solutions `y_j = L^-1 c_j` for every column `c_j`, into `factor` (`L`, row-major),
+/// `inv_diag` (`1 / L_ii`) and `forward` (`y_j` at `j * r`). Returns how many leading rows
+/// factorized: a pivot that is not numerically positive stops it (those rows are singular).
+///
+/// The factor and the forward solutions of the leading `k` rows are those of `C`'s first `k`
+/// rows alone, so one factorization serves every rank `k <= r` ([`back_substitute`]).
+fn factorize(
+    c: &[f64],
+    r: usize,
+    m: usize,
+    factor: &mut Vec<f64>,
+    inv_diag: &mut Vec<f64>,
+    forward: &mut Vec<f64>,
+) -> usize {
     let row = |i: usize| &c[i * m..(i + 1) * m];
-    // work = [L (r x r, row-major lower triangle) | 1 / diag(L) (r) | x (r)]
-    work.clear();
-    work.resize(r * r + 2 * r, 0.0);
-    let (l, rest) = work.split_at_mut(r * r);
-    let (inv_diag, x) = rest.split_at_mut(r);
-    // Gram matrix G = C C^T and its Cholesky factor G = L L^T.
-    for i in 0..r {
+    factor.clear();
+    factor.resize(r * r, 0.0);
+    inv_diag.clear();
+    inv_diag.resize(r, 0.0);
+    forward.clear();
+    forward.resize(r * m, 0.0);
+    let mut factored = r;
+    'rows: for i in 0..r {
         for k in 0..=i {
             let mut sum = crate::scheme::dot(row(i), row(k));
             for p in 0..k {
-                sum -= l[i * r + p] * l[k * r + p];
+                sum -= factor[i * r + p] * factor[k * r + p];
             }
             if i == k {
-                // not positive definite (or NaN): let the caller fall back
+                // not positive definite (or NaN): rows from here on are singular
                 let positive = sum > 1e-14 * crate::scheme::dot(row(i), row(i));
                 if !positive {
-                    return false;
+                    factored = i;
+                    break 'rows;
                 }
-                l[i * r + i] = sum.sqrt();
-                inv_diag[i] = 1.0 / l[i * r + i];
+                factor[i * r + i] = sum.sqrt();
+                inv_diag[i] = 1.0 / factor[i * r + i];
             } else {
-                l[i * r + k] = sum * inv_diag[k];
+                factor[i * r + k] = sum * inv_diag[k];
             }
         }
     }
-    // Row j of K solves G x = c_j (the j-th column of C): forward then back substitution.
     for j in 0..m {
-        for i in 0..r {
+        for i in 0..factored {
             let mut v = c[i * m + j];
             for p in 0..i {
-                v -= l[i * r + p] * x[p];
+                v -= factor[i * r + p] * forward[j * r + p];
             }
-            x[i] = v * inv_diag[i];
+            forward[j * r + i] = v * inv_diag[i];
         }
-        for i in (0..r).rev() {
+    }
+    factored
+}
+
+/// `K = C_k^T (C_k C_k^T)^-1` (column-major `m x k`) for the first `k` rows of a matrix
+/// factorized by [`factorize`] with `r >= k` rows: row `j` of `K` is `L_k^-T y_j[..k]`.
+fn back_substitute(
+    factor: &[f64],
+    inv_diag: &[f64],
+    forward: &[f64],
+    r: usize,
+    k: usize,
+    m: usize,
+    gain: &mut [f64],
+) {
+    let mut x = [0.0f64; 16];
+    let mut heap = Vec::new();
+    let x: &mut [f64] = if k <= x.len() {
+        &mut x[..k]
+    } else {
+        heap.resize(k, 0.0);
+        &mut heap
+    };
+    for j in 0..m {
+        x.copy_from_slice(&forward[j * r..j * r + k]);
+        for i in (0..k).rev() {
             let mut v = x[i];
-            for p in i + 1..r {
-                v -= l[p * r + i] * x[p];
+            for p in i + 1..k {
+                v -= factor[p * r + i] * x[p];
             }
             x[i] = v * inv_diag[i];
         }
@@ -107,7 +147,6 @@ fn cholesky_gain(c: &[f64], r: usize, m: usize, work: &mut Vec<f64>, gain: &mut 
             gain[i * m + j] = *xi;
         }
     }
-    true
 }
 
 impl Projection {
@@ -119,7 +158,10 @@ impl Projection {
             gain: DMatrix::zeros(0, 0),
             first_row_norm_sq: 0.0,
             rows_major: Vec::new(),
-            gram: Vec::new(),
+            factor: Vec::new(),
+            inv_diag: Vec::new(),
+            forward: Vec::new(),
+            factored_rows: 0,
         }
     }
 
@@ -143,38 +185,71 @@ impl Projection {
         if !with_gain {
             return;
         }
+        self.factored_rows = if rows > 1 {
+            factorize(
+                &self.rows_major,
+                rows,
+                m,
+                &mut self.factor,
+                &mut self.inv_diag,
+                &mut self.forward,
+            )
+        } else {
+            0
+        };
+        self.fill_gain(None);
+    }
+
+    /// This projection for the first `rows` rows of `master` (same `G(t)` and std), reusing
+    /// its factorization: the same numbers as [`refill`](Self::refill) with those rows, without
+    /// factorizing again. `master` must have been refilled with its gain.
+    pub fn derive(&mut self, master: &Projection, rows: usize) {
+        let m = master.m;
+        self.rows = rows;
+        self.m = m;
+        self.rows_major.clear();
+        self.rows_major
+            .extend_from_slice(&master.rows_major[..rows * m]);
+        self.first_row_norm_sq = master.first_row_norm_sq;
+        self.fill_gain(Some(master));
+    }
+
+    /// `K = C^T (C C^T)^-1` from the factorization of `source` (`self` when `None`).
+    fn fill_gain(&mut self, source: Option<&Projection>) {
+        let (rows, m) = (self.rows, self.m);
+        if self.gain.shape() != (m, rows) {
+            self.gain = DMatrix::zeros(m, rows);
+        }
         if rows == 1 {
             // K = c / ||c||^2
-            if self.gain.shape() != (m, 1) {
-                self.gain = DMatrix::zeros(m, 1);
-            }
             for j in 0..m {
                 self.gain[(j, 0)] = self.rows_major[j] / self.first_row_norm_sq;
             }
             return;
         }
-        if self.gain.shape() != (m, rows) {
-            self.gain = DMatrix::zeros(m, rows);
-        }
-        // K = C^T (C C^T)^-1: Cholesky factor L of the r x r Gram matrix, then for every
-        // column c_j of C solve L L^T x = c_j, which is row j of K. The matrices are at most
-        // m x m, so plain loops over reused buffers beat general dense routines by far here
-        // (this runs once per scheme and iteration).
-        if !cholesky_gain(
-            &self.rows_major,
-            rows,
-            m,
-            &mut self.gram,
-            self.gain.as_mut_slice(),
-        ) {
+        // The factorization may be `self`'s own: move the gain out while reading it.
+        let mut gain = std::mem::replace(&mut self.gain, DMatrix::zeros(0, 0));
+        let src = source.unwrap_or(self);
+        if rows <= src.factored_rows {
+            back_substitute(
+                &src.factor,
+                &src.inv_diag,
+                &src.forward,
+                src.rows,
+                rows,
+                m,
+                gain.as_mut_slice(),
+            );
+        } else {
             // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
             // A numerically singular draw falls back to the pseudo-inverse: the
             // minimum-disturbance solution on the row space that C does span.
-            self.gain = self
+            gain = self
                 .matrix()
                 .pseudo_inverse(1e-12)
                 .unwrap_or_else(|_| DMatrix::zeros(m, rows));
         }
+        self.gain = gain;
     }
 
     /// What the kernels read of this projection.
@@ -249,6 +324,33 @@ mod tests {
         let c = p.matrix();
         let ckc = &c * &p.gain * &c;
         assert_relative_eq!(ckc, c, epsilon = 1e-10);
+    }
+
+    #[test]
+    fn derived_projections_equal_refilled_ones() {
+        let src = ProjectionSource::new(8);
+        let mut g = Vec::new();
+        src.fill_standard(4, 6, 6, &mut g);
+        let mut master = Projection::none();
+        master.refill(&g, 6, 6, 0.5, true);
+        for rows in 1..=6 {
+            let mut derived = Projection::none();
+            derived.derive(&master, rows);
+            let direct = Projection::from_standard(&g, rows, 6, 0.5, true);
+            assert_eq!(derived.gain, direct.gain, "rows {rows}");
+            assert_eq!(derived.rows_major, direct.rows_major);
+            assert_eq!(derived.first_row_norm_sq, direct.first_row_norm_sq);
+        }
+        // a master whose third row repeats the first: ranks up to 2 factorize, 3.. fall back
+        let mut h = g.clone();
+        h.copy_within(0..6, 12);
+        master.refill(&h, 6, 6, 0.5, true);
+        for rows in 1..=6 {
+            let mut derived = Projection::none();
+            derived.derive(&master, rows);
+            let direct = Projection::from_standard(&h, rows, 6, 0.5, true);
+            assert_eq!(derived.gain, direct.gain, "singular, rows {rows}");
+        }
     }
 
     #[test]

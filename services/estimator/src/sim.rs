@@ -14,6 +14,76 @@ use crate::network::SchemeNetwork;
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
 
+/// Where each scheme's projection of an iteration comes from. Reduced-dim schemes with the
+/// same projection std share one factorization of the largest `C(t)` among them (the
+/// projections of smaller ranks are its leading rows, see [`Projection::derive`]); the
+/// results are the same numbers as refilling each one on its own.
+#[derive(Debug, Clone)]
+struct ProjectionPlan {
+    /// `(rows, std)` of each shared factorization.
+    masters: Vec<(usize, f64)>,
+    /// Per scheme: `None` (no projection), `Some(None)` (its own, no gain), `Some(Some(i))`
+    /// (derived from master `i`).
+    schemes: Vec<Option<Option<usize>>>,
+}
+
+impl ProjectionPlan {
+    fn new(scenario: &Scenario) -> Self {
+        let mut masters: Vec<(usize, f64)> = Vec::new();
+        let schemes = scenario
+            .schemes
+            .iter()
+            .map(|spec| match spec.kind {
+                crate::scheme::SchemeKind::ReducedDim { r } => {
+                    let std = spec.projection_std;
+                    let i = match masters
+                        .iter()
+                        .position(|&(_, s)| s.to_bits() == std.to_bits())
+                    {
+                        Some(i) => i,
+                        None => {
+                            masters.push((0, std));
+                            masters.len() - 1
+                        }
+                    };
+                    masters[i].0 = masters[i].0.max(r);
+                    Some(Some(i))
+                }
+                kind if kind.projection_rows() > 0 => Some(None),
+                _ => None,
+            })
+            .collect();
+        Self { masters, schemes }
+    }
+
+    /// Refills `masters` and each scheme's projection of one trial from its `G(t)`.
+    fn refill(
+        &self,
+        scenario: &Scenario,
+        g: &[f64],
+        masters: &mut [Projection],
+        out: &mut [Projection],
+    ) {
+        let m = scenario.dimension();
+        for (p, &(rows, std)) in masters.iter_mut().zip(&self.masters) {
+            p.refill(g, rows, m, std, true);
+        }
+        for ((spec, plan), p) in scenario.schemes.iter().zip(&self.schemes).zip(out) {
+            match plan {
+                Some(Some(i)) => p.derive(&masters[*i], spec.kind.projection_rows()),
+                Some(None) => p.refill(
+                    g,
+                    spec.kind.projection_rows(),
+                    m,
+                    spec.projection_std,
+                    false,
+                ),
+                None => {}
+            }
+        }
+    }
+}
+
 /// One trial of a scenario, stepped one iteration at a time.
 pub struct Trial<'a> {
     scenario: &'a Scenario,
@@ -21,8 +91,10 @@ pub struct Trial<'a> {
     sources: Vec<NodeSource>,
     projections: ProjectionSource,
     networks: Vec<SchemeNetwork>,
-    /// One projection buffer per scheme, refilled every iteration.
+    /// One projection buffer per scheme and per shared factorization, refilled every iteration.
     scheme_projections: Vec<Projection>,
+    master_projections: Vec<Projection>,
+    plan: ProjectionPlan,
     u: Vec<f64>,
     d: Vec<f64>,
     g: Vec<f64>,
@@ -51,6 +123,7 @@ impl<'a> Trial<'a> {
             .map(|s| s.kind.projection_rows())
             .max()
             .unwrap_or(0);
+        let plan = ProjectionPlan::new(scenario);
         Self {
             scenario,
             draw,
@@ -58,6 +131,8 @@ impl<'a> Trial<'a> {
             projections: ProjectionSource::new(seed),
             networks,
             scheme_projections: vec![Projection::none(); scenario.schemes.len()],
+            master_projections: vec![Projection::none(); plan.masters.len()],
+            plan,
             u: vec![0.0; n * m],
             d: vec![0.0; n],
             g: Vec::new(),
@@ -93,13 +168,14 @@ impl<'a> Trial<'a> {
         if self.g_rows > 0 {
             self.projections
                 .fill_standard(t, self.g_rows, m, &mut self.g);
+            self.plan.refill(
+                self.scenario,
+                &self.g,
+                &mut self.master_projections,
+                &mut self.scheme_projections,
+            );
         }
-        for (s, spec) in self.scenario.schemes.iter().enumerate() {
-            let rows = spec.kind.projection_rows();
-            if rows > 0 {
-                let with_gain = matches!(spec.kind, crate::scheme::SchemeKind::ReducedDim { .. });
-                self.scheme_projections[s].refill(&self.g, rows, m, spec.projection_std, with_gain);
-            }
+        for s in 0..self.scenario.schemes.len() {
             msd[s] = self.networks[s].step(
                 &self.scenario.weights,
                 &self.u,
@@ -123,8 +199,11 @@ pub struct Batch<'a> {
     sources: Vec<[NodeSource; B]>,
     projections: [ProjectionSource; B],
     networks: Vec<SchemeNetwork<Lanes4>>,
-    /// Per scheme: one scalar projection per lane, and their lanes packed for the kernels.
-    lane_projections: Vec<[Projection; B]>,
+    /// Per lane: the scalar projections of every scheme and shared factorization; per scheme
+    /// their lanes packed for the kernels.
+    lane_projections: [Vec<Projection>; B],
+    lane_masters: [Vec<Projection>; B],
+    plan: ProjectionPlan,
     packed: Vec<PackedProjection>,
     target: Vec<Lanes4>,
     lane_targets: [Vec<f64>; B],
@@ -173,16 +252,17 @@ impl<'a> Batch<'a> {
             .map(|s| s.kind.projection_rows())
             .max()
             .unwrap_or(0);
+        let plan = ProjectionPlan::new(scenario);
         Self {
             scenario,
             sources,
             projections: seeds.map(ProjectionSource::new),
             networks,
-            lane_projections: scenario
-                .schemes
-                .iter()
-                .map(|_| std::array::from_fn(|_| Projection::none()))
-                .collect(),
+            lane_projections: std::array::from_fn(|_| {
+                vec![Projection::none(); scenario.schemes.len()]
+            }),
+            lane_masters: std::array::from_fn(|_| vec![Projection::none(); plan.masters.len()]),
+            plan,
             packed: scenario
                 .schemes
                 .iter()
@@ -224,20 +304,21 @@ impl<'a> Batch<'a> {
             }
         }
         if self.g_rows > 0 {
-            for (source, g) in self.projections.iter().zip(&mut self.g) {
-                source.fill_standard(t, self.g_rows, m, g);
+            for b in 0..B {
+                self.projections[b].fill_standard(t, self.g_rows, m, &mut self.g[b]);
+                self.plan.refill(
+                    self.scenario,
+                    &self.g[b],
+                    &mut self.lane_masters[b],
+                    &mut self.lane_projections[b],
+                );
             }
         }
         for (s, spec) in self.scenario.schemes.iter().enumerate() {
             let rows = spec.kind.projection_rows();
             if rows > 0 {
-                let with_gain = matches!(spec.kind, crate::scheme::SchemeKind::ReducedDim { .. });
-                for (p, g) in self.lane_projections[s].iter_mut().zip(&self.g) {
-                    p.refill(g, rows, m, spec.projection_std, with_gain);
-                }
-                let lanes = &self.lane_projections[s];
                 let packed = &mut self.packed[s];
-                let views = lanes.each_ref().map(Projection::view);
+                let views: [_; B] = std::array::from_fn(|b| self.lane_projections[b][s].view());
                 packed.rows.clear();
                 packed.rows.extend(
                     (0..views[0].rows.len())
