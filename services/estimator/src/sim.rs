@@ -175,12 +175,17 @@ impl<'a> Trial<'a> {
                 &mut self.scheme_projections,
             );
         }
-        for s in 0..self.scenario.schemes.len() {
-            msd[s] = self.networks[s].step(
+        for ((network, projection), msd_s) in self
+            .networks
+            .iter_mut()
+            .zip(&self.scheme_projections)
+            .zip(msd)
+        {
+            *msd_s = network.step(
                 &self.scenario.weights,
                 &self.u,
                 &self.d,
-                &self.scheme_projections[s].view(),
+                &projection.view(),
                 target,
             );
         }
