@@ -16,7 +16,14 @@ pub trait Real:
 {
     /// One boolean per lane.
     type Mask: Copy;
+    /// Trials per value.
+    const LANES: usize;
     fn splat(x: f64) -> Self;
+    fn lane(self, b: usize) -> f64;
+    fn set_lane(&mut self, b: usize, x: f64);
+    /// Lane-wise `self > other`.
+    fn gt(self, other: Self) -> Self::Mask;
+    fn all(mask: Self::Mask) -> bool;
     fn sqrt(self) -> Self;
     /// `self >= 0` (the paper's `sign(0) = +1`).
     fn non_negative(self) -> Self::Mask;
@@ -31,9 +38,26 @@ pub trait Real:
 
 impl Real for f64 {
     type Mask = bool;
+    const LANES: usize = 1;
     #[inline(always)]
     fn splat(x: f64) -> Self {
         x
+    }
+    #[inline(always)]
+    fn lane(self, _b: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _b: usize, x: f64) {
+        *self = x;
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> bool {
+        self > other
+    }
+    #[inline(always)]
+    fn all(mask: bool) -> bool {
+        mask
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
@@ -102,9 +126,28 @@ lane_op!(Div, div);
 impl Real for Lanes4 {
     /// All-ones lanes for `true`.
     type Mask = wide::f64x4;
+    const LANES: usize = 4;
     #[inline(always)]
     fn splat(x: f64) -> Self {
         Self(wide::f64x4::splat(x))
+    }
+    #[inline(always)]
+    fn lane(self, b: usize) -> f64 {
+        self.to_array()[b]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, b: usize, x: f64) {
+        let mut a = self.to_array();
+        a[b] = x;
+        *self = Self::from_array(a);
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> wide::f64x4 {
+        self.0.simd_gt(other.0)
+    }
+    #[inline(always)]
+    fn all(mask: wide::f64x4) -> bool {
+        mask.all()
     }
     #[inline(always)]
     fn sqrt(self) -> Self {

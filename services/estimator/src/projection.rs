@@ -12,7 +12,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::lanes::{ProjectionView, Real};
 use crate::rng::{Domain, Stream};
+use crate::scheme::kernel;
 
 /// Source of the standard-normal matrices `G(t)` for one network seed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,64 +42,67 @@ impl ProjectionSource {
 }
 
 /// Everything the encoders and decoders need about the projection of one iteration, computed
-/// once per iteration and shared by all nodes.
+/// once per iteration and shared by all nodes: for one trial (`R = f64`) or, in the simulator,
+/// for several trials in lockstep (`R = Lanes4`, each lane that trial's own `C(t)`).
 #[derive(Debug, Clone)]
-pub struct Projection {
+pub struct Projection<R: Real = f64> {
     /// Rows `r` and columns `m` of `C(t)` (for the single-bit schemes `r = 1`).
     rows: usize,
     m: usize,
-    /// `K = C^T (C C^T)^-1`, `m x r` (only for reduced-dim; empty otherwise).
-    pub gain: DMatrix<f64>,
-    /// `||c||^2` of the first row.
-    pub first_row_norm_sq: f64,
     /// `C(t)` row-major (`r * m`): row `l` is contiguous; row 0 is `c(t)`.
-    rows_major: Vec<f64>,
+    rows_major: Vec<R>,
+    /// `K = C^T (C C^T)^-1`, column-major `m x r` (only for reduced-dim; empty otherwise).
+    gain: Vec<R>,
+    /// `||c||^2` of the first row.
+    first_row_norm_sq: R,
     /// Reused every iteration (reduced-dim with `r > 1`): the Cholesky factor of `C C^T`, its
-    /// inverted diagonal, the forward solutions, and how many leading rows factorized.
-    factor: Vec<f64>,
-    inv_diag: Vec<f64>,
-    forward: Vec<f64>,
+    /// inverted diagonal, the forward solutions, and how many leading rows factorized (in
+    /// every lane).
+    factor: Vec<R>,
+    inv_diag: Vec<R>,
+    forward: Vec<R>,
     factored_rows: usize,
 }
 
 /// The Cholesky factorization `C C^T = L L^T` of the row-major `r x m` matrix `c`, and the
 /// forward solutions `y_j = L^-1 c_j` for every column `c_j`, into `factor` (`L`, row-major),
 /// `inv_diag` (`1 / L_ii`) and `forward` (`y_j` at `j * r`). Returns how many leading rows
-/// factorized: a pivot that is not numerically positive stops it (those rows are singular).
+/// factorized: a pivot that is not numerically positive (in any lane) stops it.
 ///
 /// The factor and the forward solutions of the leading `k` rows are those of `C`'s first `k`
 /// rows alone, so one factorization serves every rank `k <= r` ([`back_substitute`]).
-fn factorize(
-    c: &[f64],
+fn factorize<R: Real>(
+    c: &[R],
     r: usize,
     m: usize,
-    factor: &mut Vec<f64>,
-    inv_diag: &mut Vec<f64>,
-    forward: &mut Vec<f64>,
+    factor: &mut Vec<R>,
+    inv_diag: &mut Vec<R>,
+    forward: &mut Vec<R>,
 ) -> usize {
     let row = |i: usize| &c[i * m..(i + 1) * m];
+    let zero = R::splat(0.0);
     factor.clear();
-    factor.resize(r * r, 0.0);
+    factor.resize(r * r, zero);
     inv_diag.clear();
-    inv_diag.resize(r, 0.0);
+    inv_diag.resize(r, zero);
     forward.clear();
-    forward.resize(r * m, 0.0);
+    forward.resize(r * m, zero);
+    let dot = kernel::dot::<0, R>;
     let mut factored = r;
     'rows: for i in 0..r {
         for k in 0..=i {
-            let mut sum = crate::scheme::dot(row(i), row(k));
+            let mut sum = dot(row(i), row(k));
             for p in 0..k {
-                sum -= factor[i * r + p] * factor[k * r + p];
+                sum = sum - factor[i * r + p] * factor[k * r + p];
             }
             if i == k {
                 // not positive definite (or NaN): rows from here on are singular
-                let positive = sum > 1e-14 * crate::scheme::dot(row(i), row(i));
-                if !positive {
+                if !R::all(sum.gt(R::splat(1e-14) * dot(row(i), row(i)))) {
                     factored = i;
                     break 'rows;
                 }
                 factor[i * r + i] = sum.sqrt();
-                inv_diag[i] = 1.0 / factor[i * r + i];
+                inv_diag[i] = R::splat(1.0) / factor[i * r + i];
             } else {
                 factor[i * r + k] = sum * inv_diag[k];
             }
@@ -107,7 +112,7 @@ fn factorize(
         for i in 0..factored {
             let mut v = c[i * m + j];
             for p in 0..i {
-                v -= factor[i * r + p] * forward[j * r + p];
+                v = v - factor[i * r + p] * forward[j * r + p];
             }
             forward[j * r + i] = v * inv_diag[i];
         }
@@ -117,29 +122,22 @@ fn factorize(
 
 /// `K = C_k^T (C_k C_k^T)^-1` (column-major `m x k`) for the first `k` rows of a matrix
 /// factorized by [`factorize`] with `r >= k` rows: row `j` of `K` is `L_k^-T y_j[..k]`.
-fn back_substitute(
-    factor: &[f64],
-    inv_diag: &[f64],
-    forward: &[f64],
+fn back_substitute<R: Real>(
+    factor: &[R],
+    inv_diag: &[R],
+    forward: &[R],
     r: usize,
     k: usize,
     m: usize,
-    gain: &mut [f64],
+    gain: &mut [R],
 ) {
-    let mut x = [0.0f64; 16];
-    let mut heap = Vec::new();
-    let x: &mut [f64] = if k <= x.len() {
-        &mut x[..k]
-    } else {
-        heap.resize(k, 0.0);
-        &mut heap
-    };
+    let mut x = vec![R::splat(0.0); k];
     for j in 0..m {
         x.copy_from_slice(&forward[j * r..j * r + k]);
         for i in (0..k).rev() {
             let mut v = x[i];
             for p in i + 1..k {
-                v -= factor[p * r + i] * x[p];
+                v = v - factor[p * r + i] * x[p];
             }
             x[i] = v * inv_diag[i];
         }
@@ -149,15 +147,30 @@ fn back_substitute(
     }
 }
 
-impl Projection {
+/// `K` of one trial's `C` (row-major `rows x m`) when it could not be had from a shared
+/// factorization: its own Cholesky when that works, else the pseudo-inverse (`C` has full row
+/// rank with probability one; for a numerically singular draw the pseudo-inverse is the
+/// minimum-disturbance solution on the row space that `C` does span).
+fn single_gain(c: &[f64], rows: usize, m: usize) -> Vec<f64> {
+    let (mut factor, mut inv_diag, mut forward) = (Vec::new(), Vec::new(), Vec::new());
+    let mut gain = vec![0.0; m * rows];
+    if factorize(c, rows, m, &mut factor, &mut inv_diag, &mut forward) == rows {
+        back_substitute(&factor, &inv_diag, &forward, rows, rows, m, &mut gain);
+    } else if let Ok(pinv) = DMatrix::from_row_slice(rows, m, c).pseudo_inverse(1e-12) {
+        gain.copy_from_slice(pinv.as_slice());
+    }
+    gain
+}
+
+impl<R: Real> Projection<R> {
     /// An empty projection for schemes that use none.
     pub fn none() -> Self {
         Self {
             rows: 0,
             m: 0,
-            gain: DMatrix::zeros(0, 0),
-            first_row_norm_sq: 0.0,
             rows_major: Vec::new(),
+            gain: Vec::new(),
+            first_row_norm_sq: R::splat(0.0),
             factor: Vec::new(),
             inv_diag: Vec::new(),
             forward: Vec::new(),
@@ -165,24 +178,21 @@ impl Projection {
         }
     }
 
-    /// Builds the projection of one iteration from the standard normals `g` (row-major, at least
-    /// `rows * m` values), scaled by `std`. `with_gain` also computes `C^T (C C^T)^-1`.
-    pub fn from_standard(g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) -> Self {
-        let mut p = Self::none();
-        p.refill(g, rows, m, std, with_gain);
-        p
-    }
-
-    /// [`from_standard`](Self::from_standard) into existing buffers (no allocation when the
-    /// shape is unchanged: this runs once per scheme and iteration).
-    pub fn refill(&mut self, g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) {
+    /// Builds the projection of one iteration from the standard normals `g` (row-major, at
+    /// least `rows * m` values), scaled by `std`, into the existing buffers (no allocation when
+    /// the shape is unchanged: this runs once per scheme and iteration). `with_gain` also
+    /// computes the NLMS gain `C^T (C C^T)^-1`, by a Cholesky factorization of the Gram matrix:
+    /// the matrices are at most `m x m`, where plain loops beat general dense routines.
+    pub fn refill(&mut self, g: &[R], rows: usize, m: usize, std: f64, with_gain: bool) {
         self.rows = rows;
         self.m = m;
+        let std = R::splat(std);
         self.rows_major.clear();
         self.rows_major
-            .extend(g[..rows * m].iter().map(|x| std * x));
-        self.first_row_norm_sq = crate::scheme::dot(self.first_row(), self.first_row());
+            .extend(g[..rows * m].iter().map(|&x| std * x));
+        self.first_row_norm_sq = kernel::dot::<0, R>(self.first_row(), self.first_row());
         if !with_gain {
+            self.gain.clear();
             return;
         }
         self.factored_rows = if rows > 1 {
@@ -203,7 +213,7 @@ impl Projection {
     /// This projection for the first `rows` rows of `master` (same `G(t)` and std), reusing
     /// its factorization: the same numbers as [`refill`](Self::refill) with those rows, without
     /// factorizing again. `master` must have been refilled with its gain.
-    pub fn derive(&mut self, master: &Projection, rows: usize) {
+    pub fn derive(&mut self, master: &Self, rows: usize) {
         let m = master.m;
         self.rows = rows;
         self.m = m;
@@ -215,52 +225,71 @@ impl Projection {
     }
 
     /// `K = C^T (C C^T)^-1` from the factorization of `source` (`self` when `None`).
-    fn fill_gain(&mut self, source: Option<&Projection>) {
+    fn fill_gain(&mut self, source: Option<&Self>) {
         let (rows, m) = (self.rows, self.m);
-        if self.gain.shape() != (m, rows) {
-            self.gain = DMatrix::zeros(m, rows);
-        }
+        let mut gain = std::mem::take(&mut self.gain);
+        gain.clear();
+        gain.resize(m * rows, R::splat(0.0));
         if rows == 1 {
             // K = c / ||c||^2
-            for j in 0..m {
-                self.gain[(j, 0)] = self.rows_major[j] / self.first_row_norm_sq;
+            for (kj, cj) in gain.iter_mut().zip(&self.rows_major) {
+                *kj = *cj / self.first_row_norm_sq;
             }
-            return;
-        }
-        // The factorization may be `self`'s own: move the gain out while reading it.
-        let mut gain = std::mem::replace(&mut self.gain, DMatrix::zeros(0, 0));
-        let src = source.unwrap_or(self);
-        if rows <= src.factored_rows {
-            back_substitute(
-                &src.factor,
-                &src.inv_diag,
-                &src.forward,
-                src.rows,
-                rows,
-                m,
-                gain.as_mut_slice(),
-            );
         } else {
-            // C has full row rank with probability one (i.i.d. Gaussian entries, rows <= m).
-            // A numerically singular draw falls back to the pseudo-inverse: the
-            // minimum-disturbance solution on the row space that C does span.
-            gain = self
-                .matrix()
-                .pseudo_inverse(1e-12)
-                .unwrap_or_else(|_| DMatrix::zeros(m, rows));
+            let src = source.unwrap_or(self);
+            if rows <= src.factored_rows {
+                back_substitute(
+                    &src.factor,
+                    &src.inv_diag,
+                    &src.forward,
+                    src.rows,
+                    rows,
+                    m,
+                    &mut gain,
+                );
+            } else {
+                // some trial's leading rows are singular: every lane on its own
+                for b in 0..R::LANES {
+                    let c: Vec<f64> = self.rows_major.iter().map(|x| x.lane(b)).collect();
+                    for (k, v) in gain.iter_mut().zip(single_gain(&c, rows, m)) {
+                        k.set_lane(b, v);
+                    }
+                }
+            }
         }
         self.gain = gain;
     }
 
     /// What the kernels read of this projection.
     #[inline(always)]
-    pub fn view(&self) -> crate::lanes::ProjectionView<'_, f64> {
-        crate::lanes::ProjectionView {
+    pub fn view(&self) -> ProjectionView<'_, R> {
+        ProjectionView {
             rows: &self.rows_major,
-            gain: self.gain.as_slice(),
+            gain: &self.gain,
             first_row_norm_sq: self.first_row_norm_sq,
             m: self.m,
         }
+    }
+
+    /// The first row `c(t)`, contiguous.
+    #[inline(always)]
+    pub fn first_row(&self) -> &[R] {
+        &self.rows_major[..self.m]
+    }
+
+    /// Row `l` of `C(t)`, contiguous.
+    #[inline(always)]
+    pub fn row(&self, l: usize) -> &[R] {
+        &self.rows_major[l * self.m..(l + 1) * self.m]
+    }
+}
+
+impl Projection<f64> {
+    /// [`refill`](Self::refill) into a new projection.
+    pub fn from_standard(g: &[f64], rows: usize, m: usize, std: f64, with_gain: bool) -> Self {
+        let mut p = Self::none();
+        p.refill(g, rows, m, std, with_gain);
+        p
     }
 
     /// `C(t)` as a matrix (`r x m`).
@@ -268,21 +297,19 @@ impl Projection {
         DMatrix::from_row_slice(self.rows, self.m, &self.rows_major)
     }
 
+    /// The gain `K` as an `m x r` matrix.
+    pub fn gain_matrix(&self) -> DMatrix<f64> {
+        DMatrix::from_column_slice(self.m, self.gain.len() / self.m.max(1), &self.gain)
+    }
+
+    /// `||c(t)||^2`.
+    pub fn first_row_norm_sq(&self) -> f64 {
+        self.first_row_norm_sq
+    }
+
     /// The single-bit projection vector `c(t)` (row 0 of `C(t)`).
     pub fn vector(&self) -> DVector<f64> {
         DVector::from_column_slice(self.first_row())
-    }
-
-    /// The first row `c(t)`, contiguous.
-    #[inline(always)]
-    pub fn first_row(&self) -> &[f64] {
-        &self.rows_major[..self.m]
-    }
-
-    /// Row `l` of `C(t)`, contiguous.
-    #[inline(always)]
-    pub fn row(&self, l: usize) -> &[f64] {
-        &self.rows_major[l * self.m..(l + 1) * self.m]
     }
 
     /// `c(t)^T x` with the first row.
@@ -319,10 +346,10 @@ mod tests {
         let row = [0.3, -1.0, 0.7, 0.2];
         let g: Vec<f64> = row.iter().chain(&row).copied().collect();
         let p = Projection::from_standard(&g, 2, 4, 1.0, true);
-        assert!(p.gain.iter().all(|x| x.is_finite()));
+        assert!(p.gain_matrix().iter().all(|x| x.is_finite()));
         // C K C = C (K is a generalized inverse)
         let c = p.matrix();
-        let ckc = &c * &p.gain * &c;
+        let ckc = &c * p.gain_matrix() * &c;
         assert_relative_eq!(ckc, c, epsilon = 1e-10);
     }
 
@@ -359,10 +386,10 @@ mod tests {
         let mut g = Vec::new();
         src.fill_standard(3, 4, 6, &mut g);
         let p = Projection::from_standard(&g, 4, 6, 0.5, true);
-        let id = p.matrix() * &p.gain;
+        let id = p.matrix() * p.gain_matrix();
         assert_relative_eq!(id, DMatrix::identity(4, 4), epsilon = 1e-10);
         let v = p.vector();
-        assert_relative_eq!(p.first_row_norm_sq, v.norm_squared());
+        assert_relative_eq!(p.first_row_norm_sq(), v.norm_squared());
         let x = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
         assert_relative_eq!(p.first_row_dot(&x), v.dot(&DVector::from_row_slice(&x)));
     }

@@ -716,7 +716,7 @@ mod tests {
                 let Payload::ProjectionBit(bit) = msg else { unreachable!() };
                 // after an update the replica is on the bit's closed half-space:
                 // c^T a >= 0 for a `+` bit, c^T a <= 0 (the boundary, as in the paper) for `-`.
-                let ca = p.first_row_dot(a) / p.first_row_norm_sq.sqrt();
+                let ca = p.first_row_dot(a) / p.first_row_norm_sq().sqrt();
                 if bit { prop_assert!(ca >= -1e-12) } else { prop_assert!(ca <= 1e-12) }
             }
         }

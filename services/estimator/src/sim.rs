@@ -9,7 +9,7 @@
 use rayon::prelude::*;
 
 use crate::data::{NodeSource, TrialDraw};
-use crate::lanes::{Lanes4, ProjectionView, Real};
+use crate::lanes::{Lanes4, Real};
 use crate::network::SchemeNetwork;
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
@@ -56,13 +56,14 @@ impl ProjectionPlan {
         Self { masters, schemes }
     }
 
-    /// Refills `masters` and each scheme's projection of one trial from its `G(t)`.
-    fn refill(
+    /// Refills `masters` and each scheme's projection from `G(t)` (one trial's, or the lanes
+    /// of several).
+    fn refill<R: Real>(
         &self,
         scenario: &Scenario,
-        g: &[f64],
-        masters: &mut [Projection],
-        out: &mut [Projection],
+        g: &[R],
+        masters: &mut [Projection<R>],
+        out: &mut [Projection<R>],
     ) {
         let m = scenario.dimension();
         for (p, &(rows, std)) in masters.iter_mut().zip(&self.masters) {
@@ -204,12 +205,10 @@ pub struct Batch<'a> {
     sources: Vec<[NodeSource; B]>,
     projections: [ProjectionSource; B],
     networks: Vec<SchemeNetwork<Lanes4>>,
-    /// Per lane: the scalar projections of every scheme and shared factorization; per scheme
-    /// their lanes packed for the kernels.
-    lane_projections: [Vec<Projection>; B],
-    lane_masters: [Vec<Projection>; B],
+    /// The projections of every scheme and shared factorization, all lanes at once.
+    scheme_projections: Vec<Projection<Lanes4>>,
+    master_projections: Vec<Projection<Lanes4>>,
     plan: ProjectionPlan,
-    packed: Vec<PackedProjection>,
     target: Vec<Lanes4>,
     lane_targets: [Vec<f64>; B],
     u: Vec<Lanes4>,
@@ -217,17 +216,11 @@ pub struct Batch<'a> {
     u_lane: Vec<f64>,
     /// `u` of one node, lane-major, while the lanes are drawn.
     u_lanes: Vec<[f64; B]>,
+    /// `G(t)` of each lane, then all lanes packed.
     g: [Vec<f64>; B],
+    g_lanes: Vec<Lanes4>,
     g_rows: usize,
     t: u64,
-}
-
-/// The lanes of four projections, laid out as a [`ProjectionView`] reads them.
-#[derive(Debug, Clone)]
-struct PackedProjection {
-    rows: Vec<Lanes4>,
-    gain: Vec<Lanes4>,
-    first_row_norm_sq: Lanes4,
 }
 
 impl<'a> Batch<'a> {
@@ -263,20 +256,9 @@ impl<'a> Batch<'a> {
             sources,
             projections: seeds.map(ProjectionSource::new),
             networks,
-            lane_projections: std::array::from_fn(|_| {
-                vec![Projection::none(); scenario.schemes.len()]
-            }),
-            lane_masters: std::array::from_fn(|_| vec![Projection::none(); plan.masters.len()]),
+            scheme_projections: vec![Projection::none(); scenario.schemes.len()],
+            master_projections: vec![Projection::none(); plan.masters.len()],
             plan,
-            packed: scenario
-                .schemes
-                .iter()
-                .map(|_| PackedProjection {
-                    rows: Vec::new(),
-                    gain: Vec::new(),
-                    first_row_norm_sq: Lanes4::splat(0.0),
-                })
-                .collect(),
             target,
             lane_targets: draws.map(|d| d.target),
             u: vec![Lanes4::splat(0.0); n * m],
@@ -284,6 +266,7 @@ impl<'a> Batch<'a> {
             u_lane: vec![0.0; m],
             u_lanes: vec![[0.0; B]; m],
             g: std::array::from_fn(|_| Vec::new()),
+            g_lanes: Vec::new(),
             g_rows,
             t: 0,
         }
@@ -309,41 +292,23 @@ impl<'a> Batch<'a> {
             }
         }
         if self.g_rows > 0 {
-            for b in 0..B {
-                self.projections[b].fill_standard(t, self.g_rows, m, &mut self.g[b]);
-                self.plan.refill(
-                    self.scenario,
-                    &self.g[b],
-                    &mut self.lane_masters[b],
-                    &mut self.lane_projections[b],
-                );
+            for (source, g) in self.projections.iter().zip(&mut self.g) {
+                source.fill_standard(t, self.g_rows, m, g);
             }
+            let g = &self.g;
+            self.g_lanes.clear();
+            self.g_lanes.extend(
+                (0..g[0].len()).map(|i| Lanes4::from_array(std::array::from_fn(|b| g[b][i]))),
+            );
+            self.plan.refill(
+                self.scenario,
+                &self.g_lanes,
+                &mut self.master_projections,
+                &mut self.scheme_projections,
+            );
         }
-        for (s, spec) in self.scenario.schemes.iter().enumerate() {
-            let rows = spec.kind.projection_rows();
-            if rows > 0 {
-                let packed = &mut self.packed[s];
-                let views: [_; B] = std::array::from_fn(|b| self.lane_projections[b][s].view());
-                packed.rows.clear();
-                packed.rows.extend(
-                    (0..views[0].rows.len())
-                        .map(|i| Lanes4::from_array(std::array::from_fn(|b| views[b].rows[i]))),
-                );
-                packed.gain.clear();
-                packed.gain.extend(
-                    (0..views[0].gain.len())
-                        .map(|i| Lanes4::from_array(std::array::from_fn(|b| views[b].gain[i]))),
-                );
-                packed.first_row_norm_sq =
-                    Lanes4::from_array(std::array::from_fn(|b| views[b].first_row_norm_sq));
-            }
-            let packed = &self.packed[s];
-            let view = ProjectionView {
-                rows: &packed.rows,
-                gain: &packed.gain,
-                first_row_norm_sq: packed.first_row_norm_sq,
-                m,
-            };
+        for (s, projection) in self.scheme_projections.iter().enumerate() {
+            let view = projection.view();
             msd[s] = self.networks[s].step(
                 &self.scenario.weights,
                 &self.u,
