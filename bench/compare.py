@@ -163,7 +163,7 @@ def print_report(report: dict) -> None:
         f"scenario {report['scenario']}: iterations {report['iterations']}, "
         f"trials {report['trials']}, seed {report['seed']}, nodes {NUM_NODES}"
     )
-    print("throughput (wall clock, process start included):")
+    print(f"throughput (wall clock, best of {report['repeat']} runs each, process start included):")
     for label in ("rust", "numpy"):
         run = report[label]
         print(
@@ -223,6 +223,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     parser.add_argument("--seed", type=int, default=1, help="seed for both (default: %(default)s)")
     parser.add_argument(
+        "--repeat", type=int, default=3,
+        help="runs of each program, alternating; the fastest of each is reported (default: %(default)s)",
+    )
+    parser.add_argument(
         "--strict", action="store_true", help="exit with status 1 if any scheme is flagged"
     )
     parser.add_argument(
@@ -251,7 +255,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "state (default: %(default)s)",
     )
     args = parser.parse_args(argv)
-    for name in ("iterations", "trials", "curve_from_iteration"):
+    for name in ("iterations", "trials", "curve_from_iteration", "repeat"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
     return args
@@ -265,10 +269,18 @@ def run_comparison(args: argparse.Namespace, work_dir: Path) -> dict:
         "--seed", str(args.seed),
     ]
     rust_dir, numpy_dir = work_dir / "rust", work_dir / "numpy"
-    rust_seconds, _ = run_timed([args.bin, "simulate", *common, "--out", str(rust_dir)], "rust")
-    numpy_seconds, numpy_stdout = run_timed(
-        [sys.executable, str(NUMPY_SIM), *common, "--out", str(numpy_dir)], "numpy_sim.py"
-    )
+    # Best of --repeat runs each, alternating, so that a burst of load on a shared machine
+    # does not decide the ratio. The outputs are deterministic, so any run's files will do.
+    rust_seconds = numpy_seconds = float("inf")
+    numpy_stdout = ""
+    for _ in range(args.repeat):
+        seconds, _ = run_timed([args.bin, "simulate", *common, "--out", str(rust_dir)], "rust")
+        rust_seconds = min(rust_seconds, seconds)
+        seconds, stdout = run_timed(
+            [sys.executable, str(NUMPY_SIM), *common, "--out", str(numpy_dir)], "numpy_sim.py"
+        )
+        if seconds < numpy_seconds:
+            numpy_seconds, numpy_stdout = seconds, stdout
     rust_curves = read_msd_csv(rust_dir / "msd.csv")
     numpy_curves = read_msd_csv(numpy_dir / "msd.csv")
 
@@ -287,6 +299,7 @@ def run_comparison(args: argparse.Namespace, work_dir: Path) -> dict:
         "iterations": args.iterations,
         "trials": args.trials,
         "seed": args.seed,
+        "repeat": args.repeat,
         "rust": rust,
         "numpy": numpy,
         "ratio_rust_over_numpy": rust["node_iterations_per_second"]
