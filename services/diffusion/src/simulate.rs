@@ -80,10 +80,8 @@ pub fn run(args: Args) -> Result<()> {
         ProgressBar::new(total)
     };
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} {msg} [{bar:40}] {percent}% trial-iterations {human_pos}/{human_len} ({per_sec}, eta {eta})",
-        )?
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {percent}% ({eta} left)")?
+            .progress_chars("=> "),
     );
     bar.set_message(format!(
         "simulating {} ({} trials)",

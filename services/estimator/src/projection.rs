@@ -333,6 +333,17 @@ mod tests {
     }
 
     #[test]
+    fn asking_for_t_5000_first_equals_walking_there() {
+        let direct = ProjectionSource::new(3).matrix(5000, 2, 6, 0.5);
+        let walker = ProjectionSource::new(3);
+        let walked = (1..=5000)
+            .map(|t| walker.matrix(t, 2, 6, 0.5))
+            .last()
+            .unwrap();
+        assert_eq!(direct, walked);
+    }
+
+    #[test]
     fn lower_rank_is_top_of_higher_rank() {
         let src = ProjectionSource::new(5);
         let c2 = src.matrix(8, 2, 6, 0.5);

@@ -25,6 +25,18 @@ struct ProjectionPlan {
     /// Per scheme: `None` (no projection), `Some(None)` (its own, no gain), `Some(Some(i))`
     /// (derived from master `i`).
     schemes: Vec<Option<Option<usize>>>,
+    /// Rows of `G(t)` needed each iteration (0: no projection at all).
+    g_rows: usize,
+}
+
+/// Every scheme's network in its initial state.
+fn networks<R: Real>(scenario: &Scenario) -> Vec<SchemeNetwork<R>> {
+    let (n, m) = (scenario.nodes(), scenario.dimension());
+    scenario
+        .schemes
+        .iter()
+        .map(|s| SchemeNetwork::new(s, n, m))
+        .collect()
 }
 
 impl ProjectionPlan {
@@ -53,7 +65,17 @@ impl ProjectionPlan {
                 _ => None,
             })
             .collect();
-        Self { masters, schemes }
+        let g_rows = scenario
+            .schemes
+            .iter()
+            .map(|s| s.kind.projection_rows())
+            .max()
+            .unwrap_or(0);
+        Self {
+            masters,
+            schemes,
+            g_rows,
+        }
     }
 
     /// Refills `masters` and each scheme's projection from `G(t)` (one trial's, or the lanes
@@ -113,18 +135,9 @@ impl<'a> Trial<'a> {
         let sources = (0..n)
             .map(|k| NodeSource::new(seed, k, &scenario.data, draw.noise_variance[k]))
             .collect();
-        let networks = scenario
-            .schemes
-            .iter()
-            .map(|s| SchemeNetwork::new(s, n, m))
-            .collect();
-        let g_rows = scenario
-            .schemes
-            .iter()
-            .map(|s| s.kind.projection_rows())
-            .max()
-            .unwrap_or(0);
+        let networks = networks(scenario);
         let plan = ProjectionPlan::new(scenario);
+        let g_rows = plan.g_rows;
         Self {
             scenario,
             draw,
@@ -239,18 +252,9 @@ impl<'a> Batch<'a> {
         let target = (0..m)
             .map(|j| Lanes4::from_array(std::array::from_fn(|b| draws[b].target[j])))
             .collect();
-        let networks = scenario
-            .schemes
-            .iter()
-            .map(|s| SchemeNetwork::new(s, n, m))
-            .collect();
-        let g_rows = scenario
-            .schemes
-            .iter()
-            .map(|s| s.kind.projection_rows())
-            .max()
-            .unwrap_or(0);
+        let networks = networks(scenario);
         let plan = ProjectionPlan::new(scenario);
+        let g_rows = plan.g_rows;
         Self {
             scenario,
             sources,
