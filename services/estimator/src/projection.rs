@@ -332,15 +332,65 @@ mod tests {
         assert_eq!(src2.matrix(5, 3, 6, 0.5), walked[4]);
     }
 
+    /// The derivation documented in `rng` and here, implemented from scratch (ChaCha8 block
+    /// function with the original 64-bit counter / 64-bit nonce layout, then AS 241), gives
+    /// exactly `C(5000)`: another implementation following the docs reproduces the projections.
     #[test]
-    fn asking_for_t_5000_first_equals_walking_there() {
-        let direct = ProjectionSource::new(3).matrix(5000, 2, 6, 0.5);
-        let walker = ProjectionSource::new(3);
-        let walked = (1..=5000)
-            .map(|t| walker.matrix(t, 2, 6, 0.5))
-            .last()
-            .unwrap();
-        assert_eq!(direct, walked);
+    fn documented_derivation_reproduces_c_5000() {
+        fn chacha8_block(key: &[u8; 32], counter: u64, nonce: u64) -> [u32; 16] {
+            let mut st = [0u32; 16];
+            st[..4].copy_from_slice(&[0x6170_7865, 0x3320_646e, 0x7962_2d32, 0x6b20_6574]);
+            for i in 0..8 {
+                st[4 + i] = u32::from_le_bytes(key[4 * i..4 * i + 4].try_into().unwrap());
+            }
+            st[12] = counter as u32;
+            st[13] = (counter >> 32) as u32;
+            st[14] = nonce as u32;
+            st[15] = (nonce >> 32) as u32;
+            let mut x = st;
+            let qr = |x: &mut [u32; 16], a: usize, b: usize, c: usize, d: usize| {
+                x[a] = x[a].wrapping_add(x[b]);
+                x[d] = (x[d] ^ x[a]).rotate_left(16);
+                x[c] = x[c].wrapping_add(x[d]);
+                x[b] = (x[b] ^ x[c]).rotate_left(12);
+                x[a] = x[a].wrapping_add(x[b]);
+                x[d] = (x[d] ^ x[a]).rotate_left(8);
+                x[c] = x[c].wrapping_add(x[d]);
+                x[b] = (x[b] ^ x[c]).rotate_left(7);
+            };
+            for _ in 0..4 {
+                qr(&mut x, 0, 4, 8, 12);
+                qr(&mut x, 1, 5, 9, 13);
+                qr(&mut x, 2, 6, 10, 14);
+                qr(&mut x, 3, 7, 11, 15);
+                qr(&mut x, 0, 5, 10, 15);
+                qr(&mut x, 1, 6, 11, 12);
+                qr(&mut x, 2, 7, 8, 13);
+                qr(&mut x, 3, 4, 9, 14);
+            }
+            std::array::from_fn(|i| x[i].wrapping_add(st[i]))
+        }
+        let (seed, t, rows, m, std) = (3u64, 5000u64, 2usize, 6usize, 0.5);
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        key[8..16].copy_from_slice(&3u64.to_le_bytes()); // domain 3: projections
+        let words = chacha8_block(&key, 0, t); // one block: 8 u64
+        let words2 = chacha8_block(&key, 1, t);
+        let all: Vec<u32> = words.iter().chain(&words2).copied().collect();
+        let expected: Vec<f64> = (0..rows * m)
+            .map(|i| {
+                let x = u64::from(all[2 * i]) | (u64::from(all[2 * i + 1]) << 32);
+                std * crate::rng::std_normal_quantile(
+                    ((x >> 11) as f64 + 0.5) / (1u64 << 53) as f64,
+                )
+            })
+            .collect();
+        let c = ProjectionSource::new(seed).matrix(t, rows, m, std);
+        for i in 0..rows {
+            for j in 0..m {
+                assert_eq!(c[(i, j)], expected[i * m + j], "C(5000)[{i}][{j}]");
+            }
+        }
     }
 
     #[test]
