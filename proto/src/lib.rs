@@ -1,0 +1,326 @@
+//! # diffusion-proto
+//!
+//! The wire protocol of diffusion-net (`proto/diffusion/v1/diffusion.proto`, package
+//! `diffusion.v1`), compiled with prost at build time (no system `protoc`: `protox`).
+//!
+//! The generated types ([`pb`]) stay at the boundary: a received message is converted into a
+//! domain type ([`WireUpdate`], [`Snapshot`]) with `TryFrom`, which rejects malformed input
+//! with a typed [`WireError`] instead of panicking: oversize buffers, bytes that are not
+//! protobuf, a missing payload, node id 0, iteration 0, NaN or infinite values, too many values.
+//! Dimensions are checked against the receiver's configuration by the decoder
+//! ([`Decoder::apply`](diffusion_estimator::scheme::Decoder::apply)).
+
+use diffusion_estimator::scheme::Payload;
+use prost::Message;
+use thiserror::Error;
+
+/// The generated protobuf types.
+#[allow(clippy::all, missing_docs)]
+pub mod pb {
+    include!(concat!(env!("OUT_DIR"), "/diffusion.v1.rs"));
+}
+
+/// Largest encoded message a receiver accepts, in bytes.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
+/// Largest number of values in one payload (the dimension `m` or rank `r`).
+pub const MAX_VALUES: usize = 4096;
+
+/// Why a received message was refused.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum WireError {
+    #[error("message of {got} bytes exceeds the {max}-byte limit")]
+    Oversize { got: usize, max: usize },
+    #[error("not a valid protobuf message: {0}")]
+    Malformed(String),
+    #[error("update carries no payload")]
+    MissingPayload,
+    #[error("sender 0 is not a node id (ids are 1..=N)")]
+    SenderZero,
+    #[error("sequence number 0 (iterations are 1-based)")]
+    SeqZero,
+    #[error("payload holds a NaN or infinite value")]
+    NotFinite,
+    #[error("payload has {got} values, more than the limit of {max}")]
+    TooManyValues { got: usize, max: usize },
+}
+
+/// A checked update: node `sender` (1-based) encoded `payload` at its iteration `seq` under
+/// configuration `config_version`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WireUpdate {
+    pub sender: u32,
+    pub seq: u64,
+    pub config_version: u64,
+    pub payload: Payload,
+}
+
+fn check_values(values: &[f64]) -> Result<(), WireError> {
+    if values.len() > MAX_VALUES {
+        return Err(WireError::TooManyValues {
+            got: values.len(),
+            max: MAX_VALUES,
+        });
+    }
+    if values.iter().any(|x| !x.is_finite()) {
+        return Err(WireError::NotFinite);
+    }
+    Ok(())
+}
+
+fn check_header(sender: u32, seq: u64) -> Result<(), WireError> {
+    if sender == 0 {
+        return Err(WireError::SenderZero);
+    }
+    if seq == 0 {
+        return Err(WireError::SeqZero);
+    }
+    Ok(())
+}
+
+fn decode_bounded<M: Message + Default>(bytes: &[u8]) -> Result<M, WireError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(WireError::Oversize {
+            got: bytes.len(),
+            max: MAX_MESSAGE_BYTES,
+        });
+    }
+    M::decode(bytes).map_err(|e| WireError::Malformed(e.to_string().replace('\n', " ")))
+}
+
+impl TryFrom<pb::Update> for WireUpdate {
+    type Error = WireError;
+
+    fn try_from(msg: pb::Update) -> Result<Self, WireError> {
+        use pb::update::Payload as P;
+        check_header(msg.sender, msg.seq)?;
+        let payload = match msg.payload.ok_or(WireError::MissingPayload)? {
+            P::None(_) => Payload::Nothing,
+            P::Full(v) => {
+                check_values(&v.values)?;
+                Payload::Estimate(v.values)
+            }
+            P::ReducedDim(v) => {
+                check_values(&v.values)?;
+                Payload::Projected(v.values)
+            }
+            P::SingleBitSign(bit) => Payload::SignBit(bit),
+            P::SingleBitProjection(bit) => Payload::ProjectionBit(bit),
+        };
+        Ok(Self {
+            sender: msg.sender,
+            seq: msg.seq,
+            config_version: msg.config_version,
+            payload,
+        })
+    }
+}
+
+impl From<&WireUpdate> for pb::Update {
+    fn from(u: &WireUpdate) -> Self {
+        use pb::update::Payload as P;
+        let payload = match &u.payload {
+            Payload::Nothing => P::None(pb::Empty {}),
+            Payload::Estimate(v) => P::Full(pb::Values { values: v.clone() }),
+            Payload::Projected(v) => P::ReducedDim(pb::Values { values: v.clone() }),
+            Payload::SignBit(bit) => P::SingleBitSign(*bit),
+            Payload::ProjectionBit(bit) => P::SingleBitProjection(*bit),
+        };
+        Self {
+            sender: u.sender,
+            seq: u.seq,
+            config_version: u.config_version,
+            payload: Some(payload),
+        }
+    }
+}
+
+impl WireUpdate {
+    /// The protobuf encoding.
+    pub fn encode_to_vec(&self) -> Vec<u8> {
+        pb::Update::from(self).encode_to_vec()
+    }
+
+    /// Decodes and checks received bytes.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        decode_bounded::<pb::Update>(bytes)?.try_into()
+    }
+}
+
+/// A checked replica snapshot (resync): the replica of node `sender` after its update `seq`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    pub sender: u32,
+    pub seq: u64,
+    pub config_version: u64,
+    pub replica: Vec<f64>,
+}
+
+impl TryFrom<pb::ReplicaSnapshot> for Snapshot {
+    type Error = WireError;
+
+    fn try_from(msg: pb::ReplicaSnapshot) -> Result<Self, WireError> {
+        check_header(msg.sender, msg.seq)?;
+        check_values(&msg.replica)?;
+        Ok(Self {
+            sender: msg.sender,
+            seq: msg.seq,
+            config_version: msg.config_version,
+            replica: msg.replica,
+        })
+    }
+}
+
+impl From<&Snapshot> for pb::ReplicaSnapshot {
+    fn from(s: &Snapshot) -> Self {
+        Self {
+            sender: s.sender,
+            seq: s.seq,
+            config_version: s.config_version,
+            replica: s.replica.clone(),
+        }
+    }
+}
+
+impl Snapshot {
+    /// The protobuf encoding.
+    pub fn encode_to_vec(&self) -> Vec<u8> {
+        pb::ReplicaSnapshot::from(self).encode_to_vec()
+    }
+
+    /// Decodes and checks received bytes.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        decode_bounded::<pb::ReplicaSnapshot>(bytes)?.try_into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn update(payload: Payload) -> WireUpdate {
+        WireUpdate {
+            sender: 7,
+            seq: 123_456,
+            config_version: 3,
+            payload,
+        }
+    }
+
+    #[test]
+    fn every_payload_round_trips() {
+        for payload in [
+            Payload::Nothing,
+            Payload::Estimate(vec![1.0, -2.5, 3.25, 0.0, 1e-300, -7.0]),
+            Payload::Projected(vec![0.125, -4.0]),
+            Payload::SignBit(true),
+            Payload::SignBit(false),
+            Payload::ProjectionBit(true),
+            Payload::ProjectionBit(false),
+        ] {
+            let u = update(payload);
+            assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u.clone()));
+        }
+    }
+
+    /// A single-bit update fits in 16 bytes, for any sender id of a network up to 16 383 nodes
+    /// and iterations up to 2^28 (over 8 years at 1 Hz).
+    #[test]
+    fn single_bit_updates_fit_in_16_bytes() {
+        for payload in [Payload::SignBit(false), Payload::ProjectionBit(true)] {
+            let u = WireUpdate {
+                sender: 16_383,
+                seq: (1 << 28) - 1,
+                config_version: 127,
+                payload,
+            };
+            let bytes = u.encode_to_vec();
+            assert!(bytes.len() <= 16, "{} bytes", bytes.len());
+        }
+    }
+
+    #[test]
+    fn malformed_updates_are_typed_errors() {
+        let bad = |mut f: Box<dyn FnMut(&mut pb::Update)>| {
+            let mut msg = pb::Update::from(&update(Payload::Estimate(vec![1.0, 2.0])));
+            f(&mut msg);
+            WireUpdate::decode(&msg.encode_to_vec())
+        };
+        assert_eq!(bad(Box::new(|m| m.sender = 0)), Err(WireError::SenderZero));
+        assert_eq!(bad(Box::new(|m| m.seq = 0)), Err(WireError::SeqZero));
+        assert_eq!(
+            bad(Box::new(|m| m.payload = None)),
+            Err(WireError::MissingPayload)
+        );
+        assert_eq!(
+            bad(Box::new(|m| m.payload =
+                Some(pb::update::Payload::Full(pb::Values {
+                    values: vec![1.0, f64::NAN]
+                })))),
+            Err(WireError::NotFinite)
+        );
+        assert_eq!(
+            bad(Box::new(|m| m.payload =
+                Some(pb::update::Payload::ReducedDim(pb::Values {
+                    values: vec![f64::INFINITY]
+                })))),
+            Err(WireError::NotFinite)
+        );
+        assert!(matches!(
+            bad(Box::new(|m| m.payload =
+                Some(pb::update::Payload::Full(pb::Values {
+                    values: vec![0.0; MAX_VALUES + 1]
+                })))),
+            Err(WireError::TooManyValues { .. })
+        ));
+        assert!(matches!(
+            WireUpdate::decode(&vec![0u8; MAX_MESSAGE_BYTES + 1]),
+            Err(WireError::Oversize { .. })
+        ));
+        assert!(matches!(
+            WireUpdate::decode(&[0xff, 0xff, 0xff]),
+            Err(WireError::Malformed(_))
+        ));
+    }
+
+    #[test]
+    fn snapshots_round_trip_and_are_checked() {
+        let s = Snapshot {
+            sender: 2,
+            seq: 40,
+            config_version: 1,
+            replica: vec![0.5, -0.25, 3.0],
+        };
+        assert_eq!(Snapshot::decode(&s.encode_to_vec()), Ok(s.clone()));
+        let mut bad = pb::ReplicaSnapshot::from(&s);
+        bad.replica[1] = f64::NAN;
+        assert_eq!(
+            Snapshot::decode(&bad.encode_to_vec()),
+            Err(WireError::NotFinite)
+        );
+    }
+
+    proptest! {
+        /// Arbitrary bytes never panic the decoders: a value or a typed error.
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+            let _ = WireUpdate::decode(&bytes);
+            let _ = Snapshot::decode(&bytes);
+        }
+
+        /// Any accepted update re-encodes to an equal update.
+        #[test]
+        fn accepted_updates_round_trip(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            if let Ok(u) = WireUpdate::decode(&bytes) {
+                prop_assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u));
+            }
+        }
+
+        /// Finite values of any length up to the limit round-trip exactly.
+        #[test]
+        fn values_round_trip(values in prop::collection::vec(-1e300f64..1e300, 0..64), seq in 1u64..u64::MAX) {
+            let u = WireUpdate { sender: 1, seq, config_version: 0, payload: Payload::Projected(values) };
+            prop_assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u));
+        }
+    }
+}
