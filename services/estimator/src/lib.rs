@@ -18,6 +18,7 @@
 //! | [`lanes`] | the kernels' number type: one trial (`f64`) or several in lockstep |
 //! | [`scheme`] | the exchange schemes as encoder/decoder pairs, LMS adaptation and ATC combination |
 //! | [`network`] | one network under one scheme, stepped an iteration at a time |
+//! | [`node`] | one node of a deployed network as a sans-IO state machine (ordering, resync, liveness) |
 //! | [`scenario`] | scenario files (TOML) and built-ins, checked into a [`Scenario`] |
 //! | [`sim`] | Monte-Carlo trials in parallel, deterministic whatever the thread count |
 //! | [`analysis`] | mean stability (paper §IV) and theoretical steady-state MSD |
@@ -39,6 +40,7 @@ pub mod data;
 pub mod error;
 pub mod lanes;
 pub mod network;
+pub mod node;
 pub mod projection;
 pub mod rng;
 pub mod scenario;
