@@ -1,0 +1,358 @@
+//! # diffusion-node
+//!
+//! The async shell around [`NodeCore`]: it moves bytes and time, nothing else. Each node has
+//! its own zenoh session and, under the key-expression prefix `diffusion/<network>/`:
+//!
+//! | key | what |
+//! |---|---|
+//! | `node/<k>/update` | publishes its compressed updates ([`WireUpdate`]) |
+//! | `node/<k>/state` | queryable: its replica snapshot at a given `seq` (resync) |
+//! | `node/<k>/telemetry` | publishes its telemetry after every iteration |
+//! | `alive/<k>` | liveliness token while it runs |
+//!
+//! Node ids `k` are 1-based on the wire. This first version runs **lockstep**: round `t` waits
+//! until every neighbour's update `t` arrived or the round times out; a neighbour whose update
+//! is missing or out of order is resynced from its `state` queryable before combining, so a
+//! lost packet never leaves a replica wrong. With the same seed a lockstep run reproduces the
+//! simulator's trial exactly.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use diffusion_estimator::Scenario;
+use diffusion_estimator::node::{NodeCore, NodeCounters};
+use diffusion_proto::{Snapshot, WireUpdate, pb};
+use prost::Message;
+use thiserror::Error;
+use tokio_util::sync::CancellationToken;
+use tracing::{debug, warn};
+use zenoh::Session;
+
+/// What can stop a node.
+#[derive(Debug, Error)]
+pub enum NodeError {
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("neighbours {missing:?} did not come alive within {waited:?}")]
+    NeighboursAbsent {
+        missing: Vec<usize>,
+        waited: Duration,
+    },
+}
+
+fn zenoh_err(e: impl std::fmt::Display) -> NodeError {
+    NodeError::Zenoh(e.to_string())
+}
+
+/// The key expressions of one network.
+#[derive(Debug, Clone)]
+pub struct Keys {
+    prefix: String,
+}
+
+impl Keys {
+    pub fn new(network: &str) -> Self {
+        Self {
+            prefix: format!("diffusion/{network}"),
+        }
+    }
+    /// `k` is the 1-based node id.
+    pub fn update(&self, k: usize) -> String {
+        format!("{}/node/{k}/update", self.prefix)
+    }
+    pub fn all_updates(&self) -> String {
+        format!("{}/node/*/update", self.prefix)
+    }
+    pub fn state(&self, k: usize) -> String {
+        format!("{}/node/{k}/state", self.prefix)
+    }
+    pub fn telemetry(&self, k: usize) -> String {
+        format!("{}/node/{k}/telemetry", self.prefix)
+    }
+    pub fn alive(&self, k: usize) -> String {
+        format!("{}/alive/{k}", self.prefix)
+    }
+}
+
+/// How one node runs.
+#[derive(Debug, Clone)]
+pub struct NodeSpec {
+    pub network: String,
+    pub scenario: Arc<Scenario>,
+    /// Index of the scheme in the scenario.
+    pub scheme: usize,
+    /// 0-based node index.
+    pub index: usize,
+    pub seed: u64,
+    pub iterations: u64,
+    /// How long a lockstep round waits for the neighbours' updates.
+    pub round_timeout: Duration,
+    /// How long to wait for every neighbour to come alive before starting.
+    pub startup_timeout: Duration,
+}
+
+/// What a node reports when it stops.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeReport {
+    pub index: usize,
+    pub iterations: u64,
+    pub estimate: Vec<f64>,
+    pub msd: f64,
+    pub counters: NodeCounters,
+}
+
+/// Snapshots a node keeps for resync queries (the last rounds).
+const SNAPSHOT_HISTORY: usize = 64;
+
+type History = Arc<Mutex<VecDeque<Snapshot>>>;
+
+/// Runs one node in lockstep until `spec.iterations` or `shutdown`.
+pub async fn run_lockstep(
+    session: &Session,
+    spec: NodeSpec,
+    shutdown: CancellationToken,
+) -> Result<NodeReport, NodeError> {
+    let keys = Keys::new(&spec.network);
+    let id = spec.index + 1;
+    let mut core = NodeCore::new(&spec.scenario, spec.scheme, spec.index, spec.seed);
+    let neighbours: Vec<usize> = if spec.scenario.schemes[spec.scheme].kind.cooperates() {
+        spec.scenario.topology.neighbours(spec.index).to_vec()
+    } else {
+        Vec::new()
+    };
+    let config_version = 0;
+
+    // Declarations first, the liveliness token last: a neighbour that sees the token can rely
+    // on our subscriber and queryable being there.
+    let subscriber = session
+        .declare_subscriber(keys.all_updates())
+        .await
+        .map_err(zenoh_err)?;
+    let publisher = session
+        .declare_publisher(keys.update(id))
+        .await
+        .map_err(zenoh_err)?;
+    let telemetry = session
+        .declare_publisher(keys.telemetry(id))
+        .await
+        .map_err(zenoh_err)?;
+    let history: History = Arc::new(Mutex::new(VecDeque::with_capacity(SNAPSHOT_HISTORY)));
+    let queryable = session
+        .declare_queryable(keys.state(id))
+        .await
+        .map_err(zenoh_err)?;
+    let serve = {
+        let history = history.clone();
+        let shutdown = shutdown.clone();
+        let key = keys.state(id);
+        tokio::spawn(async move {
+            loop {
+                let query = tokio::select! {
+                    _ = shutdown.cancelled() => break,
+                    q = queryable.recv_async() => match q { Ok(q) => q, Err(_) => break },
+                };
+                let wanted: Option<u64> =
+                    query.parameters().get("seq").and_then(|s| s.parse().ok());
+                let snapshot = {
+                    let h = history.lock().unwrap_or_else(|e| e.into_inner());
+                    match wanted {
+                        Some(seq) => h.iter().find(|s| s.seq == seq).cloned(),
+                        None => h.back().cloned(),
+                    }
+                };
+                if let Some(s) = snapshot
+                    && let Err(e) = query.reply(key.as_str(), s.encode_to_vec()).await
+                {
+                    debug!("state reply failed: {e}");
+                }
+            }
+        })
+    };
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive(id))
+        .await
+        .map_err(zenoh_err)?;
+    wait_for_neighbours(session, &keys, &neighbours, spec.startup_timeout).await?;
+
+    // Updates that arrived ahead of their round.
+    let mut early: HashMap<usize, BTreeMap<u64, WireUpdate>> = HashMap::new();
+    let mut done = 0;
+    for t in 1..=spec.iterations {
+        if shutdown.is_cancelled() {
+            break;
+        }
+        let (seq, payload) = core.adapt_and_encode();
+        debug_assert_eq!(seq, t);
+        {
+            let (s, replica) = core.snapshot();
+            let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+            if h.len() == SNAPSHOT_HISTORY {
+                h.pop_front();
+            }
+            h.push_back(Snapshot {
+                sender: id as u32,
+                seq: s,
+                config_version,
+                replica,
+            });
+        }
+        let update = WireUpdate {
+            sender: id as u32,
+            seq,
+            config_version,
+            payload,
+        };
+        publisher
+            .put(update.encode_to_vec())
+            .await
+            .map_err(zenoh_err)?;
+
+        // Collect the neighbours' updates of round t.
+        let mut missing: Vec<usize> = neighbours.clone();
+        for &k in &neighbours {
+            if let Some(u) = early.get_mut(&k).and_then(|m| m.remove(&t)) {
+                let _ = core.receive(k, u.seq, &u.payload);
+                missing.retain(|&x| x != k);
+            }
+        }
+        let deadline = tokio::time::Instant::now() + spec.round_timeout;
+        while !missing.is_empty() {
+            let sample = tokio::select! {
+                _ = shutdown.cancelled() => break,
+                _ = tokio::time::sleep_until(deadline) => break,
+                s = subscriber.recv_async() => match s { Ok(s) => s, Err(_) => break },
+            };
+            let update = match WireUpdate::decode(&sample.payload().to_bytes()) {
+                Ok(u) => u,
+                Err(e) => {
+                    warn!("node {id}: malformed update dropped: {e}");
+                    continue;
+                }
+            };
+            let from = update.sender as usize - 1;
+            if !neighbours.contains(&from) {
+                continue;
+            }
+            match update.seq.cmp(&t) {
+                std::cmp::Ordering::Equal => {
+                    let _ = core.receive(from, update.seq, &update.payload);
+                    missing.retain(|&x| x != from);
+                }
+                std::cmp::Ordering::Greater => {
+                    early.entry(from).or_default().insert(update.seq, update);
+                }
+                std::cmp::Ordering::Less => {}
+            }
+        }
+        // Whoever is missing or out of order gets its replica from its state queryable.
+        let mut behind: Vec<usize> = core.needs_resync().collect();
+        behind.extend(missing.iter().copied());
+        behind.sort_unstable();
+        behind.dedup();
+        for k in behind {
+            if let Some(s) = fetch_state(session, &keys, k, t, spec.round_timeout).await {
+                let _ = core.apply_snapshot(k, s.seq, &s.replica);
+            }
+        }
+        core.combine();
+        let c = core.counters();
+        let msg = pb::Telemetry {
+            sender: id as u32,
+            seq: t,
+            config_version,
+            estimate: core.estimate().to_vec(),
+            msd: Some(core.msd()),
+            squared_error: core.squared_error(),
+            payload_bits_sent: c.payload_bits_sent,
+            encoded_bytes_sent: 0,
+            updates_received: c.updates_received,
+            updates_dropped: c.updates_dropped,
+            updates_rejected: c.updates_rejected,
+            resyncs: c.resyncs,
+        };
+        telemetry
+            .put(msg.encode_to_vec())
+            .await
+            .map_err(zenoh_err)?;
+        done = t;
+    }
+    // Keep serving resync queries briefly so slower neighbours can finish their last round.
+    tokio::select! {
+        _ = shutdown.cancelled() => {}
+        _ = tokio::time::sleep(spec.round_timeout.min(Duration::from_millis(500))) => {}
+    }
+    serve.abort();
+    Ok(NodeReport {
+        index: spec.index,
+        iterations: done,
+        estimate: core.estimate().to_vec(),
+        msd: core.msd(),
+        counters: core.counters(),
+    })
+}
+
+/// Waits until every neighbour's liveliness token is visible.
+async fn wait_for_neighbours(
+    session: &Session,
+    keys: &Keys,
+    neighbours: &[usize],
+    timeout: Duration,
+) -> Result<(), NodeError> {
+    let start = tokio::time::Instant::now();
+    loop {
+        let mut missing = Vec::new();
+        for &k in neighbours {
+            let replies = session
+                .liveliness()
+                .get(keys.alive(k + 1))
+                .await
+                .map_err(zenoh_err)?;
+            let mut alive = false;
+            while let Ok(reply) = replies.recv_async().await {
+                alive |= reply.result().is_ok();
+            }
+            if !alive {
+                missing.push(k + 1);
+            }
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        if start.elapsed() > timeout {
+            return Err(NodeError::NeighboursAbsent {
+                missing,
+                waited: timeout,
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Asks neighbour `k` (0-based) for its replica snapshot at `seq`.
+async fn fetch_state(
+    session: &Session,
+    keys: &Keys,
+    k: usize,
+    seq: u64,
+    timeout: Duration,
+) -> Option<Snapshot> {
+    let selector = format!("{}?seq={seq}", keys.state(k + 1));
+    let deadline = tokio::time::Instant::now() + timeout;
+    while tokio::time::Instant::now() < deadline {
+        if let Ok(replies) = session.get(&selector).timeout(timeout).await {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.into_result()
+                    && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
+                    && s.seq == seq
+                {
+                    return Some(s);
+                }
+            }
+        }
+        // the neighbour has not reached round `seq` yet
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    None
+}
