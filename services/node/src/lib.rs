@@ -17,6 +17,7 @@
 //! simulator's trial exactly.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -61,9 +62,6 @@ impl Keys {
     pub fn update(&self, k: usize) -> String {
         format!("{}/node/{k}/update", self.prefix)
     }
-    pub fn all_updates(&self) -> String {
-        format!("{}/node/*/update", self.prefix)
-    }
     pub fn state(&self, k: usize) -> String {
         format!("{}/node/{k}/state", self.prefix)
     }
@@ -90,6 +88,23 @@ pub struct NodeSpec {
     pub round_timeout: Duration,
     /// How long to wait for every neighbour to come alive before starting.
     pub startup_timeout: Duration,
+    /// Fault injection: the fraction of this node's updates not published (chosen by a hash
+    /// of the node id and the iteration, so a run is repeatable). 0 in production.
+    pub drop_fraction: f64,
+}
+
+/// Whether fault injection drops the update of node `id` at iteration `t`.
+fn dropped(id: usize, t: u64, fraction: f64) -> bool {
+    if fraction <= 0.0 {
+        return false;
+    }
+    // SplitMix64 of (id, t): a well-mixed, repeatable coin.
+    let mut z =
+        (id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ t.wrapping_add(0x632B_E59B_D9B4_E019);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    ((z >> 11) as f64 / (1u64 << 53) as f64) < fraction
 }
 
 /// What a node reports when it stops.
@@ -104,6 +119,14 @@ pub struct NodeReport {
 
 /// Snapshots a node keeps for resync queries (the last rounds).
 const SNAPSHOT_HISTORY: usize = 64;
+
+/// Updates buffered between zenoh's callbacks and the node loop; when full, further updates
+/// are dropped (counted) and the affected neighbours resync.
+const UPDATE_QUEUE: usize = 1024;
+
+/// How long a lockstep round waits for the updates themselves before asking the missing
+/// neighbours' state queryables.
+const RESYNC_GRACE: Duration = Duration::from_millis(20);
 
 type History = Arc<Mutex<VecDeque<Snapshot>>>;
 
@@ -125,10 +148,44 @@ pub async fn run_lockstep(
 
     // Declarations first, the liveliness token last: a neighbour that sees the token can rely
     // on our subscriber and queryable being there.
-    let subscriber = session
-        .declare_subscriber(keys.all_updates())
-        .await
-        .map_err(zenoh_err)?;
+    // One subscriber per neighbour. Their callbacks never block zenoh: updates go into a
+    // bounded channel (full: the update is dropped and counted, and the round resyncs that
+    // neighbour from its state), telemetry only raises the neighbour's last reported round.
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Vec<u8>>(UPDATE_QUEUE);
+    let overflow = Arc::new(AtomicU64::new(0));
+    let reported: Arc<Vec<AtomicU64>> =
+        Arc::new(neighbours.iter().map(|_| AtomicU64::new(0)).collect());
+    let mut subscribers = Vec::new();
+    for (slot, &k) in neighbours.iter().enumerate() {
+        let (tx, overflow) = (tx.clone(), overflow.clone());
+        subscribers.push(
+            session
+                .declare_subscriber(keys.update(k + 1))
+                .callback(move |sample| {
+                    if tx
+                        .try_send(sample.payload().to_bytes().into_owned())
+                        .is_err()
+                    {
+                        overflow.fetch_add(1, AtomicOrdering::Relaxed);
+                    }
+                })
+                .await
+                .map_err(zenoh_err)?,
+        );
+        let reported = reported.clone();
+        subscribers.push(
+            session
+                .declare_subscriber(keys.telemetry(k + 1))
+                .callback(move |sample| {
+                    if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes()) {
+                        reported[slot].fetch_max(t.seq, AtomicOrdering::Relaxed);
+                    }
+                })
+                .await
+                .map_err(zenoh_err)?,
+        );
+    }
+    drop(tx);
     let publisher = session
         .declare_publisher(keys.update(id))
         .await
@@ -204,10 +261,12 @@ pub async fn run_lockstep(
             config_version,
             payload,
         };
-        publisher
-            .put(update.encode_to_vec())
-            .await
-            .map_err(zenoh_err)?;
+        if !dropped(id, t, spec.drop_fraction) {
+            publisher
+                .put(update.encode_to_vec())
+                .await
+                .map_err(zenoh_err)?;
+        }
 
         // Collect the neighbours' updates of round t.
         let mut missing: Vec<usize> = neighbours.clone();
@@ -217,14 +276,19 @@ pub async fn run_lockstep(
                 missing.retain(|&x| x != k);
             }
         }
-        let deadline = tokio::time::Instant::now() + spec.round_timeout;
+        // Wait a short grace for the updates themselves; whoever is still missing then is
+        // fetched from its state queryable, which answers as soon as that neighbour has done
+        // round t (a lost update and a slow neighbour end the same way, exactly).
+        let start = tokio::time::Instant::now();
+        let deadline = start + spec.round_timeout;
+        let grace = start + RESYNC_GRACE.min(spec.round_timeout);
         while !missing.is_empty() {
             let sample = tokio::select! {
                 _ = shutdown.cancelled() => break,
-                _ = tokio::time::sleep_until(deadline) => break,
-                s = subscriber.recv_async() => match s { Ok(s) => s, Err(_) => break },
+                _ = tokio::time::sleep_until(grace) => break,
+                s = rx.recv() => match s { Some(s) => s, None => break },
             };
-            let update = match WireUpdate::decode(&sample.payload().to_bytes()) {
+            let update = match WireUpdate::decode(&sample) {
                 Ok(u) => u,
                 Err(e) => {
                     warn!("node {id}: malformed update dropped: {e}");
@@ -252,8 +316,15 @@ pub async fn run_lockstep(
         behind.sort_unstable();
         behind.dedup();
         for k in behind {
-            if let Some(s) = fetch_state(session, &keys, k, t, spec.round_timeout).await {
-                let _ = core.apply_snapshot(k, s.seq, &s.replica);
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            match fetch_state(session, &keys, k, t, left).await {
+                Some(s) => {
+                    let _ = core.apply_snapshot(k, s.seq, &s.replica);
+                }
+                None => warn!(
+                    "node {id}: no state of node {} for round {t}: its replica stays behind",
+                    k + 1
+                ),
             }
         }
         core.combine();
@@ -268,7 +339,7 @@ pub async fn run_lockstep(
             payload_bits_sent: c.payload_bits_sent,
             encoded_bytes_sent: 0,
             updates_received: c.updates_received,
-            updates_dropped: c.updates_dropped,
+            updates_dropped: c.updates_dropped + overflow.load(AtomicOrdering::Relaxed),
             updates_rejected: c.updates_rejected,
             resyncs: c.resyncs,
         };
@@ -278,11 +349,20 @@ pub async fn run_lockstep(
             .map_err(zenoh_err)?;
         done = t;
     }
-    // Keep serving resync queries briefly so slower neighbours can finish their last round.
-    tokio::select! {
-        _ = shutdown.cancelled() => {}
-        _ = tokio::time::sleep(spec.round_timeout.min(Duration::from_millis(500))) => {}
+    // Keep serving resync queries until every neighbour has reported its last round (their
+    // telemetry), so a slower neighbour can still resync from us; bounded by the round timeout.
+    let linger = tokio::time::Instant::now() + spec.round_timeout;
+    while reported
+        .iter()
+        .any(|r| r.load(AtomicOrdering::Relaxed) < done)
+        && tokio::time::Instant::now() < linger
+    {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = tokio::time::sleep(Duration::from_millis(5)) => {}
+        }
     }
+    drop(subscribers);
     serve.abort();
     Ok(NodeReport {
         index: spec.index,

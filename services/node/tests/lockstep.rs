@@ -51,12 +51,13 @@ async fn run_network(
     scheme: usize,
     seed: u64,
     iterations: u64,
+    drop_fraction: f64,
 ) -> Vec<NodeReport> {
     let shutdown = CancellationToken::new();
     let mut tasks = Vec::new();
     for (index, session) in sessions.iter().enumerate() {
         let spec = NodeSpec {
-            network: format!("lockstep-test-{scheme}"),
+            network: format!("lockstep-test-{scheme}-{drop_fraction}"),
             scenario: scenario.clone(),
             scheme,
             index,
@@ -64,6 +65,7 @@ async fn run_network(
             iterations,
             round_timeout: Duration::from_secs(2),
             startup_timeout: Duration::from_secs(20),
+            drop_fraction,
         };
         let session = session.clone();
         let shutdown = shutdown.clone();
@@ -89,7 +91,7 @@ async fn lockstep_over_zenoh_equals_the_simulator() {
         trial.step(&mut msd);
     }
     for (scheme, spec) in scenario.schemes.iter().enumerate() {
-        let reports = run_network(&sessions, &scenario, scheme, seed, iterations).await;
+        let reports = run_network(&sessions, &scenario, scheme, seed, iterations, 0.0).await;
         for r in &reports {
             assert_eq!(r.iterations, iterations);
             assert_eq!(
@@ -98,6 +100,41 @@ async fn lockstep_over_zenoh_equals_the_simulator() {
                 "{} node {}",
                 spec.label,
                 r.index + 1
+            );
+        }
+    }
+    for s in sessions {
+        let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
+    }
+}
+
+/// With 1%, 10% and 30% of the updates never published, every lost update is replaced by a
+/// resync from the sender's state within its round: the run still equals the simulator
+/// exactly, and the resyncs are counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lost_updates_are_resynced_exactly() {
+    let scenario = Arc::new(Scenario::paper_fig3());
+    let (seed, iterations) = (6, 60);
+    let sessions = sessions(scenario.nodes()).await;
+    let mut trial = Trial::new(&scenario, seed);
+    let mut msd = vec![0.0; scenario.schemes.len()];
+    for _ in 0..iterations {
+        trial.step(&mut msd);
+    }
+    let sign = 3;
+    for drop_fraction in [0.01, 0.1, 0.3] {
+        let reports =
+            run_network(&sessions, &scenario, sign, seed, iterations, drop_fraction).await;
+        let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
+        if drop_fraction >= 0.1 {
+            assert!(resyncs > 0, "no resync at {drop_fraction}");
+        }
+        for r in &reports {
+            assert!(r.msd.is_finite());
+            assert_eq!(
+                &r.estimate[..],
+                trial.network(sign).estimate(r.index),
+                "loss {drop_fraction}"
             );
         }
     }
