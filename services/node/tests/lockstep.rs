@@ -80,16 +80,22 @@ async fn run_network(
     reports
 }
 
+/// The simulator's trial with `seed` after `iterations`: the reference the nodes must match.
+fn simulated(scenario: &Scenario, seed: u64, iterations: u64) -> Trial<'_> {
+    let mut trial = Trial::new(scenario, seed);
+    let mut msd = vec![0.0; scenario.schemes.len()];
+    for _ in 0..iterations {
+        trial.step(&mut msd);
+    }
+    trial
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_over_zenoh_equals_the_simulator() {
     let scenario = Arc::new(Scenario::paper_fig3());
     let (seed, iterations) = (4, 60);
     let sessions = sessions(scenario.nodes()).await;
-    let mut trial = Trial::new(&scenario, seed);
-    let mut msd = vec![0.0; scenario.schemes.len()];
-    for _ in 0..iterations {
-        trial.step(&mut msd);
-    }
+    let trial = simulated(&scenario, seed, iterations);
     for (scheme, spec) in scenario.schemes.iter().enumerate() {
         let reports = run_network(&sessions, &scenario, scheme, seed, iterations, 0.0).await;
         for r in &reports {
@@ -116,11 +122,7 @@ async fn lost_updates_are_resynced_exactly() {
     let scenario = Arc::new(Scenario::paper_fig3());
     let (seed, iterations) = (6, 60);
     let sessions = sessions(scenario.nodes()).await;
-    let mut trial = Trial::new(&scenario, seed);
-    let mut msd = vec![0.0; scenario.schemes.len()];
-    for _ in 0..iterations {
-        trial.step(&mut msd);
-    }
+    let trial = simulated(&scenario, seed, iterations);
     let sign = 3;
     for drop_fraction in [0.01, 0.1, 0.3] {
         let reports =
