@@ -79,6 +79,8 @@ pub struct NodeCore {
     projection_std: f64,
     w: Vec<f64>,
     phi: Vec<f64>,
+    /// The regressor of the current iteration (reused buffer).
+    u: Vec<f64>,
     encoder: Encoder,
     /// The replica every neighbour holds of this node's `phi` (served for resync).
     own_replica: Decoder,
@@ -128,6 +130,7 @@ impl NodeCore {
             projection_std: spec.projection_std,
             w: vec![0.0; m],
             phi: vec![0.0; m],
+            u: vec![0.0; m],
             encoder: Encoder::new(kind, m, spec.sigma[index]),
             own_replica: Decoder::new(kind, m, spec.sigma[index]),
             neighbours,
@@ -179,8 +182,9 @@ impl NodeCore {
             .map(|n| n.index)
     }
 
-    /// The projection of iteration `t` (cached for the current one).
-    fn projection_for(&mut self, t: u64) -> &Projection {
+    /// Makes `self.projection` the one of iteration `t` (kept while `t` stays the same: the
+    /// node's own update and its neighbours' updates of a round share it).
+    fn refresh_projection(&mut self, t: u64) {
         if self.projection_t != t {
             let rows = self.kind.projection_rows();
             if rows > 0 {
@@ -191,24 +195,21 @@ impl NodeCore {
             }
             self.projection_t = t;
         }
-        &self.projection
     }
 
     /// Iteration `t + 1`: adapts to the next observation and returns `(seq, payload)` to send.
     pub fn adapt_and_encode(&mut self) -> (u64, Payload) {
         self.t += 1;
         let t = self.t;
-        let mut u = vec![0.0; self.m];
-        let d = self.source.sample(t, &self.target, &mut u);
-        let e = adapt(&self.w, &u, d, self.mu, &mut self.phi);
+        let d = self.source.sample(t, &self.target, &mut self.u);
+        let e = adapt(&self.w, &self.u, d, self.mu, &mut self.phi);
         self.last_error_sq = e * e;
         let mut payload = Payload::Nothing;
-        let phi = std::mem::take(&mut self.phi);
-        let projection = self.projection_for(t).clone();
-        self.encoder.encode(&phi, &projection, &mut payload);
+        self.refresh_projection(t);
+        self.encoder
+            .encode(&self.phi, &self.projection, &mut payload);
         // our own copy of what every neighbour now holds of us
-        let _ = self.own_replica.apply(&payload, &projection);
-        self.phi = phi;
+        let _ = self.own_replica.apply(&payload, &self.projection);
         self.counters.payload_bits_sent += payload.bits();
         (t, payload)
     }
@@ -245,9 +246,9 @@ impl NodeCore {
                 got: seq,
             });
         }
-        let projection = self.projection_for(seq).clone();
+        self.refresh_projection(seq);
         let n = &mut self.neighbours[pos];
-        match n.replica.apply(payload, &projection) {
+        match n.replica.apply(payload, &self.projection) {
             Ok(()) => {
                 n.applied = seq;
                 self.counters.updates_received += 1;
@@ -279,14 +280,18 @@ impl NodeCore {
             .iter_mut()
             .find(|n| n.index == from)
             .ok_or(ReceiveError::NotANeighbour(from))?;
-        if replica.len() != self.m || replica.iter().any(|x| !x.is_finite()) {
-            return Err(ReceiveError::Rejected {
-                from,
-                reason: crate::error::DecodeError::WrongDimension {
-                    expected: self.m,
-                    got: replica.len(),
-                },
-            });
+        let refused = if replica.len() != self.m {
+            Some(crate::error::DecodeError::WrongDimension {
+                expected: self.m,
+                got: replica.len(),
+            })
+        } else if replica.iter().any(|x| !x.is_finite()) {
+            Some(crate::error::DecodeError::NotFinite)
+        } else {
+            None
+        };
+        if let Some(reason) = refused {
+            return Err(ReceiveError::Rejected { from, reason });
         }
         n.replica.set_estimate(replica);
         n.applied = seq;

@@ -236,6 +236,7 @@ pub async fn run_lockstep(
     // Updates that arrived ahead of their round.
     let mut early: HashMap<usize, BTreeMap<u64, WireUpdate>> = HashMap::new();
     let mut done = 0;
+    let mut encoded_bytes_sent = 0u64;
     for t in 1..=spec.iterations {
         if shutdown.is_cancelled() {
             break;
@@ -261,11 +262,10 @@ pub async fn run_lockstep(
             config_version,
             payload,
         };
+        let bytes = update.encode_to_vec();
         if !dropped(id, t, spec.drop_fraction) {
-            publisher
-                .put(update.encode_to_vec())
-                .await
-                .map_err(zenoh_err)?;
+            encoded_bytes_sent += bytes.len() as u64;
+            publisher.put(bytes).await.map_err(zenoh_err)?;
         }
 
         // Collect the neighbours' updates of round t.
@@ -337,7 +337,7 @@ pub async fn run_lockstep(
             msd: Some(core.msd()),
             squared_error: core.squared_error(),
             payload_bits_sent: c.payload_bits_sent,
-            encoded_bytes_sent: 0,
+            encoded_bytes_sent,
             updates_received: c.updates_received,
             updates_dropped: c.updates_dropped + overflow.load(AtomicOrdering::Relaxed),
             updates_rejected: c.updates_rejected,
