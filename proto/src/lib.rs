@@ -52,6 +52,8 @@ pub struct WireUpdate {
     pub seq: u64,
     pub config_version: u64,
     pub payload: Payload,
+    /// The replica after this update, every K updates (see the proto).
+    pub keyframe: Option<Vec<f64>>,
 }
 
 fn check_values(values: &[f64]) -> Result<(), WireError> {
@@ -106,11 +108,19 @@ impl TryFrom<pb::Update> for WireUpdate {
             P::SingleBitSign(bit) => Payload::SignBit(bit),
             P::SingleBitProjection(bit) => Payload::ProjectionBit(bit),
         };
+        let keyframe = match msg.keyframe {
+            Some(v) => {
+                check_values(&v.values)?;
+                Some(v.values)
+            }
+            None => None,
+        };
         Ok(Self {
             sender: msg.sender,
             seq: msg.seq,
             config_version: msg.config_version,
             payload,
+            keyframe,
         })
     }
 }
@@ -130,6 +140,10 @@ impl From<&WireUpdate> for pb::Update {
             seq: u.seq,
             config_version: u.config_version,
             payload: Some(payload),
+            keyframe: u
+                .keyframe
+                .as_ref()
+                .map(|v| pb::Values { values: v.clone() }),
         }
     }
 }
@@ -193,6 +207,56 @@ impl Snapshot {
     }
 }
 
+/// A checked external observation for node `node` (1-based): `d = w_o^T u + v`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub node: u32,
+    pub seq: u64,
+    pub u: Vec<f64>,
+    pub d: f64,
+}
+
+impl TryFrom<pb::Sample> for Sample {
+    type Error = WireError;
+
+    fn try_from(msg: pb::Sample) -> Result<Self, WireError> {
+        check_header(msg.node, msg.seq)?;
+        check_values(&msg.u)?;
+        if !msg.d.is_finite() {
+            return Err(WireError::NotFinite);
+        }
+        Ok(Self {
+            node: msg.node,
+            seq: msg.seq,
+            u: msg.u,
+            d: msg.d,
+        })
+    }
+}
+
+impl From<&Sample> for pb::Sample {
+    fn from(s: &Sample) -> Self {
+        Self {
+            node: s.node,
+            seq: s.seq,
+            u: s.u.clone(),
+            d: s.d,
+        }
+    }
+}
+
+impl Sample {
+    /// The protobuf encoding.
+    pub fn encode_to_vec(&self) -> Vec<u8> {
+        pb::Sample::from(self).encode_to_vec()
+    }
+
+    /// Decodes and checks received bytes.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        decode_bounded::<pb::Sample>(bytes)?.try_into()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -204,6 +268,7 @@ mod tests {
             seq: 123_456,
             config_version: 3,
             payload,
+            keyframe: None,
         }
     }
 
@@ -233,6 +298,7 @@ mod tests {
                 seq: (1 << 28) - 1,
                 config_version: 127,
                 payload,
+                keyframe: None,
             };
             let bytes = u.encode_to_vec();
             assert!(bytes.len() <= 16, "{} bytes", bytes.len());
@@ -286,6 +352,43 @@ mod tests {
     }
 
     #[test]
+    fn keyframes_round_trip_and_are_checked() {
+        let mut u = update(Payload::SignBit(true));
+        u.keyframe = Some(vec![0.5, -1.0, 2.0]);
+        assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u.clone()));
+        let mut bad = pb::Update::from(&u);
+        bad.keyframe = Some(pb::Values {
+            values: vec![f64::NAN],
+        });
+        assert_eq!(
+            WireUpdate::decode(&bad.encode_to_vec()),
+            Err(WireError::NotFinite)
+        );
+    }
+
+    #[test]
+    fn samples_round_trip_and_are_checked() {
+        let s = Sample {
+            node: 3,
+            seq: 9,
+            u: vec![0.1, -0.2],
+            d: 0.7,
+        };
+        assert_eq!(Sample::decode(&s.encode_to_vec()), Ok(s.clone()));
+        let mut bad = pb::Sample::from(&s);
+        bad.d = f64::INFINITY;
+        assert_eq!(
+            Sample::decode(&bad.encode_to_vec()),
+            Err(WireError::NotFinite)
+        );
+        bad.node = 0;
+        assert_eq!(
+            Sample::decode(&bad.encode_to_vec()),
+            Err(WireError::SenderZero)
+        );
+    }
+
+    #[test]
     fn snapshots_round_trip_and_are_checked() {
         let s = Snapshot {
             sender: 2,
@@ -321,8 +424,14 @@ mod tests {
         /// Finite values of any length up to the limit round-trip exactly.
         #[test]
         fn values_round_trip(values in prop::collection::vec(-1e300f64..1e300, 0..64), seq in 1u64..u64::MAX) {
-            let u = WireUpdate { sender: 1, seq, config_version: 0, payload: Payload::Projected(values) };
+            let u = WireUpdate { sender: 1, seq, config_version: 0, payload: Payload::Projected(values), keyframe: None };
             prop_assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u));
+        }
+
+        /// Arbitrary bytes never panic the sample decoder either.
+        #[test]
+        fn arbitrary_sample_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+            let _ = Sample::decode(&bytes);
         }
     }
 }

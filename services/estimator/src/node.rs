@@ -86,7 +86,8 @@ pub struct NodeCore {
     own_replica: Decoder,
     neighbours: Vec<Neighbour>,
     source: NodeSource,
-    target: Vec<f64>,
+    /// `w_o` when the node knows it (the synthetic source does; external data may not).
+    target: Option<Vec<f64>>,
     projections: ProjectionSource,
     projection: Projection,
     projection_t: u64,
@@ -135,7 +136,7 @@ impl NodeCore {
             own_replica: Decoder::new(kind, m, spec.sigma[index]),
             neighbours,
             source: NodeSource::new(seed, index, &scenario.data, draw.noise_variance[index]),
-            target: draw.target,
+            target: Some(draw.target),
             projections: ProjectionSource::new(seed),
             projection: Projection::none(),
             projection_t: 0,
@@ -160,9 +161,48 @@ impl NodeCore {
         &self.w
     }
 
-    /// `||w_o - w_i||^2` (the synthetic source knows `w_o`).
-    pub fn msd(&self) -> f64 {
-        squared_distance(&self.w, &self.target)
+    /// `||w_o - w_i||^2` when the node knows `w_o` (the synthetic source does).
+    pub fn msd(&self) -> Option<f64> {
+        self.target
+            .as_deref()
+            .map(|target| squared_distance(&self.w, target))
+    }
+
+    /// Sets (or forgets) the `w_o` the MSD is measured against: for external data, the
+    /// synthetic source's `w_o` means nothing.
+    pub fn set_target(&mut self, target: Option<Vec<f64>>) {
+        self.target = target;
+    }
+
+    /// The dimension `m`.
+    pub fn dimension(&self) -> usize {
+        self.m
+    }
+
+    /// Whether this node exchanges anything with its neighbours (not `no-cooperation`).
+    pub fn cooperates(&self) -> bool {
+        self.kind.cooperates()
+    }
+
+    /// Whether the replicas of this scheme carry state between updates, so that a lost update
+    /// leaves them wrong until a resync (every scheme but `full` and `no-cooperation`).
+    pub fn stateful(&self) -> bool {
+        !matches!(self.kind, SchemeKind::Full | SchemeKind::NoCooperation)
+    }
+
+    /// The seq of the last update (or snapshot) applied to neighbour `from`'s replica.
+    pub fn applied(&self, from: usize) -> Option<u64> {
+        self.neighbours
+            .iter()
+            .find(|n| n.index == from)
+            .map(|n| n.applied)
+    }
+
+    /// Whether the replica of neighbour `from` waits for a resync.
+    pub fn is_behind(&self, from: usize) -> bool {
+        self.neighbours
+            .iter()
+            .any(|n| n.index == from && n.needs_resync)
     }
 
     /// `e_i(t)^2` of the last adaptation.
@@ -197,11 +237,39 @@ impl NodeCore {
         }
     }
 
-    /// Iteration `t + 1`: adapts to the next observation and returns `(seq, payload)` to send.
+    /// Iteration `t + 1` on the synthetic source: adapts to its next observation and returns
+    /// `(seq, payload)` to send.
     pub fn adapt_and_encode(&mut self) -> (u64, Payload) {
+        let t = self.t + 1;
+        let target = self.target.as_deref().unwrap_or(&self.phi);
+        let d = self.source.sample(t, target, &mut self.u);
+        self.encode_next(d)
+    }
+
+    /// Iteration `t + 1` on an external observation `(u, d)`: adapts and returns
+    /// `(seq, payload)` to send. Refuses a regressor of the wrong dimension or a value that is
+    /// not finite, and changes nothing then.
+    pub fn adapt_and_encode_with(
+        &mut self,
+        u: &[f64],
+        d: f64,
+    ) -> Result<(u64, Payload), crate::error::DecodeError> {
+        if u.len() != self.m {
+            return Err(crate::error::DecodeError::WrongDimension {
+                expected: self.m,
+                got: u.len(),
+            });
+        }
+        if !d.is_finite() || u.iter().any(|x| !x.is_finite()) {
+            return Err(crate::error::DecodeError::NotFinite);
+        }
+        self.u.copy_from_slice(u);
+        Ok(self.encode_next(d))
+    }
+
+    fn encode_next(&mut self, d: f64) -> (u64, Payload) {
         self.t += 1;
         let t = self.t;
-        let d = self.source.sample(t, &self.target, &mut self.u);
         let e = adapt(&self.w, &self.u, d, self.mu, &mut self.phi);
         self.last_error_sq = e * e;
         let mut payload = Payload::Nothing;
@@ -304,6 +372,22 @@ impl NodeCore {
     pub fn set_live(&mut self, from: usize, live: bool) {
         if let Some(n) = self.neighbours.iter_mut().find(|n| n.index == from) {
             n.live = live;
+        }
+    }
+
+    /// Whether neighbour `from` is counted as live.
+    pub fn is_live(&self, from: usize) -> bool {
+        self.neighbours.iter().any(|n| n.index == from && n.live)
+    }
+
+    /// Neighbour `from` restarted: it counts its iterations from 1 again and its replica
+    /// started from zero. Forget what we had of it and expect its updates from 1 on (or the
+    /// next snapshot, whatever its `seq`).
+    pub fn rejoin(&mut self, from: usize) {
+        if let Some(n) = self.neighbours.iter_mut().find(|n| n.index == from) {
+            n.replica.set_estimate(&self.kind.initial_replica(self.m));
+            n.applied = 0;
+            n.needs_resync = false;
         }
     }
 
@@ -429,7 +513,7 @@ mod tests {
                     let n = node.neighbours.iter().find(|n| n.index == k).unwrap();
                     assert_eq!(n.replica.estimate(), &theirs[..]);
                 }
-                assert!(node.msd().is_finite());
+                assert!(node.msd().is_some_and(f64::is_finite));
             }
         }
     }

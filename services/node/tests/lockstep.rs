@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use diffusion_estimator::Scenario;
 use diffusion_estimator::sim::Trial;
-use diffusion_node::{NodeReport, NodeSpec, run_lockstep};
+use diffusion_node::{Faults, Mode, NodeReport, NodeSpec, run_node};
 use tokio_util::sync::CancellationToken;
 
 fn free_port() -> u16 {
@@ -17,30 +17,40 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// Node `k` listens on its own port and connects to every node before it: a clique.
+/// Node `k` listens on a free port of its own and connects to every node before it: a clique.
+/// A port taken between the probe and zenoh's bind (tests run in parallel) is retried.
 async fn sessions(n: usize) -> Vec<zenoh::Session> {
-    let ports: Vec<u16> = (0..n).map(|_| free_port()).collect();
-    let mut out = Vec::new();
-    for k in 0..n {
-        let mut config = zenoh::Config::default();
-        config.insert_json5("mode", r#""peer""#).unwrap();
-        config
-            .insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        config
-            .insert_json5(
-                "listen/endpoints",
-                &format!(r#"["tcp/127.0.0.1:{}"]"#, ports[k]),
-            )
-            .unwrap();
-        let connect: Vec<String> = ports[..k]
-            .iter()
-            .map(|p| format!(r#""tcp/127.0.0.1:{p}""#))
-            .collect();
-        config
-            .insert_json5("connect/endpoints", &format!("[{}]", connect.join(",")))
-            .unwrap();
-        out.push(zenoh::open(config).await.unwrap());
+    let mut out: Vec<zenoh::Session> = Vec::new();
+    let mut endpoints: Vec<String> = Vec::new();
+    for _ in 0..n {
+        let mut attempt = 0;
+        let (session, endpoint) = loop {
+            let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+            let mut config = zenoh::Config::default();
+            config.insert_json5("mode", r#""peer""#).unwrap();
+            config
+                .insert_json5("scouting/multicast/enabled", "false")
+                .unwrap();
+            config
+                .insert_json5("listen/endpoints", &format!(r#"["{endpoint}"]"#))
+                .unwrap();
+            config
+                .insert_json5(
+                    "connect/endpoints",
+                    &serde_json::to_string(&endpoints).unwrap(),
+                )
+                .unwrap();
+            match zenoh::open(config).await {
+                Ok(s) => break (s, endpoint),
+                Err(e) if attempt < 10 => {
+                    attempt += 1;
+                    eprintln!("retrying zenoh::open: {e}");
+                }
+                Err(e) => panic!("zenoh::open: {e}"),
+            }
+        };
+        endpoints.push(endpoint);
+        out.push(session);
     }
     out
 }
@@ -54,23 +64,27 @@ async fn run_network(
     drop_fraction: f64,
 ) -> Vec<NodeReport> {
     let shutdown = CancellationToken::new();
+    let faults = Arc::new(Faults::default());
+    faults.set_drop_all(drop_fraction);
     let mut tasks = Vec::new();
     for (index, session) in sessions.iter().enumerate() {
-        let spec = NodeSpec {
-            network: format!("lockstep-test-{scheme}-{drop_fraction}"),
-            scenario: scenario.clone(),
+        let mut spec = NodeSpec::new(
+            format!("lockstep-test-{scheme}-{drop_fraction}"),
+            scenario.clone(),
             scheme,
             index,
             seed,
-            iterations,
-            round_timeout: Duration::from_secs(2),
-            startup_timeout: Duration::from_secs(20),
-            drop_fraction,
-        };
+        );
+        spec.iterations = Some(iterations);
+        spec.mode = Mode::Lockstep;
+        spec.startup_timeout = Duration::from_secs(20);
+        // keyframes would repair some losses without a resync: off, so every loss resyncs
+        spec.keyframe_every = 0;
+        spec.faults = faults.clone();
         let session = session.clone();
         let shutdown = shutdown.clone();
         tasks.push(tokio::spawn(async move {
-            run_lockstep(&session, spec, shutdown).await
+            run_node(&session, spec, shutdown).await
         }));
     }
     let mut reports = Vec::new();
@@ -114,7 +128,7 @@ async fn lockstep_over_zenoh_equals_the_simulator() {
     }
 }
 
-/// With 1%, 10% and 30% of the updates never published, every lost update is replaced by a
+/// With 1%, 10% and 30% of the updates lost on every link, every lost update is replaced by a
 /// resync from the sender's state within its round: the run still equals the simulator
 /// exactly, and the resyncs are counted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -132,7 +146,7 @@ async fn lost_updates_are_resynced_exactly() {
             assert!(resyncs > 0, "no resync at {drop_fraction}");
         }
         for r in &reports {
-            assert!(r.msd.is_finite());
+            assert!(r.msd.is_some_and(f64::is_finite));
             assert_eq!(
                 &r.estimate[..],
                 trial.network(sign).estimate(r.index),

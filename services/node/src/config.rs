@@ -1,0 +1,417 @@
+//! The network file: what every node of one deployment shares (TOML, `deny_unknown_fields`),
+//! read by `diffusion node --config FILE --id K`. A commented example is
+//! `config/network.toml`; a test parses it.
+//!
+//! Zenoh keeps its own conventions: `[zenoh] config_file` (or the `ZENOH_CONFIG` environment
+//! variable) names a zenoh JSON5 configuration that is used as it is, and the few keys of
+//! `[zenoh]` here (mode, endpoints, multicast scouting) override it only when they are set.
+//! Without a zenoh file a node is a peer with multicast scouting off: endpoints are explicit.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use diffusion_estimator::{ConfigError, Scenario};
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::{Mode, NodeSpec, SourceSpec};
+
+/// Why a network file was refused.
+#[derive(Debug, Error)]
+pub enum ConfigFileError {
+    #[error("cannot read network file {path}: {reason}")]
+    Io { path: String, reason: String },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error(transparent)]
+    Scenario(#[from] ConfigError),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("zenoh configuration: {0}")]
+    Zenoh(String),
+}
+
+fn default_network() -> String {
+    "paper".into()
+}
+fn default_scenario() -> String {
+    "paper-fig3".into()
+}
+
+/// The network file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkFile {
+    /// Key-expression prefix `diffusion/<network>/`.
+    #[serde(default = "default_network")]
+    pub network: String,
+    /// A built-in scenario or a scenario TOML file (relative to the network file).
+    #[serde(default = "default_scenario")]
+    pub scenario: String,
+    /// The scheme label within the scenario (default: its first cooperating scheme).
+    pub scheme: Option<String>,
+    /// Default: the scenario's seed.
+    pub seed: Option<u64>,
+    /// Stop after this many iterations; absent: run until stopped.
+    pub iterations: Option<u64>,
+    #[serde(default)]
+    pub node: NodeSection,
+    #[serde(default)]
+    pub source: SourceSection,
+    #[serde(default)]
+    pub zenoh: ZenohSection,
+    /// Directory relative paths are resolved against.
+    #[serde(skip)]
+    base: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModeName {
+    Lockstep,
+    #[default]
+    FreeRunning,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeSection {
+    pub mode: ModeName,
+    /// Free-running pace of the synthetic and CSV sources; 0: as fast as possible.
+    pub rate_hz: f64,
+    pub keyframe_every: u64,
+    pub telemetry_every: u64,
+    pub round_timeout_ms: u64,
+    pub startup_timeout_ms: u64,
+    pub stale_after_ms: u64,
+}
+
+impl Default for NodeSection {
+    fn default() -> Self {
+        Self {
+            mode: ModeName::FreeRunning,
+            rate_hz: 1000.0,
+            keyframe_every: 100,
+            telemetry_every: 1,
+            round_timeout_ms: 2000,
+            startup_timeout_ms: 10_000,
+            stale_after_ms: 2000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    #[default]
+    Synthetic,
+    Samples,
+    Csv,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceSection {
+    pub kind: SourceKind,
+    /// CSV file; `{k}` is the node id.
+    pub path: Option<PathBuf>,
+    /// `w_o` of external data, when known (for the MSD in telemetry).
+    pub target: Option<Vec<f64>>,
+}
+
+/// How a node's zenoh session is configured.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    /// A zenoh JSON5 configuration file, used as it is (`ZENOH_CONFIG` does the same).
+    pub config_file: Option<PathBuf>,
+    /// `peer`, `client` or `router`.
+    pub mode: Option<String>,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub multicast_scouting: Option<bool>,
+}
+
+impl NetworkFile {
+    pub fn load(path: &Path) -> Result<Self, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigFileError::Io {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml(&text, &path.display().to_string(), &base)
+    }
+
+    /// Parses `text`; `origin` names it in errors; relative paths are taken from `base`.
+    pub fn from_toml(text: &str, origin: &str, base: &Path) -> Result<Self, ConfigFileError> {
+        let mut file: Self = toml::from_str(text).map_err(|e| ConfigFileError::Parse {
+            path: origin.to_string(),
+            message: e.message().to_string(),
+        })?;
+        file.base = base.to_path_buf();
+        file.check()?;
+        Ok(file)
+    }
+
+    fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base.join(p)
+        }
+    }
+
+    fn check(&self) -> Result<(), ConfigFileError> {
+        let bad = |m: String| Err(ConfigFileError::Invalid(m));
+        let n = &self.node;
+        if !(n.rate_hz.is_finite() && n.rate_hz >= 0.0) {
+            return bad(format!("node.rate_hz must be ≥ 0, got {}", n.rate_hz));
+        }
+        if n.round_timeout_ms == 0 {
+            return bad("node.round_timeout_ms must be > 0".into());
+        }
+        if self.source.kind == SourceKind::Csv && self.source.path.is_none() {
+            return bad("source.kind = \"csv\" needs source.path".into());
+        }
+        if self.network.is_empty() || self.network.contains(['/', '*', '$', '?', '#']) {
+            return bad(format!(
+                "network `{}` must be a non-empty key-expression chunk (no / * $ ? #)",
+                self.network
+            ));
+        }
+        if let Some(mode) = &self.zenoh.mode
+            && !["peer", "client", "router"].contains(&mode.as_str())
+        {
+            return bad(format!(
+                "zenoh.mode must be peer, client or router, got `{mode}`"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The scenario the file names.
+    pub fn scenario(&self) -> Result<Scenario, ConfigFileError> {
+        let name = match self.scenario.as_str() {
+            builtin @ ("paper-fig3" | "paper-fig4") => builtin.to_string(),
+            path => self.resolve(Path::new(path)).display().to_string(),
+        };
+        Ok(Scenario::load(&name)?)
+    }
+
+    /// The index of the configured scheme in `scenario`.
+    pub fn scheme_index(&self, scenario: &Scenario) -> Result<usize, ConfigFileError> {
+        match &self.scheme {
+            Some(label) => scenario
+                .schemes
+                .iter()
+                .position(|s| &s.label == label)
+                .ok_or_else(|| {
+                    ConfigFileError::Invalid(format!(
+                        "scheme `{label}` is not in scenario `{}` (it has: {})",
+                        scenario.name,
+                        scenario.labels().join(", ")
+                    ))
+                }),
+            None => scenario
+                .schemes
+                .iter()
+                .position(|s| s.kind.cooperates())
+                .ok_or_else(|| {
+                    ConfigFileError::Invalid(format!(
+                        "scenario `{}` has no cooperating scheme",
+                        scenario.name
+                    ))
+                }),
+        }
+    }
+
+    /// The spec of node `id` (1-based).
+    pub fn node_spec(
+        &self,
+        scenario: Arc<Scenario>,
+        id: usize,
+    ) -> Result<NodeSpec, ConfigFileError> {
+        let nodes = scenario.nodes();
+        if id == 0 || id > nodes {
+            return Err(ConfigFileError::Invalid(format!(
+                "node id {id} is not in the network (ids are 1..={nodes})"
+            )));
+        }
+        let scheme = self.scheme_index(&scenario)?;
+        let m = scenario.dimension();
+        if let Some(target) = &self.source.target
+            && target.len() != m
+        {
+            return Err(ConfigFileError::Invalid(format!(
+                "source.target has {} values, the scenario has m = {m}",
+                target.len()
+            )));
+        }
+        let seed = self.seed.unwrap_or(scenario.seed);
+        let mut spec = NodeSpec::new(self.network.clone(), scenario, scheme, id - 1, seed);
+        let n = &self.node;
+        spec.iterations = self.iterations;
+        spec.mode = match n.mode {
+            ModeName::Lockstep => Mode::Lockstep,
+            ModeName::FreeRunning => Mode::FreeRunning {
+                rate_hz: (n.rate_hz > 0.0).then_some(n.rate_hz),
+            },
+        };
+        spec.source = match self.source.kind {
+            SourceKind::Synthetic => SourceSpec::Synthetic,
+            SourceKind::Samples => SourceSpec::Samples,
+            SourceKind::Csv => {
+                SourceSpec::Csv(self.resolve(self.source.path.as_deref().unwrap_or(Path::new(""))))
+            }
+        };
+        spec.target = self.source.target.clone();
+        spec.keyframe_every = n.keyframe_every;
+        spec.telemetry_every = n.telemetry_every.max(1);
+        spec.round_timeout = Duration::from_millis(n.round_timeout_ms);
+        spec.startup_timeout = Duration::from_millis(n.startup_timeout_ms);
+        spec.stale_after = Duration::from_millis(n.stale_after_ms.max(1));
+        Ok(spec)
+    }
+
+    /// The zenoh configuration of a node, see [`ZenohSection::zenoh_config`].
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, ConfigFileError> {
+        let mut section = self.zenoh.clone();
+        section.config_file = section.config_file.map(|p| self.resolve(&p));
+        section.zenoh_config()
+    }
+}
+
+impl ZenohSection {
+    /// The zenoh configuration: `config_file`, else `$ZENOH_CONFIG`, else a peer with
+    /// multicast scouting off; then the keys set here on top.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, ConfigFileError> {
+        let zerr = |e: zenoh::Error| ConfigFileError::Zenoh(e.to_string());
+        let file = self
+            .config_file
+            .clone()
+            .or_else(|| std::env::var_os("ZENOH_CONFIG").map(PathBuf::from));
+        let mut config = match &file {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| ConfigFileError::Zenoh(format!("{}: {e}", path.display())))?,
+            None => {
+                let mut c = zenoh::Config::default();
+                c.insert_json5("mode", r#""peer""#).map_err(zerr)?;
+                c.insert_json5("scouting/multicast/enabled", "false")
+                    .map_err(zerr)?;
+                c
+            }
+        };
+        if let Some(mode) = &self.mode {
+            config
+                .insert_json5("mode", &format!("{mode:?}"))
+                .map_err(zerr)?;
+        }
+        if let Some(on) = self.multicast_scouting {
+            config
+                .insert_json5("scouting/multicast/enabled", &on.to_string())
+                .map_err(zerr)?;
+        }
+        let list = |v: &[String]| {
+            serde_json::to_string(v).map_err(|e| ConfigFileError::Zenoh(e.to_string()))
+        };
+        if !self.listen.is_empty() {
+            config
+                .insert_json5("listen/endpoints", &list(&self.listen)?)
+                .map_err(zerr)?;
+        }
+        if !self.connect.is_empty() {
+            config
+                .insert_json5("connect/endpoints", &list(&self.connect)?)
+                .map_err(zerr)?;
+        }
+        Ok(config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn repo() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    }
+
+    /// The commented example in the repository parses and gives a node spec.
+    #[test]
+    fn the_example_network_file_parses() {
+        let path = repo().join("config/network.toml");
+        let file = NetworkFile::load(&path).unwrap();
+        let scenario = Arc::new(file.scenario().unwrap());
+        let spec = file.node_spec(scenario.clone(), 3).unwrap();
+        assert_eq!(spec.index, 2);
+        assert_eq!(scenario.schemes[spec.scheme].label, "single-bit-sign");
+        file.zenoh_config().unwrap();
+    }
+
+    #[test]
+    fn defaults_are_the_paper_network() {
+        let file = NetworkFile::from_toml("", "empty", Path::new(".")).unwrap();
+        let scenario = Arc::new(file.scenario().unwrap());
+        let spec = file.node_spec(scenario.clone(), 1).unwrap();
+        assert_eq!(spec.network, "paper");
+        assert_eq!(scenario.schemes[spec.scheme].label, "full");
+        assert_eq!(spec.seed, scenario.seed);
+        assert_eq!(
+            spec.mode,
+            Mode::FreeRunning {
+                rate_hz: Some(1000.0)
+            }
+        );
+    }
+
+    #[test]
+    fn bad_files_are_clear_errors() {
+        let scenario = Arc::new(Scenario::paper_fig3());
+        for (text, needle) in [
+            ("colour = 1", "unknown field"),
+            ("seed = \"x\"", "invalid type"),
+            ("[node]\nmode = \"fast\"", "unknown variant"),
+            ("[node]\nrate_hz = -1.0", "rate_hz"),
+            ("[node]\nround_timeout_ms = 0", "round_timeout_ms"),
+            ("[source]\nkind = \"csv\"", "source.path"),
+            ("network = \"a/b\"", "key-expression"),
+            ("[zenoh]\nmode = \"hub\"", "zenoh.mode"),
+        ] {
+            let message = NetworkFile::from_toml(text, "t.toml", Path::new("."))
+                .unwrap_err()
+                .to_string();
+            assert!(message.contains(needle), "{text}: {message}");
+        }
+        let file = NetworkFile::from_toml("scheme = \"fast\"", "t", Path::new(".")).unwrap();
+        let message = file.node_spec(scenario.clone(), 1).unwrap_err().to_string();
+        assert!(message.contains("not in scenario"), "{message}");
+        let file = NetworkFile::from_toml("", "t", Path::new(".")).unwrap();
+        let message = file.node_spec(scenario.clone(), 8).unwrap_err().to_string();
+        assert!(message.contains("1..=7"), "{message}");
+        let file = NetworkFile::from_toml("[source]\ntarget = [1.0]", "t", Path::new(".")).unwrap();
+        let message = file.node_spec(scenario, 1).unwrap_err().to_string();
+        assert!(message.contains("m = 6"), "{message}");
+    }
+
+    #[test]
+    fn zenoh_keys_override_the_defaults() {
+        let section = ZenohSection {
+            mode: Some("client".into()),
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            ..Default::default()
+        };
+        let config = section.zenoh_config().unwrap();
+        let json = format!("{config}");
+        assert!(json.contains("client"), "{json}");
+        assert!(json.contains("tcp/127.0.0.1:7447"), "{json}");
+        let missing = ZenohSection {
+            config_file: Some("/nonexistent/zenoh.json5".into()),
+            ..Default::default()
+        };
+        assert!(matches!(
+            missing.zenoh_config(),
+            Err(ConfigFileError::Zenoh(_))
+        ));
+    }
+}

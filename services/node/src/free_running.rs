@@ -1,0 +1,172 @@
+//! Free-running mode: the node iterates at its data rate (a tick for the synthetic and CSV
+//! sources, or each arriving sample) and combines with the latest reconstructions of its
+//! neighbours, whatever their pace. Between iterations it applies the updates that arrive.
+//! A gap in a stateful neighbour's updates starts one asynchronous resync (its latest
+//! snapshot) while the updates that keep coming are held and replayed after it; a keyframe
+//! repairs the replica without a query.
+
+use std::collections::HashSet;
+use std::time::Duration;
+
+use diffusion_proto::{Sample, Snapshot};
+use tokio::sync::mpsc;
+use tokio::time::{Interval, MissedTickBehavior};
+use tokio_util::sync::CancellationToken;
+use zenoh::Session;
+
+use crate::links::{Queues, fetch_state};
+use crate::shell::Shell;
+use crate::source::Observation;
+use crate::{Feed, NodeError, NodeReport, NodeSpec};
+
+/// What the loop does next.
+enum Step {
+    Update(Vec<u8>),
+    Resync(usize, Option<Snapshot>),
+    /// Iterate, on the synthetic source (`None`) or an observation.
+    Iterate(Option<Observation>),
+    /// A sample that did not decode.
+    BadSample,
+    Stop,
+}
+
+pub(crate) async fn run(
+    session: &Session,
+    spec: &NodeSpec,
+    rate_hz: Option<f64>,
+    mut shell: Shell,
+    mut queues: Queues,
+    mut feed: Feed,
+    shutdown: CancellationToken,
+) -> Result<NodeReport, NodeError> {
+    if let Err(missing) = shell.links.wait_for_neighbours(spec.startup_timeout).await {
+        tracing::warn!(
+            "node {}: neighbours {missing:?} not alive after {:?}; starting without them",
+            shell.links.id,
+            spec.startup_timeout
+        );
+    }
+    let mut ticker: Option<Interval> = rate_hz.filter(|hz| *hz > 0.0).map(|hz| {
+        let mut i = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+        i.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        i
+    });
+    let (resync_tx, mut resync_rx) =
+        mpsc::channel::<(usize, Option<Snapshot>)>(shell.links.neighbours.len().max(1));
+    let mut fetching: HashSet<usize> = HashSet::new();
+    let me = shell.core.index();
+    let mut updates_open = true;
+    loop {
+        if spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
+            break;
+        }
+        let step = tokio::select! {
+            biased;
+            _ = shutdown.cancelled() => Step::Stop,
+            u = queues.updates.recv(), if updates_open => match u {
+                Some(bytes) => Step::Update(bytes),
+                None => { updates_open = false; continue }
+            },
+            Some((k, s)) = resync_rx.recv() => Step::Resync(k, s),
+            step = next(&mut feed, &mut ticker, queues.samples.as_mut()) => step,
+        };
+        match step {
+            Step::Stop => break,
+            Step::Update(bytes) => {
+                if let Some((slot, update)) = shell.accept(&bytes) {
+                    shell.deliver(slot, update);
+                }
+            }
+            Step::Resync(k, snapshot) => {
+                fetching.remove(&k);
+                if let Some(s) = snapshot {
+                    shell.resynced(k, s.seq, &s.replica);
+                }
+            }
+            Step::BadSample => shell.bad_samples += 1,
+            Step::Iterate(observation) => {
+                let sent = match observation {
+                    None => shell.core.adapt_and_encode(),
+                    Some(o) => match shell.core.adapt_and_encode_with(&o.u, o.d) {
+                        Ok(sent) => sent,
+                        Err(_) => {
+                            shell.bad_samples += 1;
+                            continue;
+                        }
+                    },
+                };
+                let (t, payload) = sent;
+                shell.refresh_presence(Some(spec.stale_after));
+                shell.send(t, payload).await?;
+                shell.core.combine();
+                // one resync in flight per neighbour that is behind
+                for slot in 0..shell.links.neighbours.len() {
+                    let k = shell.links.neighbours[slot];
+                    if shell.core.is_behind(k)
+                        && shell.links.alive(slot)
+                        && !shell.faults.is_cut(me, k)
+                        && fetching.insert(k)
+                    {
+                        let (session, keys, tx) =
+                            (session.clone(), shell.links.keys.clone(), resync_tx.clone());
+                        let timeout = spec.round_timeout;
+                        tokio::spawn(async move {
+                            let s = fetch_state(&session, &keys, k, None, timeout).await;
+                            let _ = tx.send((k, s)).await;
+                        });
+                    }
+                }
+                let last = spec.iterations == Some(t);
+                if last || t.is_multiple_of(spec.telemetry_every.max(1)) {
+                    shell.links.publish_telemetry(&shell.telemetry()).await?;
+                }
+                if ticker.is_none() {
+                    // unpaced: let the rest of the runtime in between iterations
+                    tokio::task::yield_now().await;
+                }
+            }
+        }
+    }
+    if shell.core.iteration() > 0 {
+        shell.links.publish_telemetry(&shell.telemetry()).await?;
+    }
+    Ok(shell.report())
+}
+
+/// The next observation of the feed, paced by `ticker` for the synthetic and CSV sources.
+/// Cancel-safe: nothing is taken from the feed before the last await.
+async fn next(
+    feed: &mut Feed,
+    ticker: &mut Option<Interval>,
+    samples: Option<&mut mpsc::Receiver<Vec<u8>>>,
+) -> Step {
+    match feed {
+        Feed::Samples => {
+            let Some(rx) = samples else { return Step::Stop };
+            match rx.recv().await {
+                Some(bytes) => match Sample::decode(&bytes) {
+                    Ok(s) => Step::Iterate(Some(s.into())),
+                    Err(_) => Step::BadSample,
+                },
+                None => Step::Stop,
+            }
+        }
+        Feed::Synthetic => {
+            if let Some(t) = ticker {
+                t.tick().await;
+            }
+            Step::Iterate(None)
+        }
+        Feed::Csv { rows, next } => {
+            if *next >= rows.len() {
+                return Step::Stop;
+            }
+            if let Some(t) = ticker {
+                t.tick().await;
+            }
+            let o = rows[*next].clone();
+            *next += 1;
+            Step::Iterate(Some(o))
+        }
+    }
+}

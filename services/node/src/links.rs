@@ -1,0 +1,335 @@
+//! Everything a node declares on its zenoh session, and the few async helpers both modes use.
+//!
+//! Declarations come first and the liveliness token last, so a neighbour that sees the token
+//! can rely on our subscribers and queryable being there. Zenoh callbacks never block the
+//! session: updates and samples go into bounded queues (full: the message is dropped and
+//! counted; a dropped update is a gap, repaired by a resync), and liveliness and telemetry only
+//! update atomics the node loop reads.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use diffusion_proto::{Snapshot, pb};
+use prost::Message;
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+use tracing::debug;
+use zenoh::Session;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::SampleKind;
+
+use crate::keys::Keys;
+use crate::{NodeError, zenoh_err};
+
+/// Snapshots a node keeps for resync queries (the last updates).
+pub(crate) const SNAPSHOT_HISTORY: usize = 64;
+
+/// Messages buffered between zenoh's callbacks and the node loop (updates, samples).
+pub(crate) const QUEUE: usize = 1024;
+
+/// What the liveliness subscriber knows of one neighbour.
+#[derive(Debug, Default)]
+pub(crate) struct Presence {
+    /// Its token is present.
+    pub alive: AtomicBool,
+    /// How many times its token appeared: more than once means it restarted.
+    pub arrivals: AtomicU64,
+}
+
+/// A bounded queue fed by a zenoh callback; `overflow` counts what did not fit.
+struct Inbox {
+    rx: mpsc::Receiver<Vec<u8>>,
+    overflow: Arc<AtomicU64>,
+}
+
+/// The receiving ends of a node's queues, owned by its loop.
+pub(crate) struct Queues {
+    pub updates: mpsc::Receiver<Vec<u8>>,
+    /// With the `samples` source.
+    pub samples: Option<mpsc::Receiver<Vec<u8>>>,
+}
+
+/// The declarations of one node.
+pub(crate) struct Links {
+    pub keys: Keys,
+    /// 1-based id.
+    pub id: usize,
+    /// 0-based neighbour indices.
+    pub neighbours: Vec<usize>,
+    /// Updates that did not fit in the queue.
+    pub updates_overflow: Arc<AtomicU64>,
+    /// Samples that did not fit in the queue.
+    pub samples_overflow: Arc<AtomicU64>,
+    /// Per neighbour slot: the last iteration its telemetry reported.
+    pub reported: Arc<Vec<AtomicU64>>,
+    /// Per neighbour slot.
+    pub presence: Arc<Vec<Presence>>,
+    publisher: Publisher<'static>,
+    telemetry: Publisher<'static>,
+    history: Arc<Mutex<VecDeque<Snapshot>>>,
+    serve: JoinHandle<()>,
+    _token: LivelinessToken,
+    _subscribers: Vec<Subscriber<()>>,
+}
+
+impl Drop for Links {
+    fn drop(&mut self) {
+        self.serve.abort();
+    }
+}
+
+async fn inbox(session: &Session, key: String) -> Result<(Inbox, Subscriber<()>), NodeError> {
+    {
+        let (tx, rx) = mpsc::channel::<Vec<u8>>(QUEUE);
+        let overflow = Arc::new(AtomicU64::new(0));
+        let counter = overflow.clone();
+        let subscriber = session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if tx
+                    .try_send(sample.payload().to_bytes().into_owned())
+                    .is_err()
+                {
+                    counter.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(zenoh_err)?;
+        Ok((Inbox { rx, overflow }, subscriber))
+    }
+}
+
+impl Links {
+    pub async fn declare(
+        session: &Session,
+        keys: Keys,
+        index: usize,
+        neighbours: Vec<usize>,
+        with_samples: bool,
+    ) -> Result<(Self, Queues), NodeError> {
+        let id = index + 1;
+        let mut subscribers = Vec::new();
+        // One update subscriber per neighbour, all into one queue.
+        let (tx, rx) = mpsc::channel::<Vec<u8>>(QUEUE);
+        let overflow = Arc::new(AtomicU64::new(0));
+        let reported: Arc<Vec<AtomicU64>> =
+            Arc::new(neighbours.iter().map(|_| AtomicU64::new(0)).collect());
+        for (slot, &k) in neighbours.iter().enumerate() {
+            let (tx, overflow) = (tx.clone(), overflow.clone());
+            subscribers.push(
+                session
+                    .declare_subscriber(keys.update(k + 1))
+                    .callback(move |sample| {
+                        if tx
+                            .try_send(sample.payload().to_bytes().into_owned())
+                            .is_err()
+                        {
+                            overflow.fetch_add(1, Ordering::Relaxed);
+                        }
+                    })
+                    .await
+                    .map_err(zenoh_err)?,
+            );
+            let reported = reported.clone();
+            subscribers.push(
+                session
+                    .declare_subscriber(keys.telemetry(k + 1))
+                    .callback(move |sample| {
+                        if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes()) {
+                            reported[slot].fetch_max(t.seq, Ordering::Relaxed);
+                        }
+                    })
+                    .await
+                    .map_err(zenoh_err)?,
+            );
+        }
+        drop(tx);
+        let (samples, samples_overflow) = if with_samples {
+            let (inbox, subscriber) = inbox(session, keys.samples(id)).await?;
+            subscribers.push(subscriber);
+            (Some(inbox.rx), inbox.overflow)
+        } else {
+            (None, Arc::new(AtomicU64::new(0)))
+        };
+        // Liveliness of the neighbours, with the tokens already present (history).
+        let presence: Arc<Vec<Presence>> =
+            Arc::new(neighbours.iter().map(|_| Presence::default()).collect());
+        {
+            let (presence, keys, neighbours) = (presence.clone(), keys.clone(), neighbours.clone());
+            subscribers.push(
+                session
+                    .liveliness()
+                    .declare_subscriber(keys.all_alive())
+                    .history(true)
+                    .callback(move |sample| {
+                        let Some(k) = keys.alive_id(sample.key_expr().as_str()) else {
+                            return;
+                        };
+                        let Some(slot) = neighbours.iter().position(|&n| n + 1 == k) else {
+                            return;
+                        };
+                        let p = &presence[slot];
+                        match sample.kind() {
+                            SampleKind::Put => {
+                                p.alive.store(true, Ordering::Relaxed);
+                                p.arrivals.fetch_add(1, Ordering::Relaxed);
+                            }
+                            SampleKind::Delete => p.alive.store(false, Ordering::Relaxed),
+                        }
+                    })
+                    .await
+                    .map_err(zenoh_err)?,
+            );
+        }
+        let publisher = session
+            .declare_publisher(keys.update(id))
+            .await
+            .map_err(zenoh_err)?;
+        let telemetry = session
+            .declare_publisher(keys.telemetry(id))
+            .await
+            .map_err(zenoh_err)?;
+        let history = Arc::new(Mutex::new(VecDeque::with_capacity(SNAPSHOT_HISTORY)));
+        let queryable = session
+            .declare_queryable(keys.state(id))
+            .await
+            .map_err(zenoh_err)?;
+        let serve = {
+            let history = history.clone();
+            let key = keys.state(id);
+            tokio::spawn(async move {
+                while let Ok(query) = queryable.recv_async().await {
+                    let wanted: Option<u64> =
+                        query.parameters().get("seq").and_then(|s| s.parse().ok());
+                    let snapshot = {
+                        let h: std::sync::MutexGuard<'_, VecDeque<Snapshot>> =
+                            history.lock().unwrap_or_else(|e| e.into_inner());
+                        match wanted {
+                            Some(seq) => h.iter().find(|s| s.seq == seq).cloned(),
+                            None => h.back().cloned(),
+                        }
+                    };
+                    if let Some(s) = snapshot
+                        && let Err(e) = query.reply(key.as_str(), s.encode_to_vec()).await
+                    {
+                        debug!("state reply failed: {e}");
+                    }
+                }
+            })
+        };
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(id))
+            .await
+            .map_err(zenoh_err)?;
+        let links = Self {
+            keys,
+            id,
+            neighbours,
+            updates_overflow: overflow,
+            samples_overflow,
+            reported,
+            presence,
+            publisher,
+            telemetry,
+            history,
+            serve,
+            _token: token,
+            _subscribers: subscribers,
+        };
+        Ok((
+            links,
+            Queues {
+                updates: rx,
+                samples,
+            },
+        ))
+    }
+
+    /// Remembers the replica after our update `seq`, for resync queries.
+    pub fn record(&self, seq: u64, config_version: u64, replica: Vec<f64>) {
+        let mut h = self.history.lock().unwrap_or_else(|e| e.into_inner());
+        if h.len() == SNAPSHOT_HISTORY {
+            h.pop_front();
+        }
+        h.push_back(Snapshot {
+            sender: self.id as u32,
+            seq,
+            config_version,
+            replica,
+        });
+    }
+
+    pub async fn publish_update(&self, bytes: Vec<u8>) -> Result<(), NodeError> {
+        self.publisher.put(bytes).await.map_err(zenoh_err)
+    }
+
+    pub async fn publish_telemetry(&self, msg: &pb::Telemetry) -> Result<(), NodeError> {
+        self.telemetry
+            .put(msg.encode_to_vec())
+            .await
+            .map_err(zenoh_err)
+    }
+
+    /// Whether neighbour slot `slot` has its liveliness token.
+    pub fn alive(&self, slot: usize) -> bool {
+        self.presence[slot].alive.load(Ordering::Relaxed)
+    }
+
+    /// Waits until every neighbour's liveliness token is visible; the ids still missing at
+    /// the timeout otherwise.
+    pub async fn wait_for_neighbours(&self, timeout: Duration) -> Result<(), Vec<usize>> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let missing: Vec<usize> = (0..self.neighbours.len())
+                .filter(|&slot| !self.alive(slot))
+                .map(|slot| self.neighbours[slot] + 1)
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return Err(missing);
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+}
+
+/// Asks neighbour `k` (0-based) for its replica snapshot: at exactly `seq` (lockstep: retried
+/// until that neighbour has done round `seq`), or its latest (free-running).
+pub(crate) async fn fetch_state(
+    session: &Session,
+    keys: &Keys,
+    k: usize,
+    seq: Option<u64>,
+    timeout: Duration,
+) -> Option<Snapshot> {
+    let selector = match seq {
+        Some(seq) => format!("{}?seq={seq}", keys.state(k + 1)),
+        None => keys.state(k + 1),
+    };
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+        if left.is_zero() {
+            return None;
+        }
+        if let Ok(replies) = session.get(&selector).timeout(left).await {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.into_result()
+                    && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
+                    && s.sender as usize == k + 1
+                    && seq.is_none_or(|seq| s.seq == seq)
+                {
+                    return Some(s);
+                }
+            }
+        }
+        // the neighbour has not reached `seq` yet, or did not answer
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
