@@ -1,0 +1,3 @@
+//! # diffusion-harness
+//!
+//! (skeleton, being written)
