@@ -3,13 +3,22 @@
 //! (bad scenario, bad flag value) exits with 2, any other failure with 1.
 
 mod analyze;
+mod node;
 mod plot;
+mod run;
+mod shutdown;
 mod simulate;
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use diffusion_estimator::ConfigError;
+use diffusion_node::ConfigFileError;
+
+/// A bad flag value or combination: reported like a configuration error (exit 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
 
 /// Distributed adaptive estimation with single-bit and reduced-dimension diffusion.
 #[derive(Debug, Parser)]
@@ -25,6 +34,10 @@ enum Command {
     Simulate(simulate::Args),
     /// Mean stability and theoretical steady-state MSD of a scenario, as JSON on stdout.
     Analyze(analyze::Args),
+    /// The paper network in-process over zenoh, with a live progress line (the main job).
+    Run(run::Args),
+    /// One node of a deployment: its own zenoh session, until done or Ctrl-C/SIGTERM.
+    Node(node::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,13 +45,18 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Analyze(args) => analyze::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Node(args) => node::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             let line = format!("{err:#}").replace('\n', " ");
             eprintln!("error: {line}");
-            if err.downcast_ref::<ConfigError>().is_some() {
+            if err.downcast_ref::<ConfigError>().is_some()
+                || err.downcast_ref::<ConfigFileError>().is_some()
+                || err.downcast_ref::<UsageError>().is_some()
+            {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

@@ -287,3 +287,70 @@ fn bad_input_is_a_one_line_error() {
         );
     }
 }
+
+/// `run` and `node` refuse bad flags and files with one line and exit 2, before opening any
+/// network.
+#[test]
+fn run_and_node_refuse_bad_input() {
+    let dir = tmp("run-bad");
+    let net = dir.join("net.toml");
+    std::fs::write(&net, "scheme = \"single-bit-sign\"\n").unwrap();
+    let bad_net = dir.join("bad.toml");
+    std::fs::write(&bad_net, "[node]\nmode = \"warp\"\n").unwrap();
+    let net = net.to_string_lossy().into_owned();
+    let bad_net = bad_net.to_string_lossy().into_owned();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["run", "--scheme", "fast"], "not in scenario"),
+        (vec!["run", "--scenario", "nope"], "unknown scenario"),
+        (vec!["run", "--iterations", "0"], "--iterations"),
+        (vec!["run", "--rate-hz=-5"], "--rate-hz"),
+        (vec!["run", "--api", "127.0.0.1:8080"], "not available"),
+        (
+            vec!["node", "--config", "/nonexistent.toml", "--id", "1"],
+            "cannot read",
+        ),
+        (vec!["node", "--config", &net, "--id", "8"], "1..=7"),
+        (vec!["node", "--config", &net, "--id", "0"], "1..=7"),
+        (
+            vec!["node", "--config", &bad_net, "--id", "1"],
+            "unknown variant",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = bin().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// `diffusion run --iterations N` runs the paper network over zenoh and stops by itself with
+/// a summary; a lockstep run reports exactly N iterations on every node.
+#[test]
+fn run_stops_after_its_iterations() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let o = bin()
+        .args([
+            "run",
+            "--iterations",
+            "200",
+            "--lockstep",
+            "--scheme",
+            "reduced-dim-r1",
+        ])
+        .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{port}")])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("reduced-dim-r1: network MSD"), "{out}");
+    assert_eq!(out.matches(": 200 iterations").count(), 7, "{out}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -1,0 +1,81 @@
+//! `diffusion node --config FILE --id K`: one node of a deployment, with its own zenoh
+//! session, until its iterations are done or Ctrl-C/SIGTERM. Prints its final report as one
+//! JSON line on stdout.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use diffusion_node::{NetworkFile, NodeReport, run_node};
+use serde_json::json;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The network file (TOML; commented example: config/network.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// This node's id, 1..=N.
+    #[arg(long)]
+    id: usize,
+    /// Zenoh endpoint to listen on (repeatable; overrides the file's `[zenoh] listen`).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable; overrides the file's `[zenoh] connect`).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Stop after this many iterations (overrides the file's `iterations`).
+    #[arg(long)]
+    iterations: Option<u64>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let mut file = NetworkFile::load(&args.config)?;
+    if !args.listen.is_empty() {
+        file.zenoh.listen = args.listen.clone();
+    }
+    if !args.connect.is_empty() {
+        file.zenoh.connect = args.connect.clone();
+    }
+    if args.iterations.is_some() {
+        file.iterations = args.iterations;
+    }
+    let scenario = Arc::new(file.scenario()?);
+    let spec = file.node_spec(scenario, args.id)?;
+    let config = file.zenoh_config()?;
+    crate::shutdown::init_logging();
+    let rt = crate::shutdown::runtime()?;
+    let report = rt.block_on(async move {
+        let shutdown = crate::shutdown::on_signal();
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        tracing::info!(
+            "node {} of network `{}` running ({:?})",
+            args.id,
+            spec.network,
+            spec.mode
+        );
+        let report = run_node(&session, spec, shutdown).await;
+        crate::shutdown::close(session).await;
+        report.with_context(|| format!("node {}", args.id))
+    })?;
+    println!("{}", report_json(&report));
+    Ok(())
+}
+
+/// A node's report as JSON (ids 1-based).
+pub fn report_json(r: &NodeReport) -> serde_json::Value {
+    json!({
+        "id": r.index + 1,
+        "iterations": r.iterations,
+        "estimate": r.estimate,
+        "msd": r.msd,
+        "payload_bits_sent": r.counters.payload_bits_sent,
+        "encoded_bytes_sent": r.encoded_bytes_sent,
+        "updates_received": r.counters.updates_received,
+        "updates_dropped": r.counters.updates_dropped,
+        "updates_rejected": r.counters.updates_rejected + r.malformed,
+        "resyncs": r.counters.resyncs,
+        "bad_samples": r.bad_samples,
+    })
+}

@@ -1,0 +1,307 @@
+//! `diffusion run`: the paper network in-process over zenoh, with a live progress line.
+//!
+//! One zenoh session in router mode listens on `--zenoh-listen` (default
+//! `tcp/127.0.0.1:7447`, DESIGN §3) and every node is a client of it, so any outside zenoh
+//! session that connects there sees every update and telemetry message (since zenoh 1.9 peers
+//! do not relay for each other; a router does). The router's session also observes the
+//! telemetry for the progress line. Ctrl-C or SIGTERM stops every node cleanly.
+
+use std::io::IsTerminal;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow};
+use diffusion_estimator::Scenario;
+use diffusion_node::{Keys, Mode, NodeReport, NodeSpec, run_node};
+use diffusion_proto::pb;
+use indicatif::{ProgressBar, ProgressStyle};
+use prost::Message;
+
+use crate::UsageError;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Built-in scenario (paper-fig3, paper-fig4) or a scenario TOML file.
+    #[arg(long, default_value = "paper-fig3")]
+    scenario: String,
+    /// Scheme label within the scenario (default: its first cooperating scheme, `full` for
+    /// the paper).
+    #[arg(long)]
+    scheme: Option<String>,
+    /// Seed of the synthetic data and the shared projections (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stop after this many iterations (default: run until Ctrl-C).
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Deterministic rounds (reproduces the simulator's trial) instead of free-running.
+    #[arg(long)]
+    lockstep: bool,
+    /// Free-running pace of every node, in Hz (0: as fast as possible).
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Network name: the key expressions are diffusion/<network>/...
+    #[arg(long, default_value = "paper")]
+    network: String,
+    /// Zenoh endpoint the in-process network listens on, for outside zenoh clients.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447", value_name = "ENDPOINT")]
+    zenoh_listen: String,
+    /// Control API address (not available yet: the control API is not built).
+    #[arg(long, value_name = "ADDR")]
+    api: Option<String>,
+    /// Save a rerun recording (not available yet: the dashboard is not built).
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<std::path::PathBuf>,
+}
+
+/// The latest telemetry of one node, for the progress line.
+#[derive(Debug, Clone, Copy, Default)]
+struct Latest {
+    seq: u64,
+    msd: Option<f64>,
+    payload_bits: u64,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.api.is_some() {
+        return Err(
+            UsageError("--api: the control API is not available in this version".into()).into(),
+        );
+    }
+    if args.rrd.is_some() {
+        return Err(UsageError(
+            "--rrd: the rerun dashboard is not available in this version".into(),
+        )
+        .into());
+    }
+    if !(args.rate_hz.is_finite() && args.rate_hz >= 0.0) {
+        return Err(UsageError(format!("--rate-hz must be ≥ 0, got {}", args.rate_hz)).into());
+    }
+    if args.iterations == Some(0) {
+        return Err(UsageError("--iterations must be at least 1".into()).into());
+    }
+    let scenario = Arc::new(Scenario::load(&args.scenario)?);
+    let scheme = match &args.scheme {
+        Some(label) => scenario
+            .schemes
+            .iter()
+            .position(|s| &s.label == label)
+            .ok_or_else(|| {
+                UsageError(format!(
+                    "--scheme {label}: not in scenario `{}` (it has: {})",
+                    scenario.name,
+                    scenario.labels().join(", ")
+                ))
+            })?,
+        None => scenario
+            .schemes
+            .iter()
+            .position(|s| s.kind.cooperates())
+            .ok_or_else(|| UsageError("the scenario has no cooperating scheme".into()))?,
+    };
+    let seed = args.seed.unwrap_or(scenario.seed);
+    crate::shutdown::init_logging();
+    let rt = crate::shutdown::runtime()?;
+    rt.block_on(run_network(args, scenario, scheme, seed))
+}
+
+fn zenoh_config(mode: &str, key: &str, endpoint: &str) -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v)
+            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
+    };
+    set(&mut c, "mode", &format!("{mode:?}"))?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, key, &serde_json::to_string(&[endpoint])?)?;
+    Ok(c)
+}
+
+async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u64) -> Result<()> {
+    let shutdown = crate::shutdown::on_signal();
+    let n = scenario.nodes();
+    let router = zenoh::open(zenoh_config(
+        "router",
+        "listen/endpoints",
+        &args.zenoh_listen,
+    )?)
+    .await
+    .map_err(|e| {
+        anyhow!(
+            "cannot listen on {} ({e}); is another `diffusion run` using it? pass --zenoh-listen",
+            args.zenoh_listen
+        )
+    })?;
+    let keys = Keys::new(&args.network);
+    let latest: Arc<Mutex<Vec<Latest>>> = Arc::new(Mutex::new(vec![Latest::default(); n]));
+    let observer = {
+        let latest = latest.clone();
+        router
+            .declare_subscriber(keys.all_telemetry())
+            .callback(move |sample| {
+                if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes()) {
+                    let mut l = latest.lock().unwrap_or_else(|e| e.into_inner());
+                    if let Some(slot) = (t.sender as usize)
+                        .checked_sub(1)
+                        .and_then(|i| l.get_mut(i))
+                    {
+                        *slot = Latest {
+                            seq: t.seq,
+                            msd: t.msd,
+                            payload_bits: t.payload_bits_sent,
+                        };
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("zenoh: {e}"))?
+    };
+    let mut sessions = Vec::new();
+    let mut tasks = Vec::new();
+    for index in 0..n {
+        let session = zenoh::open(zenoh_config(
+            "client",
+            "connect/endpoints",
+            &args.zenoh_listen,
+        )?)
+        .await
+        .map_err(|e| anyhow!("zenoh (node {}): {e}", index + 1))?;
+        let mut spec = NodeSpec::new(args.network.clone(), scenario.clone(), scheme, index, seed);
+        spec.iterations = args.iterations;
+        spec.mode = if args.lockstep {
+            Mode::Lockstep
+        } else {
+            Mode::FreeRunning {
+                rate_hz: (args.rate_hz > 0.0).then_some(args.rate_hz),
+            }
+        };
+        let (s, token) = (session.clone(), shutdown.child_token());
+        tasks.push(tokio::spawn(async move { run_node(&s, spec, token).await }));
+        sessions.push(session);
+    }
+    let label = &scenario.schemes[scheme].label;
+    eprintln!(
+        "diffusion run: {} nodes, scheme {label}, {}, zenoh on {} (network `{}`); Ctrl-C stops",
+        n,
+        if args.lockstep {
+            "lockstep".to_string()
+        } else {
+            format!("free-running at {} Hz", args.rate_hz)
+        },
+        args.zenoh_listen,
+        args.network
+    );
+    let bar = match args.iterations {
+        Some(total) => ProgressBar::new(total).with_style(
+            ProgressStyle::with_template("{bar:30} {pos}/{len} it {msg} [{elapsed_precise}]")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ),
+        None => ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} {pos} it {msg} [{elapsed_precise}]")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        ),
+    };
+    let plain = !std::io::stderr().is_terminal();
+    let mut tick = tokio::time::interval(Duration::from_millis(if plain { 1000 } else { 200 }));
+    let all = futures_join(tasks);
+    tokio::pin!(all);
+    let reports = loop {
+        tokio::select! {
+            r = &mut all => break r,
+            _ = tick.tick() => {
+                let line = progress(&latest);
+                bar.set_position(line.0);
+                bar.set_message(line.1.clone());
+                if plain {
+                    eprintln!("iteration {} {}", line.0, line.1);
+                }
+            }
+        }
+    };
+    bar.finish_and_clear();
+    drop(observer);
+    for s in sessions {
+        crate::shutdown::close(s).await;
+    }
+    crate::shutdown::close(router).await;
+    let reports = reports?;
+    print_summary(label, &reports);
+    Ok(())
+}
+
+/// `(min iteration over nodes, "network MSD … dB, … bits/node-iteration")`.
+fn progress(latest: &Mutex<Vec<Latest>>) -> (u64, String) {
+    let l = latest.lock().unwrap_or_else(|e| e.into_inner());
+    let seq = l.iter().map(|x| x.seq).min().unwrap_or(0);
+    let msds: Vec<f64> = l.iter().filter_map(|x| x.msd).collect();
+    let msd = if msds.is_empty() {
+        "—".to_string()
+    } else {
+        format!("{:.2} dB", db(msds.iter().sum::<f64>() / msds.len() as f64))
+    };
+    let iterations: u64 = l.iter().map(|x| x.seq).sum();
+    let bits: u64 = l.iter().map(|x| x.payload_bits).sum();
+    let per = if iterations > 0 {
+        bits as f64 / iterations as f64
+    } else {
+        0.0
+    };
+    (
+        seq,
+        format!("network MSD {msd}, {per:.1} bits/node-iteration"),
+    )
+}
+
+fn db(x: f64) -> f64 {
+    10.0 * x.log10()
+}
+
+/// Waits for every node task; the first error wins.
+async fn futures_join(
+    tasks: Vec<tokio::task::JoinHandle<Result<NodeReport, diffusion_node::NodeError>>>,
+) -> Result<Vec<NodeReport>> {
+    let mut out = Vec::new();
+    for (i, t) in tasks.into_iter().enumerate() {
+        let r = t.await.with_context(|| format!("node {} task", i + 1))?;
+        out.push(r.with_context(|| format!("node {}", i + 1))?);
+    }
+    Ok(out)
+}
+
+fn print_summary(label: &str, reports: &[NodeReport]) {
+    let msds: Vec<f64> = reports.iter().filter_map(|r| r.msd).collect();
+    let iterations: u64 = reports.iter().map(|r| r.iterations).sum();
+    let bits: u64 = reports.iter().map(|r| r.counters.payload_bits_sent).sum();
+    let bytes: u64 = reports.iter().map(|r| r.encoded_bytes_sent).sum();
+    let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
+    let dropped: u64 = reports.iter().map(|r| r.counters.updates_dropped).sum();
+    let per = |x: u64| {
+        if iterations > 0 {
+            x as f64 / iterations as f64
+        } else {
+            0.0
+        }
+    };
+    if !msds.is_empty() {
+        println!(
+            "{label}: network MSD {:.2} dB after {} iterations per node (min {}), {:.1} payload bits and {:.1} wire bytes per node-iteration, {dropped} updates lost, {resyncs} resyncs",
+            db(msds.iter().sum::<f64>() / msds.len() as f64),
+            iterations / reports.len().max(1) as u64,
+            reports.iter().map(|r| r.iterations).min().unwrap_or(0),
+            per(bits),
+            per(bytes),
+        );
+    }
+    for r in reports {
+        println!(
+            "  node {}: {} iterations, MSD {}, {} updates received, {} resyncs",
+            r.index + 1,
+            r.iterations,
+            r.msd
+                .map(|m| format!("{:.2} dB", db(m)))
+                .unwrap_or_else(|| "—".into()),
+            r.counters.updates_received,
+            r.counters.resyncs
+        );
+    }
+}

@@ -1,0 +1,177 @@
+//! Three separate `diffusion node` processes on loopback TCP (each listens on its own port
+//! and connects to the ones before it; multicast off) form a 3-node network from one network
+//! file. In lockstep they reproduce the simulator's trial exactly; free-running they converge.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use diffusion_estimator::Scenario;
+use diffusion_estimator::sim::Trial;
+
+const SCENARIO: &str = r#"
+name = "triangle"
+iterations = 300
+trials = 1
+seed = 3
+[topology]
+kind = "edges"
+nodes = 3
+edges = [[1, 2], [2, 3], [1, 3]]
+[combination]
+rule = "scaled-metropolis"
+alpha = 0.1
+[data]
+dimension = 6
+regressor_variance = 0.1
+noise_scale = 0.1
+beta = "uniform"
+target = "gaussian"
+[[scheme]]
+name = "full"
+mu = 0.3
+[[scheme]]
+name = "single-bit-sign"
+mu = 0.3
+sigma = 0.01
+projection_std = 0.1
+"#;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("diffusion-procs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Kills the children when the test ends, passed or not.
+struct Children(Vec<Child>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Starts nodes 1..=3 from `network.toml` in `dir` and returns their JSON reports.
+fn run_three(dir: &Path, network_file: &str) -> Vec<serde_json::Value> {
+    std::fs::write(dir.join("triangle.toml"), SCENARIO).unwrap();
+    std::fs::write(dir.join("network.toml"), network_file).unwrap();
+    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
+    let mut children = Children(Vec::new());
+    for k in 0..3 {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_diffusion"));
+        cmd.arg("node")
+            .arg("--config")
+            .arg(dir.join("network.toml"))
+            .args(["--id", &(k + 1).to_string()])
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[k])]);
+        for p in &ports[..k] {
+            cmd.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+        }
+        cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+        children.0.push(cmd.spawn().unwrap());
+    }
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut reports = Vec::new();
+    for child in &mut children.0 {
+        while child.try_wait().unwrap().is_none() {
+            assert!(Instant::now() < deadline, "nodes did not finish in time");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    for child in children.0.drain(..) {
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "node failed: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let line = stdout.lines().last().expect("a report line");
+        reports.push(serde_json::from_str(line).unwrap());
+    }
+    reports
+}
+
+fn estimate(report: &serde_json::Value) -> Vec<f64> {
+    report["estimate"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn three_processes_in_lockstep_equal_the_simulator() {
+    let d = dir("lockstep");
+    let reports = run_three(
+        &d,
+        r#"
+network = "procs-lockstep"
+scenario = "triangle.toml"
+scheme = "single-bit-sign"
+iterations = 300
+[node]
+mode = "lockstep"
+"#,
+    );
+    let scenario = Scenario::from_toml(SCENARIO, "triangle", "triangle").unwrap();
+    let mut trial = Trial::new(&scenario, scenario.seed);
+    let mut msd = vec![0.0; scenario.schemes.len()];
+    for _ in 0..300 {
+        trial.step(&mut msd);
+    }
+    for r in &reports {
+        let id = r["id"].as_u64().unwrap() as usize;
+        assert_eq!(r["iterations"], 300);
+        assert_eq!(
+            estimate(r),
+            trial.network(1).estimate(id - 1),
+            "node {id} differs from the simulator"
+        );
+    }
+}
+
+#[test]
+fn three_free_running_processes_converge() {
+    let d = dir("free");
+    let reports = run_three(
+        &d,
+        r#"
+network = "procs-free"
+scenario = "triangle.toml"
+scheme = "full"
+iterations = 1500
+[node]
+mode = "free-running"
+rate_hz = 2000.0
+"#,
+    );
+    let scenario = Scenario::from_toml(SCENARIO, "triangle", "triangle").unwrap();
+    let trial = Trial::new(&scenario, scenario.seed);
+    let start: f64 = trial.target().iter().map(|x| x * x).sum();
+    for r in &reports {
+        assert_eq!(r["iterations"], 1500);
+        let msd = r["msd"].as_f64().unwrap();
+        assert!(msd.is_finite());
+        // from ||w_o||^2 (w = 0) down by more than 15 dB; the theory's steady state is
+        // about 20 dB down for these settings
+        assert!(
+            10.0 * (msd / start).log10() < -15.0,
+            "node {} did not converge: {msd} from {start}",
+            r["id"]
+        );
+        assert!(r["updates_received"].as_u64().unwrap() > 2000);
+    }
+}
