@@ -1,0 +1,114 @@
+//! DESIGN §3: the network of `diffusion run` is reachable at its `--zenoh-listen` endpoint by
+//! any zenoh session that connects there (peer mode, multicast off): it sees every node's
+//! updates and telemetry, and they decode. SIGTERM stops it cleanly.
+
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use diffusion_proto::{WireUpdate, pb};
+use prost::Message;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_outside_peer_sees_every_update_and_telemetry() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
+        .args(["run", "--scheme", "single-bit-sign", "--rate-hz", "500"])
+        .args(["--zenoh-listen", &endpoint])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", r#""peer""#).unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!(r#"["{endpoint}"]"#))
+        .unwrap();
+    config.insert_json5("connect/timeout_ms", "10000").unwrap();
+    let session = zenoh::open(config).await.unwrap();
+    let senders: Arc<Vec<AtomicU64>> = Arc::new((0..8).map(|_| AtomicU64::new(0)).collect());
+    let telemetry: Arc<Vec<AtomicU64>> = Arc::new((0..8).map(|_| AtomicU64::new(0)).collect());
+    let bad = Arc::new(AtomicU64::new(0));
+    let (s, b) = (senders.clone(), bad.clone());
+    let _updates = session
+        .declare_subscriber("diffusion/paper/node/*/update")
+        .callback(
+            move |sample| match WireUpdate::decode(&sample.payload().to_bytes()) {
+                Ok(u) if (1..=7).contains(&u.sender) => {
+                    s[u.sender as usize].fetch_add(1, Ordering::Relaxed);
+                }
+                _ => {
+                    b.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+        )
+        .await
+        .unwrap();
+    let (t, b) = (telemetry.clone(), bad.clone());
+    let _telemetry = session
+        .declare_subscriber("diffusion/paper/node/*/telemetry")
+        .callback(
+            move |sample| match pb::Telemetry::decode(&*sample.payload().to_bytes()) {
+                Ok(m) if (1..=7).contains(&m.sender) && m.estimate.len() == 6 => {
+                    t[m.sender as usize].fetch_add(1, Ordering::Relaxed);
+                }
+                _ => {
+                    b.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+        )
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let everyone = |v: &[AtomicU64]| (1..=7).all(|k| v[k].load(Ordering::Relaxed) >= 50);
+    while !(everyone(&senders) && everyone(&telemetry)) && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // SIGTERM stops every node cleanly: exit 0 and the summary.
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let stop = Instant::now() + Duration::from_secs(15);
+    while child.try_wait().unwrap().is_none() && Instant::now() < stop {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let stopped = child.try_wait().unwrap();
+    if stopped.is_none() {
+        let _ = child.kill();
+    }
+    let out = child.wait_with_output().unwrap();
+    let summary = String::from_utf8_lossy(&out.stdout);
+    let _ = tokio::time::timeout(Duration::from_secs(5), session.close()).await;
+    let counts = |v: &[AtomicU64]| -> Vec<u64> {
+        v[1..].iter().map(|c| c.load(Ordering::Relaxed)).collect()
+    };
+    assert!(
+        everyone(&senders),
+        "updates per node: {:?}",
+        counts(&senders)
+    );
+    assert!(
+        everyone(&telemetry),
+        "telemetry per node: {:?}",
+        counts(&telemetry)
+    );
+    assert_eq!(
+        bad.load(Ordering::Relaxed),
+        0,
+        "messages that did not decode"
+    );
+    assert!(stopped.is_some_and(|s| s.success()), "SIGTERM: {stopped:?}");
+    assert!(
+        summary.contains("single-bit-sign: network MSD"),
+        "{summary}"
+    );
+}
