@@ -135,6 +135,7 @@ fn spawn_nodes(
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(clippy::needless_range_loop)] // t indexes every node's rows
 async fn csv_replay_in_lockstep_equals_nodes_fed_in_memory() {
     let scenario = Arc::new(Scenario::from_toml(SCENARIO, "triangle", "triangle").unwrap());
     let rows = 400;
