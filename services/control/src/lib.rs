@@ -1,0 +1,3 @@
+//! # diffusion-control
+//!
+//! (skeleton, being written)
