@@ -405,6 +405,30 @@ mod tests {
         );
     }
 
+    /// The configuration messages compile and round-trip (their domain conversions come with
+    /// the control service).
+    #[test]
+    fn config_messages_round_trip() {
+        let c = pb::NetworkConfig {
+            version: 3,
+            nodes: 2,
+            scheme: Some(pb::SchemeConfig {
+                kind: Some(pb::scheme_config::Kind::ReducedDim(2)),
+            }),
+            mu: vec![0.3, 0.3],
+            sigma: vec![0.5, 0.5],
+            projection_std: 0.5,
+            weights: vec![0.9, 0.1, 0.1, 0.9],
+        };
+        assert_eq!(pb::NetworkConfig::decode(&*c.encode_to_vec()), Ok(c));
+        let a = pb::ConfigAck {
+            node: 1,
+            version: 3,
+            seq: 40,
+        };
+        assert_eq!(pb::ConfigAck::decode(&*a.encode_to_vec()), Ok(a));
+    }
+
     proptest! {
         /// Arbitrary bytes never panic the decoders: a value or a typed error.
         #[test]
