@@ -198,6 +198,16 @@ impl NodeCore {
             .map(|n| n.applied)
     }
 
+    /// What this node holds of neighbour `from`'s `phi` (its replica), for inspection: after
+    /// update [`applied`](Self::applied) it must equal the sender's
+    /// [`snapshot`](Self::snapshot) at that seq, unless [`is_behind`](Self::is_behind).
+    pub fn replica(&self, from: usize) -> Option<&[f64]> {
+        self.neighbours
+            .iter()
+            .find(|n| n.index == from)
+            .map(|n| n.replica.estimate())
+    }
+
     /// Whether the replica of neighbour `from` waits for a resync.
     pub fn is_behind(&self, from: usize) -> bool {
         self.neighbours

@@ -57,6 +57,7 @@ pub(crate) async fn run(
     let me = shell.core.index();
     let mut updates_open = true;
     loop {
+        shell.serve_inspection();
         if spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
             break;
         }

@@ -28,6 +28,7 @@
 mod config;
 mod faults;
 mod free_running;
+mod inspect;
 mod keys;
 mod links;
 mod lockstep;
@@ -45,6 +46,7 @@ use zenoh::Session;
 
 pub use config::{ConfigFileError, NetworkFile, ZenohSection};
 pub use faults::Faults;
+pub use inspect::{Inspection, Inspector, ReplicaState};
 pub use keys::Keys;
 pub use source::{Observation, SourceError, SourceSpec, csv_path_for, load_csv};
 
@@ -108,6 +110,8 @@ pub struct NodeSpec {
     pub stale_after: Duration,
     /// Fault injection (empty by default).
     pub faults: Arc<Faults>,
+    /// In-process inspection of the node's replicas (none by default).
+    pub inspector: Option<Arc<Inspector>>,
 }
 
 impl NodeSpec {
@@ -138,6 +142,7 @@ impl NodeSpec {
             startup_timeout: Duration::from_secs(10),
             stale_after: Duration::from_secs(2),
             faults: Arc::new(Faults::default()),
+            inspector: None,
         }
     }
 }
@@ -201,7 +206,8 @@ pub async fn run_node(
         matches!(feed, Feed::Samples),
     )
     .await?;
-    let shell = shell::Shell::new(core, links, spec.faults.clone(), spec.keyframe_every);
+    let mut shell = shell::Shell::new(core, links, spec.faults.clone(), spec.keyframe_every);
+    shell.inspector = spec.inspector.clone();
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,
         Mode::FreeRunning { rate_hz } => {

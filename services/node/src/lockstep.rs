@@ -141,6 +141,7 @@ pub(crate) async fn run(
             }
         }
         shell.core.combine();
+        shell.serve_inspection();
         let last = spec.iterations == Some(t);
         if last || t.is_multiple_of(spec.telemetry_every.max(1)) {
             shell.links.publish_telemetry(&shell.telemetry()).await?;

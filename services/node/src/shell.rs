@@ -14,6 +14,7 @@ use tokio::time::Instant;
 use tracing::{info, warn};
 
 use crate::faults::Faults;
+use crate::inspect::{Inspection, Inspector, ReplicaState};
 use crate::links::Links;
 
 /// Updates a node holds per neighbour while that neighbour's replica waits for a resync.
@@ -37,6 +38,8 @@ pub(crate) struct Shell {
     pub last_heard: Vec<Instant>,
     /// Per neighbour slot: updates held while its replica is behind.
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
+    /// Answers in-process inspection requests between steps.
+    pub inspector: Option<Arc<Inspector>>,
 }
 
 impl Shell {
@@ -54,7 +57,36 @@ impl Shell {
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
             pending: vec![BTreeMap::new(); n],
+            inspector: None,
         }
+    }
+
+    /// Answers pending inspection requests (one atomic load when there are none).
+    pub fn serve_inspection(&self) {
+        let Some(inspector) = &self.inspector else {
+            return;
+        };
+        inspector.serve(|| Inspection {
+            index: self.core.index(),
+            iteration: self.core.iteration(),
+            own: self.core.snapshot(),
+            replicas: self
+                .links
+                .neighbours
+                .iter()
+                .map(|&k| ReplicaState {
+                    neighbour: k,
+                    applied: self.core.applied(k).unwrap_or(0),
+                    behind: self.core.is_behind(k),
+                    live: self.core.is_live(k),
+                    replica: self
+                        .core
+                        .replica(k)
+                        .map(<[f64]>::to_vec)
+                        .unwrap_or_default(),
+                })
+                .collect(),
+        });
     }
 
     fn slot(&self, k: usize) -> Option<usize> {
