@@ -897,3 +897,79 @@ impl Harness {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn telemetry(sender: u32, seq: u64, msd: f64) -> pb::Telemetry {
+        pb::Telemetry {
+            sender,
+            seq,
+            msd: Some(msd),
+            ..pb::Telemetry::default()
+        }
+    }
+
+    #[test]
+    fn history_is_bounded_and_starts_again_when_a_node_restarts() {
+        let mut o = Observed {
+            views: vec![View::default(); 2],
+            capacity: 3,
+        };
+        for seq in 1..=5 {
+            o.telemetry(telemetry(2, seq, seq as f64));
+        }
+        o.telemetry(telemetry(3, 1, 1.0)); // not a node: ignored
+        o.telemetry(telemetry(0, 1, 1.0));
+        let h: Vec<_> = o.views[1].history.iter().copied().collect();
+        assert_eq!(h, vec![(3, 3.0), (4, 4.0), (5, 5.0)]);
+        assert!(o.views[0].latest.is_none());
+        o.telemetry(telemetry(2, 1, 9.0)); // restarted
+        let h: Vec<_> = o.views[1].history.iter().copied().collect();
+        assert_eq!(h, vec![(1, 9.0)]);
+        assert_eq!(o.views[1].latest.as_ref().map(|t| t.seq), Some(1));
+    }
+
+    #[test]
+    fn session_configs_parse() {
+        let config = session_config("tcp/127.0.0.1:7447", &["tcp/127.0.0.1:7448".into()]);
+        assert!(config.is_ok(), "{:?}", config.err());
+    }
+
+    #[test]
+    fn a_replica_check_agrees_only_when_everything_was_compared_and_equal() {
+        let ok = ReplicaCheck {
+            equal: 3,
+            ..ReplicaCheck::default()
+        };
+        assert!(ok.agrees());
+        for bad in [
+            ReplicaCheck {
+                mismatches: vec![(1, 4)],
+                ..ok.clone()
+            },
+            ReplicaCheck {
+                behind: vec![1],
+                ..ok.clone()
+            },
+            ReplicaCheck {
+                not_live: vec![1],
+                ..ok.clone()
+            },
+            ReplicaCheck {
+                unavailable: vec![1],
+                ..ok.clone()
+            },
+        ] {
+            assert!(!bad.agrees(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn rss_is_read_where_there_is_procfs() {
+        if std::path::Path::new("/proc/self/status").exists() {
+            assert!(rss_bytes().is_some_and(|b| b > 0));
+        }
+    }
+}

@@ -57,17 +57,22 @@ async fn a_crashed_node_leaves_the_others_running_and_rejoins_after_restart() {
         report.iterations
     );
 
-    // The others go on, 600 more iterations, and their MSD stays where it was.
+    // The others go on and their MSD stays where it was.
     harness
         .wait_until(
-            |h| others.iter().all(|&k| h.iteration(k) >= killed_at + 600),
+            |h| others.iter().all(|&k| h.iteration(k) >= killed_at + LIFE),
             wait,
         )
         .await
         .expect("the others keep iterating");
     let during = harness
-        .mean_msd(&others, killed_at + 200..=killed_at + 600)
+        .mean_msd(&others, killed_at + SETTLED..=killed_at + LIFE)
         .expect("telemetry of the others");
+    assert!(harness.latest()[VICTIM].is_none());
+    let now = harness
+        .network_msd_db()
+        .expect("every running node reported an MSD");
+    assert!(now < -10.0, "network MSD of the running nodes {now:.2} dB");
     for &k in &victim_neighbours {
         let check = harness
             .check_replicas(k, Duration::from_secs(2))
