@@ -64,6 +64,8 @@ pub enum NodeError {
     Source(#[from] SourceError),
     #[error("node {id} is not in the network (ids are 1..={nodes})")]
     NoSuchNode { id: usize, nodes: usize },
+    #[error("scheme index {index} is not in the scenario (it has {schemes})")]
+    NoSuchScheme { index: usize, schemes: usize },
 }
 
 pub(crate) fn zenoh_err(e: impl std::fmt::Display) -> NodeError {
@@ -175,6 +177,13 @@ pub async fn run_node(
         return Err(NodeError::NoSuchNode {
             id: spec.index + 1,
             nodes,
+        });
+    }
+    let schemes = spec.scenario.schemes.len();
+    if spec.scheme >= schemes {
+        return Err(NodeError::NoSuchScheme {
+            index: spec.scheme,
+            schemes,
         });
     }
     let mut core = NodeCore::new(&spec.scenario, spec.scheme, spec.index, spec.seed);
