@@ -112,6 +112,8 @@ pub enum HarnessError {
     },
     #[error("scenario has {nodes} nodes, there is no node index {index}")]
     NoSuchNode { index: usize, nodes: usize },
+    #[error("scenario has {schemes} schemes, there is no scheme index {index}")]
+    NoSuchScheme { index: usize, schemes: usize },
     #[error("node {index} is {state}")]
     WrongState { index: usize, state: &'static str },
     #[error("node {index} failed: {source}")]
@@ -230,16 +232,23 @@ pub fn simulated_mean_msd(
     first_seed: u64,
     trials: u64,
     window: RangeInclusive<u64>,
-) -> f64 {
+) -> Result<f64, HarnessError> {
+    let spec = scenario
+        .schemes
+        .get(scheme)
+        .ok_or(HarnessError::NoSuchScheme {
+            index: scheme,
+            schemes: scenario.schemes.len(),
+        })?;
     let mut s = scenario.clone();
-    s.schemes = vec![scenario.schemes[scheme].clone()];
+    s.schemes = vec![spec.clone()];
     s.iterations = *window.end();
     s.trials = trials.max(1);
     s.seed = first_seed;
     let out = diffusion_estimator::sim::simulate(&s, &|_| {});
     let from = window.start().saturating_sub(1) as usize;
-    let curve = &out.msd[0][from.min(out.msd[0].len())..];
-    curve.iter().sum::<f64>() / curve.len().max(1) as f64
+    let curve = out.msd.first().map_or(&[][..], |c| &c[from.min(c.len())..]);
+    Ok(curve.iter().sum::<f64>() / curve.len().max(1) as f64)
 }
 
 /// Serializes the paced networks of one test binary (the tests of a binary run in parallel
@@ -435,6 +444,13 @@ impl Harness {
     /// observer sees every node's liveliness token (within `startup_timeout`).
     pub async fn start(config: HarnessConfig) -> Result<Self, HarnessError> {
         let n = config.scenario.nodes();
+        let schemes = config.scenario.schemes.len();
+        if config.scheme >= schemes {
+            return Err(HarnessError::NoSuchScheme {
+                index: config.scheme,
+                schemes,
+            });
+        }
         let keys = Keys::new(&config.network);
         let (observer, observer_endpoint) = open_fresh(&[]).await?;
         let observed = Arc::new(Mutex::new(Observed {

@@ -89,7 +89,8 @@ async fn a_hundred_node_network_runs_in_one_process() {
     let reports = harness.stop().await.expect("clean stop");
     let elapsed = started.elapsed();
 
-    let simulated = simulated_mean_msd(&scenario, scheme, seed, 1, FROM..=ITERATIONS);
+    let simulated = simulated_mean_msd(&scenario, scheme, seed, 1, FROM..=ITERATIONS)
+        .expect("the scheme exists");
     let per_node = match (rss_before, rss_running) {
         (Some(a), Some(b)) => format!(
             "{:.2} MiB",

@@ -68,20 +68,15 @@ async fn compare(label: &str, seeds: std::ops::RangeInclusive<u64>, iterations: 
     }
     let networked = db(networked.iter().sum::<f64>() / networked.len() as f64);
     let trials = seeds.end() - seeds.start() + 1;
-    let same_seeds = db(simulated_mean_msd(
-        &scenario,
-        scheme,
-        *seeds.start(),
-        trials,
-        window.clone(),
-    ));
-    let monte_carlo = db(simulated_mean_msd(
-        &scenario,
-        scheme,
-        scenario.seed,
-        100,
-        window.clone(),
-    ));
+    let same_seeds =
+        db(
+            simulated_mean_msd(&scenario, scheme, *seeds.start(), trials, window.clone())
+                .expect("the scheme exists"),
+        );
+    let monte_carlo = db(
+        simulated_mean_msd(&scenario, scheme, scenario.seed, 100, window.clone())
+            .expect("the scheme exists"),
+    );
     eprintln!(
         "{label}: iterations {window:?} of {trials} seeds at {RATE_HZ} Hz: networked {networked:.2} dB, \
          simulator (same seeds) {same_seeds:.2} dB, simulator (100 trials) {monte_carlo:.2} dB; {:.1} s",
