@@ -162,10 +162,12 @@ async fn a_crashed_node_leaves_the_others_running_and_rejoins_after_restart() {
     }
 }
 
-/// A crash-looping node: killed and restarted at once, several times, at various points of
-/// its neighbours' runs. Each time its neighbours must notice that it is a new incarnation
-/// (its updates count from 1 again), or their replicas of it would silently keep the old
-/// one's state.
+/// A crash-looping node, under 30% loss: killed and restarted at once (or after 50 ms),
+/// several times, at various points of its neighbours' runs. Each time its neighbours must
+/// notice that it is a new incarnation (its updates count from 1 again), or their replicas of
+/// it would silently keep the old one's state; and the losses around the restart must be
+/// repaired like any other. The loss stops before each check, so that every replica can be
+/// compared at the same instant.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_node_restarted_at_once_is_followed_from_its_first_update() {
     let _serial = diffusion_harness::one_at_a_time().await;
@@ -177,23 +179,29 @@ async fn a_node_restarted_at_once_is_followed_from_its_first_update() {
     };
     let mut harness = Harness::start(config).await.expect("harness starts");
     let n = harness.nodes();
-    let mut involved = scenario.topology.neighbours(VICTIM).to_vec();
-    involved.push(VICTIM);
+    let all: Vec<usize> = (0..n).collect();
     let wait = Duration::from_secs(30);
-    for round in 0..4 {
-        let target = harness.iteration(VICTIM) + 200;
+    for round in 0..6u64 {
+        harness.faults().set_drop_all(0.3);
+        let target = harness.iteration(VICTIM) + 150;
         harness
             .wait_until(|h| h.iteration(VICTIM) >= target, wait)
             .await
             .expect("iterates");
         harness.kill(VICTIM).await.expect("stops");
+        if round % 2 == 1 {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
         harness.restart(VICTIM).await.expect("restarts");
+        // sometimes short of the old incarnation's last update, sometimes past it
+        let target = 100 + round * 40;
         harness
-            .wait_until(|h| h.iteration(VICTIM) >= 300, wait)
+            .wait_until(|h| h.iteration(VICTIM) >= target, wait)
             .await
             .expect("the restarted node iterates");
+        harness.faults().set_drop_all(0.0);
         let checks = harness
-            .wait_replicas_agree(&involved, Duration::from_secs(10))
+            .wait_replicas_agree(&all, Duration::from_secs(10))
             .await
             .expect("nodes answer");
         assert!(
