@@ -1,3 +1,53 @@
 //! # diffusion-control
 //!
-//! (skeleton, being written)
+//! The control API of a diffusion network (DESIGN §3, REST): it holds the network's runtime
+//! configuration, validates every change before anything changes, versions it, and hands it to
+//! the live nodes through the [`Nodes`] trait, answering only once they applied it (or naming
+//! those that did not). It knows nothing of zenoh: the transport is whoever implements
+//! [`Nodes`], so the API is tested in-process against [`FakeNodes`].
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`config`] | [`NetworkConfig`], [`Versioned`], the JSON forms of schemes, rules and patches |
+//! | [`validate`] | [`validate()`](validate::validate) → [`ValidConfig`]: shapes, ranges, weights, mean stability |
+//! | [`nodes`] | the [`Nodes`] trait (distribute a version, read live state) and [`FakeNodes`] |
+//! | [`state`] | [`ControlState`]: the current version and the one serialized path that changes it |
+//! | [`api`] | the axum routes, layers and [`serve`] |
+//! | [`extract`] | body, bearer token, `If-Match` and node-id extractors with JSON errors |
+//! | [`error`] | [`ApiError`] and the `{"error": {"code", "message"}}` shape |
+//! | [`views`] | response bodies |
+//! | [`metrics`] | the Prometheus text rendering |
+//! | [`openapi`] | the utoipa document behind `/openapi.json` |
+//!
+//! Wiring it up:
+//!
+//! ```no_run
+//! # use std::sync::Arc;
+//! # use diffusion_control::{ApiOptions, ControlState, FakeNodes, serve};
+//! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
+//! let scenario = Arc::new(diffusion_estimator::Scenario::paper_fig3());
+//! let nodes = Arc::new(FakeNodes::new(scenario.nodes())); // or the zenoh implementation
+//! let state = ControlState::from_scenario(scenario, 1, nodes, ApiOptions::default())?;
+//! let listener = tokio::net::TcpListener::bind("127.0.0.1:8080").await?;
+//! serve(listener, state, tokio_util::sync::CancellationToken::new()).await?;
+//! # Ok(()) }
+//! ```
+
+pub mod api;
+pub mod config;
+pub mod error;
+pub mod extract;
+pub mod metrics;
+pub mod nodes;
+pub mod openapi;
+pub mod state;
+pub mod validate;
+pub mod views;
+
+pub use api::{router, serve};
+pub use config::{Combination, NetworkConfig, NetworkPatch, NodePatch, SchemeBody, Versioned};
+pub use error::ApiError;
+pub use nodes::fake::FakeNodes;
+pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
+pub use state::{ApiOptions, Change, ControlState, Expect, StartError};
+pub use validate::{Invalid, ValidConfig};

@@ -1,0 +1,589 @@
+//! The network configuration the control API holds, and the changes a client can ask for.
+//!
+//! A [`NetworkConfig`] is everything about a running network that may change at runtime: the
+//! exchange scheme (and its compression level `r`), every node's step sizes `mu_k` and
+//! `sigma_k`, the projection std and the combination rule or matrix. What may *not* change at
+//! runtime (the graph, the data model, `m`) stays in the [`Scenario`] the network was started
+//! from. A config is only ever distributed as a [`Versioned`] of a
+//! [`ValidConfig`](crate::ValidConfig): parsing here checks shapes, [`crate::validate`] checks
+//! meaning.
+//!
+//! The JSON forms follow the scenario TOML (`services/estimator/src/scenario.rs`): scheme names
+//! are [`SchemeKind::name`], the combination is tagged by `rule` with the same kebab-case rule
+//! names, and a per-node value is either one number for every node or an array of `N`.
+//! Request types carry `deny_unknown_fields`, so a typo is an error rather than a silent no-op.
+
+use std::fmt;
+use std::marker::PhantomData;
+
+use diffusion_estimator::scheme::SchemeKind;
+use diffusion_estimator::topology::Topology;
+use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
+use diffusion_estimator::{ConfigError, Scenario};
+use serde::de::value::MapAccessDeserializer;
+use serde::de::{self, MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize};
+use thiserror::Error;
+use utoipa::ToSchema;
+
+/// A value tagged with the configuration version it belongs to. Version 0 is the
+/// configuration the network was started with; every accepted change adds 1.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Versioned<T> {
+    pub version: u64,
+    pub config: T,
+}
+
+/// A scheme name as it appears in JSON: exactly [`SchemeKind::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum SchemeName {
+    NoCooperation,
+    Full,
+    ReducedDim,
+    SingleBitSign,
+    SingleBitProjection,
+}
+
+impl SchemeName {
+    pub const ALL: [SchemeName; 5] = [
+        Self::NoCooperation,
+        Self::Full,
+        Self::ReducedDim,
+        Self::SingleBitSign,
+        Self::SingleBitProjection,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NoCooperation => "no-cooperation",
+            Self::Full => "full",
+            Self::ReducedDim => "reduced-dim",
+            Self::SingleBitSign => "single-bit-sign",
+            Self::SingleBitProjection => "single-bit-projection",
+        }
+    }
+
+    pub fn of(kind: SchemeKind) -> Self {
+        match kind {
+            SchemeKind::NoCooperation => Self::NoCooperation,
+            SchemeKind::Full => Self::Full,
+            SchemeKind::ReducedDim { .. } => Self::ReducedDim,
+            SchemeKind::SingleBitSign => Self::SingleBitSign,
+            SchemeKind::SingleBitProjection => Self::SingleBitProjection,
+        }
+    }
+}
+
+impl fmt::Display for SchemeName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A scheme in JSON: `{"name": "reduced-dim", "r": 2}`; `r` only for `reduced-dim`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SchemeBody {
+    pub name: SchemeName,
+    /// Rank of the projection, `1..=m`: required for `reduced-dim`, refused for the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
+    pub r: Option<usize>,
+}
+
+impl SchemeBody {
+    pub fn of(kind: SchemeKind) -> Self {
+        Self {
+            name: SchemeName::of(kind),
+            r: match kind {
+                SchemeKind::ReducedDim { r } => Some(r),
+                _ => None,
+            },
+        }
+    }
+
+    /// The estimator's scheme (parsed by [`SchemeKind::parse`], so the names agree). The
+    /// range of `r` needs `m` and is checked by [`crate::validate`].
+    pub fn kind(&self) -> Result<SchemeKind, ConfigError> {
+        let kind = SchemeKind::parse(self.name.as_str(), self.r)?;
+        if let (Some(r), false) = (self.r, matches!(kind, SchemeKind::ReducedDim { .. })) {
+            return Err(ConfigError::out_of_range(
+                format!("r of scheme {}", self.name),
+                "absent (only reduced-dim takes r)",
+                r,
+            ));
+        }
+        Ok(kind)
+    }
+}
+
+/// The combination step's weights: a rule applied to the graph, or an explicit matrix. The
+/// same names and fields as `[combination]` in a scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Combination {
+    /// `lambda_ik = alpha / max(n_i, n_k)` for neighbours (the paper: alpha = 0.1).
+    ScaledMetropolis { alpha: f64 },
+    /// `ScaledMetropolis` with `alpha = 1`.
+    Metropolis {},
+    /// `1 / n_i` over the closed neighbourhood.
+    Uniform {},
+    /// `n_k / sum_{l in N_i} n_l` over the closed neighbourhood.
+    RelativeDegree {},
+    /// An explicit `N x N` matrix; row `i` holds node `i`'s weights (rows sum to 1,
+    /// non-negative, zero outside the graph).
+    Matrix { rows: Vec<Vec<f64>> },
+}
+
+impl Combination {
+    /// The estimator's rule.
+    pub fn rule(&self) -> CombinationRule {
+        match self {
+            Self::ScaledMetropolis { alpha } => CombinationRule::ScaledMetropolis { alpha: *alpha },
+            Self::Metropolis {} => CombinationRule::Metropolis,
+            Self::Uniform {} => CombinationRule::Uniform,
+            Self::RelativeDegree {} => CombinationRule::RelativeDegree,
+            Self::Matrix { rows } => CombinationRule::Matrix(rows.clone()),
+        }
+    }
+
+    /// The named rule that builds exactly `weights` on `topology`, or the explicit matrix.
+    ///
+    /// A [`Scenario`] keeps only its checked matrix, not the rule it came from; recovering the
+    /// rule lets `GET /v1/network` show `{"rule": "scaled-metropolis", "alpha": 0.1}` for the
+    /// paper rather than 49 numbers. A rule is reported only if it rebuilds the matrix bit for
+    /// bit, so the initial configuration is exactly the scenario's.
+    pub fn infer(weights: &CombinationWeights, topology: &Topology) -> Self {
+        let mut candidates = Vec::new();
+        if let Some(&(i, k)) = topology.edges().first() {
+            let degree = topology.closed_degree(i).max(topology.closed_degree(k)) as f64;
+            let alpha = weights.matrix()[(i, k)] * degree;
+            // alpha as a user wrote it: 0.1, not 0.10000000000000002.
+            let rounded = format!("{alpha:.12e}").parse().unwrap_or(alpha);
+            for alpha in [rounded, alpha] {
+                if alpha == 1.0 {
+                    candidates.push(Self::Metropolis {});
+                } else {
+                    candidates.push(Self::ScaledMetropolis { alpha });
+                }
+            }
+        }
+        candidates.push(Self::Uniform {});
+        candidates.push(Self::RelativeDegree {});
+        candidates
+            .into_iter()
+            .find(|c| {
+                CombinationWeights::new(&c.rule(), topology)
+                    .is_ok_and(|w| w.matrix() == weights.matrix())
+            })
+            .unwrap_or_else(|| Self::Matrix {
+                rows: weights
+                    .matrix()
+                    .row_iter()
+                    .map(|row| row.iter().copied().collect())
+                    .collect(),
+            })
+    }
+}
+
+/// One value for every node, or one per node (`N` values, node 1 first).
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[serde(untagged)]
+pub enum PerNode {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerNode {
+    /// The `n` values; a wrong-length array is refused (positivity is [`crate::validate`]'s).
+    pub fn expand(&self, what: &str, n: usize) -> Result<Vec<f64>, ConfigError> {
+        match self {
+            Self::All(x) => Ok(vec![*x; n]),
+            Self::Each(v) if v.len() == n => Ok(v.clone()),
+            Self::Each(v) => Err(ConfigError::WrongLength {
+                what: what.to_string(),
+                expected: n,
+                got: v.len(),
+            }),
+        }
+    }
+}
+
+/// By hand rather than `untagged`: serde's untagged error ("did not match any variant") does
+/// not say what was expected.
+impl<'de> Deserialize<'de> for PerNode {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct PerNodeVisitor;
+        impl<'de> Visitor<'de> for PerNodeVisitor {
+            type Value = PerNode;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number (for every node) or an array of numbers (one per node)")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<PerNode, E> {
+                Ok(PerNode::All(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<PerNode, E> {
+                Ok(PerNode::All(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<PerNode, E> {
+                Ok(PerNode::All(v as f64))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<PerNode, A::Error> {
+                let mut values = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(4096));
+                while let Some(v) = seq.next_element::<f64>()? {
+                    values.push(v);
+                }
+                Ok(PerNode::Each(values))
+            }
+        }
+        deserializer.deserialize_any(PerNodeVisitor)
+    }
+}
+
+/// The runtime-changeable configuration of a whole network (node `k` is index `k - 1`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetworkConfig {
+    pub scheme: SchemeKind,
+    /// LMS step size `mu_k`, `N` values.
+    pub mu: Vec<f64>,
+    /// Reconstruction step size `sigma_k` of sender `k`, `N` values (used by `reduced-dim` and
+    /// `single-bit-sign`; kept for the others).
+    pub sigma: Vec<f64>,
+    /// Standard deviation of the entries of the projections `C(t)`, `c(t)`.
+    pub projection_std: f64,
+    pub combination: Combination,
+}
+
+impl NetworkConfig {
+    /// The configuration of scheme `scheme` (an index into `scenario.schemes`) of a scenario:
+    /// what the nodes start with.
+    pub fn from_scenario(scenario: &Scenario, scheme: usize) -> Result<Self, ConfigError> {
+        let spec = scenario.schemes.get(scheme).ok_or_else(|| {
+            ConfigError::out_of_range(
+                "scheme index",
+                "an index into the scenario's schemes",
+                scheme,
+            )
+        })?;
+        Ok(Self {
+            scheme: spec.kind,
+            mu: spec.mu.clone(),
+            sigma: spec.sigma.clone(),
+            projection_std: spec.projection_std,
+            combination: Combination::infer(&scenario.weights, &scenario.topology),
+        })
+    }
+
+    pub fn nodes(&self) -> usize {
+        self.mu.len()
+    }
+
+    /// This configuration with `patch` applied (not yet validated).
+    ///
+    /// Changing the scheme *family* (its name) without giving `sigma` or `projection_std`
+    /// resets them to the new scheme's defaults, the same ones a scenario file gets when it
+    /// omits them (the reconstruction step of `reduced-dim` is not a good one for
+    /// `single-bit-sign`). Changing only `r` keeps them.
+    pub fn patched(&self, patch: &NetworkPatch) -> Result<Self, PatchError> {
+        if patch.is_empty() {
+            return Err(PatchError::Empty);
+        }
+        let n = self.nodes();
+        let mut next = self.clone();
+        if let Some(scheme) = &patch.scheme {
+            next.scheme = scheme.kind()?;
+            if SchemeName::of(next.scheme) != SchemeName::of(self.scheme) {
+                let (sigma, std) = reconstruction_defaults(next.scheme);
+                next.sigma = vec![sigma; n];
+                next.projection_std = std;
+            }
+        }
+        if let Some(mu) = &patch.mu {
+            next.mu = mu.expand("mu", n)?;
+        }
+        if let Some(sigma) = &patch.sigma {
+            next.sigma = sigma.expand("sigma", n)?;
+        }
+        if let Some(std) = patch.projection_std {
+            next.projection_std = std;
+        }
+        if let Some(combination) = &patch.combination {
+            next.combination = combination.clone();
+        }
+        Ok(next)
+    }
+
+    /// This configuration with node `index`'s (0-based) settings patched.
+    ///
+    /// The scheme is network-wide: node `k`'s neighbours decode its updates with the scheme it
+    /// encodes them with, and the combination step depends on it, so one node cannot run
+    /// another. A `scheme` equal to the current one is accepted (it changes nothing); any
+    /// other is refused.
+    pub fn patched_node(&self, index: usize, patch: &NodePatch) -> Result<Self, PatchError> {
+        if patch.is_empty() {
+            return Err(PatchError::Empty);
+        }
+        let mut next = self.clone();
+        if let Some(scheme) = &patch.scheme {
+            let kind = scheme.kind()?;
+            if kind != self.scheme {
+                return Err(PatchError::SchemeIsNetworkWide {
+                    node: index + 1,
+                    current: self.scheme,
+                    requested: kind,
+                });
+            }
+        }
+        let slot = |v: &mut Vec<f64>, x: f64| {
+            if let Some(s) = v.get_mut(index) {
+                *s = x;
+            }
+        };
+        if let Some(mu) = patch.mu {
+            slot(&mut next.mu, mu);
+        }
+        if let Some(sigma) = patch.sigma {
+            slot(&mut next.sigma, sigma);
+        }
+        Ok(next)
+    }
+}
+
+/// `(sigma, projection_std)` of a scheme when not given: the paper's settings, the same as
+/// `paper_reconstruction` in the scenario parser (a test holds them equal).
+pub fn reconstruction_defaults(kind: SchemeKind) -> (f64, f64) {
+    match kind {
+        SchemeKind::ReducedDim { .. } => (0.5, 0.5),
+        SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
+        SchemeKind::NoCooperation | SchemeKind::Full => (1.0, 1.0),
+    }
+}
+
+/// `PATCH /v1/network`: every field optional; absent (or `null`) fields keep their value.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkPatch {
+    /// A new scheme; switching the scheme family resets `sigma` and `projection_std` to the
+    /// new scheme's defaults unless they are given too.
+    #[serde(default, deserialize_with = "optional_object")]
+    pub scheme: Option<SchemeBody>,
+    /// `mu` for every node (a number) or per node (`N` numbers).
+    #[serde(default)]
+    pub mu: Option<PerNode>,
+    /// `sigma` for every node (a number) or per node (`N` numbers).
+    #[serde(default)]
+    pub sigma: Option<PerNode>,
+    #[serde(default)]
+    pub projection_std: Option<f64>,
+    #[serde(default, deserialize_with = "optional_object")]
+    pub combination: Option<Combination>,
+}
+
+impl NetworkPatch {
+    pub fn is_empty(&self) -> bool {
+        self == &Self::default()
+    }
+}
+
+/// `PATCH /v1/nodes/{k}`: node `k`'s step sizes. `scheme` is accepted only if it equals the
+/// network's (the scheme is network-wide; change it with `PATCH /v1/network`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NodePatch {
+    #[serde(default)]
+    pub mu: Option<f64>,
+    #[serde(default)]
+    pub sigma: Option<f64>,
+    #[serde(default, deserialize_with = "optional_object")]
+    pub scheme: Option<SchemeBody>,
+}
+
+impl NodePatch {
+    pub fn is_empty(&self) -> bool {
+        self == &Self::default()
+    }
+}
+
+/// A JSON object, and only an object, deserialized as `T`.
+///
+/// serde's derived structs (and internally tagged enums) also accept a sequence of their
+/// fields, so `[]` would be an empty patch and `["full"]` a scheme; an API should say "expected
+/// an object" instead. Paths in errors are kept (the map is passed through).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Object<T>(pub T);
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for Object<T> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct ObjectVisitor<T>(PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> Visitor<'de> for ObjectVisitor<T> {
+            type Value = T;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<T, A::Error> {
+                T::deserialize(MapAccessDeserializer::new(map))
+            }
+        }
+        deserializer
+            .deserialize_map(ObjectVisitor(PhantomData))
+            .map(Object)
+    }
+}
+
+fn optional_object<'de, D, T>(deserializer: D) -> Result<Option<T>, D::Error>
+where
+    D: Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    Ok(Option::<Object<T>>::deserialize(deserializer)?.map(|o| o.0))
+}
+
+/// A patch that cannot be applied to the current configuration.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PatchError {
+    #[error("the patch changes nothing: give at least one field")]
+    Empty,
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(
+        "node {node} cannot run {requested} while the network runs {current}: the scheme is network-wide (neighbours decode a node's updates with the scheme it encodes them with); change it for all nodes with PATCH /v1/network"
+    )]
+    SchemeIsNetworkWide {
+        node: usize,
+        current: SchemeKind,
+        requested: SchemeKind,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scheme_names_are_the_estimators() {
+        for name in SchemeName::ALL {
+            let json = serde_json::to_value(name).unwrap();
+            assert_eq!(json, name.as_str());
+            let r = (name == SchemeName::ReducedDim).then_some(2);
+            let kind = SchemeKind::parse(name.as_str(), r).unwrap();
+            assert_eq!(kind.name(), name.as_str());
+            assert_eq!(SchemeName::of(kind), name);
+            assert_eq!(SchemeBody::of(kind).kind().unwrap(), kind);
+        }
+    }
+
+    #[test]
+    fn defaults_match_the_scenario_parser() {
+        for (name, r) in [
+            ("full", ""),
+            ("no-cooperation", ""),
+            ("reduced-dim", "r = 2"),
+            ("single-bit-sign", ""),
+            ("single-bit-projection", ""),
+        ] {
+            let toml = format!(
+                "topology = {{ kind = \"paper\" }}\ncombination = {{ rule = \"uniform\" }}\n\
+                 [[scheme]]\nname = \"{name}\"\nmu = 0.3\n{r}\n"
+            );
+            let s = Scenario::from_toml(&toml, "test", "test").unwrap();
+            let (sigma, std) = reconstruction_defaults(s.schemes[0].kind);
+            assert_eq!(s.schemes[0].sigma, vec![sigma; 7], "{name}");
+            assert_eq!(s.schemes[0].projection_std, std, "{name}");
+        }
+    }
+
+    #[test]
+    fn the_paper_rule_is_recovered() {
+        let s = Scenario::paper_fig3();
+        let c = NetworkConfig::from_scenario(&s, 1).unwrap();
+        assert_eq!(c.combination, Combination::ScaledMetropolis { alpha: 0.1 });
+        assert_eq!(c.scheme, SchemeKind::Full);
+        for (rule, expected) in [
+            (CombinationRule::Metropolis, Combination::Metropolis {}),
+            (CombinationRule::Uniform, Combination::Uniform {}),
+            (
+                CombinationRule::RelativeDegree,
+                Combination::RelativeDegree {},
+            ),
+        ] {
+            let w = CombinationWeights::new(&rule, &s.topology).unwrap();
+            assert_eq!(Combination::infer(&w, &s.topology), expected);
+        }
+        let rows = vec![
+            vec![0.5, 0.5, 0.0],
+            vec![0.25, 0.5, 0.25],
+            vec![0.0, 0.5, 0.5],
+        ];
+        let t = Topology::from_edges(3, &[[1, 2], [2, 3]]).unwrap();
+        let w = CombinationWeights::new(&CombinationRule::Matrix(rows.clone()), &t).unwrap();
+        assert_eq!(Combination::infer(&w, &t), Combination::Matrix { rows });
+        assert!(NetworkConfig::from_scenario(&s, 99).is_err());
+    }
+
+    #[test]
+    fn patches() {
+        let s = Scenario::paper_fig3();
+        let c = NetworkConfig::from_scenario(&s, 1).unwrap();
+        let p: NetworkPatch =
+            serde_json::from_str(r#"{"scheme": {"name": "reduced-dim", "r": 2}, "mu": 0.2}"#)
+                .unwrap();
+        let next = c.patched(&p).unwrap();
+        assert_eq!(next.scheme, SchemeKind::ReducedDim { r: 2 });
+        assert_eq!(next.mu, vec![0.2; 7]);
+        assert_eq!(next.sigma, vec![0.5; 7]);
+        let p: NetworkPatch = serde_json::from_str(
+            r#"{"scheme": {"name": "reduced-dim", "r": 3}, "sigma": [1,2,3,4,5,6,7]}"#,
+        )
+        .unwrap();
+        let next = next.patched(&p).unwrap();
+        assert_eq!(next.sigma, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
+        assert!(matches!(
+            c.patched(&NetworkPatch::default()),
+            Err(PatchError::Empty)
+        ));
+        let p: NetworkPatch = serde_json::from_str(r#"{"mu": [0.1, 0.2]}"#).unwrap();
+        assert!(matches!(
+            c.patched(&p),
+            Err(PatchError::Config(ConfigError::WrongLength { .. }))
+        ));
+        let p: NetworkPatch =
+            serde_json::from_str(r#"{"scheme": {"name": "full", "r": 1}}"#).unwrap();
+        assert!(c.patched(&p).is_err());
+        let p: NetworkPatch =
+            serde_json::from_str(r#"{"scheme": {"name": "reduced-dim"}}"#).unwrap();
+        assert!(c.patched(&p).is_err());
+        for body in [r#"{"scheme": ["full"]}"#, r#"{"combination": ["uniform"]}"#] {
+            let e = serde_json::from_str::<NetworkPatch>(body).unwrap_err();
+            assert!(e.to_string().contains("expected a JSON object"), "{e}");
+        }
+        let e = serde_json::from_str::<Object<NetworkPatch>>("[]").unwrap_err();
+        assert!(e.to_string().contains("expected a JSON object"), "{e}");
+        let e = serde_json::from_str::<Object<NetworkPatch>>(r#"{"speed": 1}"#).unwrap_err();
+        assert!(e.to_string().contains("unknown field `speed`"), "{e}");
+        let e = serde_json::from_str::<NetworkPatch>(r#"{"mu": "fast"}"#).unwrap_err();
+        assert!(e.to_string().contains("a number (for every node)"), "{e}");
+
+        let node = NodePatch {
+            mu: Some(0.1),
+            ..NodePatch::default()
+        };
+        let next = c.patched_node(2, &node).unwrap();
+        assert_eq!(next.mu[2], 0.1);
+        assert_eq!(next.mu[1], 0.3);
+        let other = NodePatch {
+            scheme: Some(SchemeBody::of(SchemeKind::SingleBitSign)),
+            ..NodePatch::default()
+        };
+        assert!(matches!(
+            c.patched_node(2, &other),
+            Err(PatchError::SchemeIsNetworkWide { node: 3, .. })
+        ));
+        let same = NodePatch {
+            scheme: Some(SchemeBody::of(SchemeKind::Full)),
+            sigma: Some(0.7),
+            ..NodePatch::default()
+        };
+        assert_eq!(c.patched_node(0, &same).unwrap().sigma[0], 0.7);
+    }
+}

@@ -1,0 +1,102 @@
+//! The seam between the API and the live network: the [`Nodes`] trait.
+//!
+//! The control API does not know how configs reach the nodes (zenoh in production, memory in
+//! tests); it hands each accepted version to [`Nodes::apply`] and reports what came back, and it
+//! reads the nodes' live state through [`Nodes::live`]. The trait is object-safe (a boxed
+//! future instead of `async fn`) so the state holds an `Arc<dyn Nodes>` and the router is not
+//! generic. [`fake::FakeNodes`] is the in-memory implementation for tests.
+
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::config::Versioned;
+use crate::validate::ValidConfig;
+
+pub mod fake;
+
+/// The future [`Nodes::apply`] returns.
+pub type ApplyFuture<'a> = Pin<Box<dyn Future<Output = ApplyOutcome> + Send + 'a>>;
+
+/// The live network, as the control API sees it. Node ids are 1-based everywhere.
+pub trait Nodes: Send + Sync + 'static {
+    /// Distributes `config` and resolves once every node that is live has acknowledged it
+    /// (switched at a seq boundary and runs it), or when `timeout` has passed, whichever is
+    /// first. Nodes that are known to be down when the call starts are not waited for (they
+    /// fetch the current config when they come back, so the implementation must keep the
+    /// latest `config` for late joiners); a node that goes down during the call is pending.
+    ///
+    /// Calls are serialized by the API (one version at a time, increasing) and may be
+    /// abandoned only after they resolve, so an implementation may hold per-call state.
+    fn apply(&self, config: Arc<Versioned<ValidConfig>>, timeout: Duration) -> ApplyFuture<'_>;
+
+    /// The latest known state of every node, sorted by id (nodes never heard of are absent).
+    fn live(&self) -> Vec<NodeLive>;
+}
+
+/// What became of one distributed version. Each list is sorted by id; every node is in exactly
+/// one of them.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, ToSchema)]
+pub struct ApplyOutcome {
+    /// Nodes that acknowledged the version.
+    pub applied: Vec<usize>,
+    /// Live nodes that did not acknowledge within the timeout (the laggards).
+    pub pending: Vec<usize>,
+    /// Nodes that were down, so not waited for.
+    pub not_live: Vec<usize>,
+}
+
+impl ApplyOutcome {
+    /// Every live node applied the version.
+    pub fn is_complete(&self) -> bool {
+        self.pending.is_empty()
+    }
+}
+
+/// One node's live state, from its telemetry and liveliness.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct NodeLive {
+    /// Node id, 1..=N.
+    pub id: usize,
+    /// Whether the node is up (its liveliness token is present).
+    pub alive: bool,
+    /// Its latest iteration (update sequence number).
+    pub seq: u64,
+    /// `||w_o - w_k||^2` when the node knows `w_o`.
+    pub msd: Option<f64>,
+    /// Totals since the node started.
+    pub payload_bits_sent: u64,
+    pub encoded_bytes_sent: u64,
+    pub updates_received: u64,
+    pub updates_dropped: u64,
+    pub updates_rejected: u64,
+    pub resyncs: u64,
+    /// The configuration version the node runs.
+    pub config_version: u64,
+    /// Seconds since the node was last heard of.
+    pub last_seen_secs: f64,
+}
+
+impl NodeLive {
+    /// A node that is up, at iteration 0, with nothing sent, running version 0.
+    pub fn new(id: usize) -> Self {
+        Self {
+            id,
+            alive: true,
+            seq: 0,
+            msd: None,
+            payload_bits_sent: 0,
+            encoded_bytes_sent: 0,
+            updates_received: 0,
+            updates_dropped: 0,
+            updates_rejected: 0,
+            resyncs: 0,
+            config_version: 0,
+            last_seen_secs: 0.0,
+        }
+    }
+}

@@ -1,0 +1,231 @@
+//! The control service's state: the current version, and the one path by which it changes.
+//!
+//! Readers take the current `Arc<Versioned<ValidConfig>>` and never wait. Changes are
+//! serialized by one writer lock held from the `If-Match` check to the end of the
+//! distribution, so versions reach the nodes one at a time and in order, and a concurrent
+//! change sees the version before it (and gets 409 if it named an older one).
+//!
+//! **Semantics of a change.** The new config is validated first; a refusal changes nothing.
+//! Once valid it *is* the current version (version + 1), and only then is it distributed. If
+//! some live node does not acknowledge within the apply timeout the answer is 504 naming it,
+//! but the version stays accepted: the laggards switch to it when they catch up (late joiners
+//! fetch the current config), and a retry is not needed — re-sending would only add a version.
+//! The work runs in its own task, so a client that disconnects (or the request timeout)
+//! cannot cut a change in half.
+
+use std::sync::{Arc, RwLock};
+use std::time::Duration;
+
+use diffusion_estimator::Scenario;
+use thiserror::Error;
+use tokio::sync::Mutex;
+
+use crate::config::{NetworkConfig, Versioned};
+use crate::error::ApiError;
+use crate::nodes::{ApplyOutcome, Nodes};
+use crate::validate::{self, Invalid, ValidConfig};
+
+/// How the API runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ApiOptions {
+    /// When set, every mutation needs `Authorization: Bearer <token>`.
+    pub token: Option<String>,
+    /// How long a change waits for the live nodes' acknowledgements.
+    pub apply_timeout: Duration,
+    /// Any request is answered (503) after this long; must exceed `apply_timeout`.
+    pub request_timeout: Duration,
+}
+
+impl Default for ApiOptions {
+    fn default() -> Self {
+        Self {
+            token: None,
+            apply_timeout: Duration::from_secs(5),
+            request_timeout: Duration::from_secs(30),
+        }
+    }
+}
+
+/// Why the service cannot start.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum StartError {
+    #[error("the initial configuration is invalid: {0}")]
+    Invalid(#[from] Invalid),
+    #[error("the API token is empty (leave it unset to allow unauthenticated changes)")]
+    EmptyToken,
+    #[error(
+        "the request timeout ({request:?}) must exceed the apply timeout ({apply:?}), or changes would be cut off while waiting for the nodes"
+    )]
+    Timeouts { apply: Duration, request: Duration },
+    #[error("the initial configuration is for {config} nodes but the network reports node {node}")]
+    NodeOutOfRange { config: usize, node: usize },
+}
+
+/// Which versions a change may apply to (`If-Match`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Expect {
+    /// No `If-Match`, or `If-Match: *`.
+    Any,
+    /// The change applies only if the current version is one of these.
+    OneOf(Vec<u64>),
+}
+
+/// An accepted change.
+#[derive(Debug, Clone)]
+pub struct Change {
+    /// The new current version.
+    pub config: Arc<Versioned<ValidConfig>>,
+    /// What the nodes did with it.
+    pub outcome: ApplyOutcome,
+}
+
+/// Shared by every handler (cheap to clone).
+#[derive(Clone)]
+pub struct ControlState {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    current: RwLock<Arc<Versioned<ValidConfig>>>,
+    writer: Mutex<()>,
+    nodes: Arc<dyn Nodes>,
+    options: ApiOptions,
+}
+
+impl ControlState {
+    /// A service holding `initial` (usually version 0, what the nodes were started with).
+    pub fn new(
+        initial: Versioned<ValidConfig>,
+        nodes: Arc<dyn Nodes>,
+        options: ApiOptions,
+    ) -> Result<Self, StartError> {
+        if options.token.as_deref() == Some("") {
+            return Err(StartError::EmptyToken);
+        }
+        if options.request_timeout <= options.apply_timeout {
+            return Err(StartError::Timeouts {
+                apply: options.apply_timeout,
+                request: options.request_timeout,
+            });
+        }
+        let n = initial.config.nodes();
+        if let Some(node) = nodes.live().iter().find(|l| !(1..=n).contains(&l.id)) {
+            return Err(StartError::NodeOutOfRange {
+                config: n,
+                node: node.id,
+            });
+        }
+        Ok(Self {
+            inner: Arc::new(Inner {
+                current: RwLock::new(Arc::new(initial)),
+                writer: Mutex::new(()),
+                nodes,
+                options,
+            }),
+        })
+    }
+
+    /// A service at version 0 running scheme `scheme` (an index) of `scenario`.
+    pub fn from_scenario(
+        scenario: Arc<Scenario>,
+        scheme: usize,
+        nodes: Arc<dyn Nodes>,
+        options: ApiOptions,
+    ) -> Result<Self, StartError> {
+        let config = validate::initial(&scenario, scheme)?;
+        Self::new(Versioned { version: 0, config }, nodes, options)
+    }
+
+    /// The current version.
+    pub fn current(&self) -> Arc<Versioned<ValidConfig>> {
+        let guard = self.inner.current.read().unwrap_or_else(|e| e.into_inner());
+        Arc::clone(&guard)
+    }
+
+    pub fn nodes(&self) -> &Arc<dyn Nodes> {
+        &self.inner.nodes
+    }
+
+    pub fn options(&self) -> &ApiOptions {
+        &self.inner.options
+    }
+
+    /// Number of nodes `N`.
+    pub fn node_count(&self) -> usize {
+        self.current().config.nodes()
+    }
+
+    /// Changes the configuration: checks `expect` against the current version, builds the new
+    /// config from the current one with `build`, validates it, makes it current and
+    /// distributes it (see the module docs for what a timeout means).
+    pub async fn change<F>(&self, expect: Expect, build: F) -> Result<Change, ApiError>
+    where
+        F: FnOnce(&NetworkConfig) -> Result<NetworkConfig, ApiError> + Send + 'static,
+    {
+        let inner = Arc::clone(&self.inner);
+        let task = tokio::spawn(async move {
+            let _writer = inner.writer.lock().await;
+            let current = {
+                let guard = inner.current.read().unwrap_or_else(|e| e.into_inner());
+                Arc::clone(&guard)
+            };
+            if let Expect::OneOf(versions) = &expect
+                && !versions.contains(&current.version)
+            {
+                let named = versions
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                return Err(ApiError::new(
+                    axum::http::StatusCode::CONFLICT,
+                    "version_conflict",
+                    format!(
+                        "If-Match names version {named}, but the current version is {}: GET it (its ETag is \"{}\") and retry",
+                        current.version, current.version
+                    ),
+                ));
+            }
+            let next = build(current.config.config())?;
+            let scenario = Arc::clone(current.config.base());
+            let valid = tokio::task::spawn_blocking(move || validate::validate(next, &scenario))
+                .await
+                .map_err(|e| ApiError::internal(format!("validation failed: {e}")))??;
+            let version = Arc::new(Versioned {
+                version: current.version + 1,
+                config: valid,
+            });
+            *inner.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::clone(&version);
+            tracing::info!(
+                version = version.version,
+                scheme = %version.config.scheme(),
+                "configuration accepted"
+            );
+            let mut outcome = inner
+                .nodes
+                .apply(Arc::clone(&version), inner.options.apply_timeout)
+                .await;
+            for list in [
+                &mut outcome.applied,
+                &mut outcome.pending,
+                &mut outcome.not_live,
+            ] {
+                list.sort_unstable();
+                list.dedup();
+            }
+            if !outcome.is_complete() {
+                tracing::warn!(
+                    version = version.version,
+                    pending = ?outcome.pending,
+                    "configuration not applied by every live node in time"
+                );
+            }
+            Ok(Change {
+                config: version,
+                outcome,
+            })
+        });
+        task.await
+            .map_err(|e| ApiError::internal(format!("the change failed: {e}")))?
+    }
+}

@@ -1,0 +1,266 @@
+//! Validation: the only way to a [`ValidConfig`], the only kind of config that is distributed.
+//!
+//! Everything is checked before anything changes (the linfa `Valid*` pattern): lengths, `mu`
+//! and `sigma` positive and finite, `r` in `1..=m`, the combination matrix stochastic,
+//! non-negative and inside the graph (the estimator's own [`CombinationWeights`] checks), and
+//! finally mean stability by the same analysis `diffusion analyze` runs
+//! ([`analyze_scheme`]). A mean-unstable network would diverge on the live nodes, so it is
+//! refused with the spectral radius in the message. The analysis is kept with the config, so
+//! `GET /v1/analysis` costs nothing.
+
+use std::sync::Arc;
+
+use diffusion_estimator::analysis::{SchemeAnalysis, analyze_scheme};
+use diffusion_estimator::network::SchemeSpec;
+use diffusion_estimator::scheme::SchemeKind;
+use diffusion_estimator::weights::CombinationWeights;
+use diffusion_estimator::{ConfigError, Scenario};
+use thiserror::Error;
+
+use crate::config::NetworkConfig;
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum Invalid {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(
+        "refused: {scheme} would be unstable in the mean: spectral radius {spectral_radius} >= 1 ({detail}); lower mu (or sigma)"
+    )]
+    Unstable {
+        scheme: String,
+        spectral_radius: f64,
+        detail: String,
+    },
+}
+
+/// A configuration that passed [`validate`]: its checked weights and its analysis, on the
+/// scenario (graph, data model) it belongs to.
+#[derive(Debug, Clone)]
+pub struct ValidConfig {
+    config: NetworkConfig,
+    weights: CombinationWeights,
+    analysis: SchemeAnalysis,
+    scenario: Arc<Scenario>,
+}
+
+impl ValidConfig {
+    pub fn config(&self) -> &NetworkConfig {
+        &self.config
+    }
+
+    pub fn scheme(&self) -> SchemeKind {
+        self.config.scheme
+    }
+
+    /// `mu_k` of node `k` at index `k - 1`.
+    pub fn mu(&self) -> &[f64] {
+        &self.config.mu
+    }
+
+    /// `sigma_k` of sender `k` at index `k - 1`.
+    pub fn sigma(&self) -> &[f64] {
+        &self.config.sigma
+    }
+
+    pub fn projection_std(&self) -> f64 {
+        self.config.projection_std
+    }
+
+    /// The checked combination matrix.
+    pub fn weights(&self) -> &CombinationWeights {
+        &self.weights
+    }
+
+    /// The combination matrix row-major (row `i`: node `i + 1`'s weights), as the wire's
+    /// `NetworkConfig.weights` carries it.
+    pub fn weights_row_major(&self) -> Vec<f64> {
+        let m = self.weights.matrix();
+        (0..m.nrows())
+            .flat_map(|i| (0..m.ncols()).map(move |k| m[(i, k)]))
+            .collect()
+    }
+
+    /// Mean stability and theory of this configuration.
+    pub fn analysis(&self) -> &SchemeAnalysis {
+        &self.analysis
+    }
+
+    /// The scenario the configuration was checked against (its graph and data model).
+    pub fn base(&self) -> &Arc<Scenario> {
+        &self.scenario
+    }
+
+    pub fn nodes(&self) -> usize {
+        self.scenario.nodes()
+    }
+
+    pub fn dimension(&self) -> usize {
+        self.scenario.dimension()
+    }
+
+    /// Payload bits one node sends per iteration under this configuration.
+    pub fn payload_bits_per_node_iteration(&self) -> u64 {
+        self.config.scheme.payload_bits(self.dimension())
+    }
+
+    /// The scheme as the estimator's [`SchemeSpec`] (label: the scheme's column name).
+    pub fn spec(&self) -> SchemeSpec {
+        spec_of(&self.config)
+    }
+
+    /// The base scenario running this configuration as its only scheme (index 0) with these
+    /// weights: what a node needs to build its `NodeCore` for this version.
+    pub fn scenario(&self) -> Scenario {
+        Scenario {
+            weights: self.weights.clone(),
+            schemes: vec![self.spec()],
+            ..(*self.scenario).clone()
+        }
+    }
+}
+
+/// Checks `config` against `scenario`'s graph and data model.
+pub fn validate(config: NetworkConfig, scenario: &Arc<Scenario>) -> Result<ValidConfig, Invalid> {
+    let n = scenario.nodes();
+    let m = scenario.dimension();
+    if let SchemeKind::ReducedDim { r } = config.scheme
+        && !(1..=m).contains(&r)
+    {
+        return Err(ConfigError::RankOutOfRange { r, m }.into());
+    }
+    for (what, values) in [("mu", &config.mu), ("sigma", &config.sigma)] {
+        if values.len() != n {
+            return Err(ConfigError::WrongLength {
+                what: what.to_string(),
+                expected: n,
+                got: values.len(),
+            }
+            .into());
+        }
+        if let Some((k, x)) = values
+            .iter()
+            .enumerate()
+            .find(|(_, x)| !(x.is_finite() && **x > 0.0))
+        {
+            return Err(ConfigError::out_of_range(
+                format!("{what} of node {}", k + 1),
+                "positive and finite",
+                x,
+            )
+            .into());
+        }
+    }
+    let std = config.projection_std;
+    if !(std.is_finite() && std > 0.0) {
+        return Err(ConfigError::out_of_range("projection_std", "positive and finite", std).into());
+    }
+    let weights = CombinationWeights::new(&config.combination.rule(), &scenario.topology)?;
+    finish(config, weights, scenario)
+}
+
+/// The configuration scheme `scheme` of `scenario` starts with, with the scenario's weights
+/// exactly (version 0 of a network must equal what its nodes were started with).
+pub fn initial(scenario: &Arc<Scenario>, scheme: usize) -> Result<ValidConfig, Invalid> {
+    let config = NetworkConfig::from_scenario(scenario, scheme)?;
+    let valid = validate(config, scenario)?;
+    if valid.weights.matrix() == scenario.weights.matrix() {
+        return Ok(valid);
+    }
+    finish(valid.config, scenario.weights.clone(), scenario)
+}
+
+fn finish(
+    config: NetworkConfig,
+    weights: CombinationWeights,
+    scenario: &Arc<Scenario>,
+) -> Result<ValidConfig, Invalid> {
+    let analysis = analyze_scheme(&weights, &scenario.data, &spec_of(&config));
+    if !analysis.mean_stable {
+        return Err(unstable(config.scheme, &analysis));
+    }
+    Ok(ValidConfig {
+        config,
+        weights,
+        analysis,
+        scenario: Arc::clone(scenario),
+    })
+}
+
+fn spec_of(config: &NetworkConfig) -> SchemeSpec {
+    SchemeSpec {
+        label: config.scheme.to_string(),
+        kind: config.scheme,
+        mu: config.mu.clone(),
+        sigma: config.sigma.clone(),
+        projection_std: config.projection_std,
+    }
+}
+
+fn unstable(scheme: SchemeKind, a: &SchemeAnalysis) -> Invalid {
+    let mut detail = format!(
+        "adaptation block rho(diag(1 - mu_k r_u) Lambda) = {}",
+        a.adaptation_spectral_radius
+    );
+    if let Some(r) = a.reconstruction_spectral_radius {
+        detail.push_str(&format!(", reconstruction block rho(I - S H) = {r}"));
+    }
+    if let Some(s) = a.reconstruction_step_factor {
+        detail.push_str(&format!(", max_k |1 - sigma_k| = {s}"));
+    }
+    Invalid::Unstable {
+        scheme: scheme.to_string(),
+        spectral_radius: a.spectral_radius,
+        detail,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Combination;
+
+    fn paper() -> Arc<Scenario> {
+        Arc::new(Scenario::paper_fig3())
+    }
+
+    #[test]
+    fn every_paper_scheme_is_valid_and_initial_weights_are_exact() {
+        let s = paper();
+        for i in 0..s.schemes.len() {
+            let v = initial(&s, i).unwrap();
+            assert_eq!(v.weights().matrix(), s.weights.matrix());
+            assert!(v.analysis().mean_stable);
+            assert_eq!(v.scenario().schemes[0].kind, s.schemes[i].kind);
+            assert_eq!(v.weights_row_major().len(), 49);
+        }
+    }
+
+    #[test]
+    fn refusals() {
+        let s = paper();
+        let good = initial(&s, 1).unwrap().config().clone();
+        let check = |f: &dyn Fn(&mut NetworkConfig)| {
+            let mut c = good.clone();
+            f(&mut c);
+            validate(c, &s).unwrap_err().to_string()
+        };
+        let e = check(&|c| c.mu = vec![25.0; 7]);
+        assert!(e.contains("spectral radius 1.5"), "{e}");
+        assert!(check(&|c| c.mu[3] = -0.1).contains("mu of node 4 must be positive"));
+        assert!(check(&|c| c.sigma[0] = 0.0).contains("sigma of node 1"));
+        assert!(check(&|c| c.mu.pop().map(drop).unwrap_or(())).contains("7"));
+        assert!(check(&|c| c.scheme = SchemeKind::ReducedDim { r: 7 }).contains("1..=6"));
+        assert!(check(&|c| c.scheme = SchemeKind::ReducedDim { r: 0 }).contains("1..=6"));
+        assert!(check(&|c| c.projection_std = f64::INFINITY).contains("projection_std"));
+        assert!(
+            check(&|c| c.combination = Combination::ScaledMetropolis { alpha: 2.0 })
+                .contains("alpha")
+        );
+        let e = check(&|c| {
+            c.scheme = SchemeKind::ReducedDim { r: 2 };
+            c.sigma = vec![2.5; 7];
+        });
+        assert!(e.contains("unstable"), "{e}");
+    }
+}

@@ -1,0 +1,522 @@
+//! Handler tests with `oneshot` on the paper network: scheme switches, step sizes and weights,
+//! versions and ETags, laggards, concurrency, analysis, metrics, the OpenAPI document, `serve`.
+
+mod common;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::http::{Method, StatusCode};
+use common::{Call, TOKEN, app, version};
+use diffusion_control::{
+    ApiOptions, ApplyFuture, ApplyOutcome, ControlState, FakeNodes, NodeLive, Nodes, StartError,
+    ValidConfig, Versioned, router, serve,
+};
+use diffusion_estimator::Scenario;
+use diffusion_estimator::scheme::SchemeKind;
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_util::sync::CancellationToken;
+
+#[tokio::test(flavor = "multi_thread")]
+async fn scheme_switches_are_versioned_and_reach_every_node() {
+    let (app, nodes, _) = app(FakeNodes::new(7), Some(TOKEN));
+    let start = Call::get("/v1/network").send(&app).await;
+    assert_eq!(start.status, StatusCode::OK);
+    assert_eq!(start.etag(), Some("\"0\""));
+    let body = start.json();
+    assert_eq!(body["version"], 0);
+    assert_eq!(body["scheme"], json!({"name": "full"}));
+    assert_eq!(body["nodes"], 7);
+    assert_eq!(body["dimension"], 6);
+    assert_eq!(body["payload_bits_per_node_iteration"], 384);
+    assert_eq!(
+        body["combination"],
+        json!({"rule": "scaled-metropolis", "alpha": 0.1})
+    );
+    assert_eq!(body["mu"], json!(vec![0.3; 7]));
+    assert_eq!(body["weights"][0][1], 0.025);
+
+    let reply = Call::patch(
+        "/v1/network",
+        r#"{"scheme": {"name": "reduced-dim", "r": 2}, "mu": 0.2}"#,
+    )
+    .send(&app)
+    .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(reply.etag(), Some("\"1\""));
+    let body = reply.json();
+    assert_eq!(body["version"], 1);
+    assert_eq!(body["outcome"]["applied"], json!([1, 2, 3, 4, 5, 6, 7]));
+    assert_eq!(body["outcome"]["pending"], json!([]));
+    assert_eq!(
+        body["network"]["scheme"],
+        json!({"name": "reduced-dim", "r": 2})
+    );
+
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["version"], 1);
+    assert_eq!(now["scheme"], json!({"name": "reduced-dim", "r": 2}));
+    assert_eq!(now["mu"], json!(vec![0.2; 7]));
+    assert_eq!(
+        now["sigma"],
+        json!(vec![0.5; 7]),
+        "reduced-dim's default sigma"
+    );
+    assert_eq!(now["payload_bits_per_node_iteration"], 128);
+
+    let reply = Call::patch("/v1/network", r#"{"scheme": {"name": "single-bit-sign"}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["version"], 2);
+    assert_eq!(now["scheme"], json!({"name": "single-bit-sign"}));
+    assert_eq!(now["sigma"], json!(vec![0.01; 7]));
+    assert_eq!(now["projection_std"], 0.1);
+    assert_eq!(now["mu"], json!(vec![0.2; 7]), "mu is kept across schemes");
+    assert_eq!(now["payload_bits_per_node_iteration"], 1);
+
+    let analysis = Call::get("/v1/analysis").send(&app).await.json();
+    assert_eq!(analysis["version"], 2);
+    assert_eq!(analysis["scheme"]["name"], "single-bit-sign");
+    assert_eq!(analysis["mean_stable"], true);
+    assert!(analysis["theory_steady_state_msd_db"].is_null());
+
+    // every node got both versions, in order, and runs the last
+    let versions: Vec<u64> = nodes.distributed().iter().map(|v| v.version).collect();
+    assert_eq!(versions, vec![1, 2]);
+    assert_eq!(
+        nodes.distributed()[1].config.scheme(),
+        SchemeKind::SingleBitSign
+    );
+    for id in 1..=7 {
+        assert_eq!(nodes.version_of(id), Some(2));
+        let node = Call::get(&format!("/v1/nodes/{id}"))
+            .send(&app)
+            .await
+            .json();
+        assert_eq!(node["live"]["config_version"], 2);
+        assert_eq!(node["scheme"]["name"], "single-bit-sign");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn step_sizes_and_weights_change_and_show() {
+    let (app, nodes, state) = app(FakeNodes::new(7), Some(TOKEN));
+    let per_node = r#"{"mu": [0.1, 0.2, 0.3, 0.3, 0.3, 0.2, 0.1]}"#;
+    assert_eq!(
+        Call::patch("/v1/network", per_node).send(&app).await.status,
+        StatusCode::OK
+    );
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["mu"], json!([0.1, 0.2, 0.3, 0.3, 0.3, 0.2, 0.1]));
+
+    let reply = Call::patch("/v1/network", r#"{"combination": {"rule": "metropolis"}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["combination"], json!({"rule": "metropolis"}));
+    // node 1 (closed degree 3) and node 2 (closed degree 4): 1/4
+    assert_eq!(now["weights"][0][1], 0.25);
+
+    // an explicit matrix: the paper graph, each node keeps half and splits half
+    let topology = &Scenario::paper_fig3().topology;
+    let rows: Vec<Vec<f64>> = (0..7)
+        .map(|i| {
+            let share = 0.5 / topology.neighbours(i).len() as f64;
+            (0..7)
+                .map(|k| {
+                    if k == i {
+                        0.5
+                    } else if topology.are_linked(i, k) {
+                        share
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let body = json!({"combination": {"rule": "matrix", "rows": rows}}).to_string();
+    let reply = Call::patch("/v1/network", &body).send(&app).await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["weights"], json!(rows));
+    assert_eq!(now["version"], 3);
+    assert_eq!(
+        nodes.distributed()[2].config.weights_row_major()[..7],
+        rows[0][..]
+    );
+
+    // one node's step sizes
+    let reply = Call::patch("/v1/nodes/3", r#"{"mu": 0.05, "sigma": 0.7}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(reply.json()["network"]["mu"][2], 0.05);
+    let node = Call::get("/v1/nodes/3").send(&app).await;
+    assert_eq!(node.etag(), Some("\"4\""));
+    let node = node.json();
+    assert_eq!(node["id"], 3);
+    assert_eq!(node["mu"], 0.05);
+    assert_eq!(node["sigma"], 0.7);
+    assert_eq!(node["self_weight"], 0.5);
+    // node 3 links 1, 2 and 5
+    let ids: Vec<u64> = node["neighbours"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["id"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ids, vec![1, 2, 5]);
+    assert_eq!(node["live"]["id"], 3);
+    assert_eq!(node["live"]["config_version"], 4);
+    let others = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(others["mu"][1], 0.2);
+    assert_eq!(others["sigma"][1], 1.0);
+
+    // the scheme is accepted on a node only when it is the network's
+    let reply = Call::patch("/v1/nodes/3", r#"{"scheme": {"name": "full"}, "mu": 0.06}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(state.current().version, 5);
+    assert_eq!(state.current().config.mu()[2], 0.06);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_node_that_never_acks_is_named_in_a_504_and_the_version_stays() {
+    let (app, nodes, _) = app(FakeNodes::new(7).never_ack(4), Some(TOKEN));
+    let started = std::time::Instant::now();
+    let reply = Call::patch("/v1/network", r#"{"scheme": {"name": "single-bit-sign"}}"#)
+        .send(&app)
+        .await;
+    assert!(started.elapsed() >= Duration::from_millis(150));
+    assert_eq!(reply.status, StatusCode::GATEWAY_TIMEOUT, "{}", reply.text);
+    assert!(reply.content_type().starts_with("application/json"));
+    assert_eq!(reply.etag(), Some("\"1\""));
+    let error = &reply.json()["error"];
+    assert_eq!(error["code"], "apply_timeout");
+    assert_eq!(error["version"], 1);
+    assert_eq!(error["pending"], json!([4]));
+    assert_eq!(error["applied"], json!([1, 2, 3, 5, 6, 7]));
+    let message = error["message"].as_str().unwrap();
+    assert!(message.contains("node(s) 4 did not apply"), "{message}");
+    // accepted at the new version: the others run it, node 4 does not yet
+    assert_eq!(version(&app).await, 1);
+    for id in [1, 2, 3, 5, 6, 7] {
+        assert_eq!(nodes.version_of(id), Some(1));
+    }
+    assert_eq!(nodes.version_of(4), Some(0));
+    let node4 = Call::get("/v1/nodes/4").send(&app).await.json();
+    assert_eq!(node4["version"], 1);
+    assert_eq!(node4["live"]["config_version"], 0);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn nodes_that_are_down_are_not_waited_for() {
+    let (app, nodes, _) = app(FakeNodes::new(7), None);
+    nodes.set_alive(6, false);
+    let started = std::time::Instant::now();
+    // no token configured: no Authorization needed
+    let reply = Call::patch("/v1/network", r#"{"mu": 0.25}"#)
+        .without("authorization")
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert!(started.elapsed() < Duration::from_millis(150));
+    let outcome = &reply.json()["outcome"];
+    assert_eq!(outcome["not_live"], json!([6]));
+    assert_eq!(outcome["applied"], json!([1, 2, 3, 4, 5, 7]));
+    let health = Call::get("/healthz").send(&app).await.json();
+    assert_eq!(
+        health,
+        json!({"status": "ok", "version": 1, "nodes": 7, "nodes_alive": 6})
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn if_match_guards_against_lost_updates() {
+    let (app, _, _) = app(FakeNodes::new(7), Some(TOKEN));
+    let first = Call::patch("/v1/network", r#"{"mu": 0.2}"#)
+        .header("if-match", "\"0\"")
+        .send(&app)
+        .await;
+    assert_eq!(first.status, StatusCode::OK);
+    // a second writer that read version 0 too
+    let stale = Call::patch("/v1/network", r#"{"mu": 0.1}"#)
+        .header("if-match", "\"0\"")
+        .send(&app)
+        .await;
+    assert_eq!(stale.status, StatusCode::CONFLICT, "{}", stale.text);
+    let error = &stale.json()["error"];
+    assert_eq!(error["code"], "version_conflict");
+    assert!(
+        error["message"]
+            .as_str()
+            .unwrap()
+            .contains("current version is 1")
+    );
+    assert_eq!(version(&app).await, 1);
+    // the current version (1), a list that holds it (2), any
+    for tag in ["\"1\"", "\"7\", \"2\"", "*"] {
+        let reply = Call::patch("/v1/network", r#"{"mu": 0.1}"#)
+            .header("if-match", tag)
+            .send(&app)
+            .await;
+        assert_eq!(reply.status, StatusCode::OK, "{tag}: {}", reply.text);
+    }
+    assert_eq!(version(&app).await, 4);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn concurrent_changes_on_one_version_one_wins() {
+    let (app, nodes, _) = app(FakeNodes::new(7), Some(TOKEN));
+    let send = |mu: f64| {
+        let app = app.clone();
+        tokio::spawn(async move {
+            Call::patch("/v1/network", &format!("{{\"mu\": {mu}}}"))
+                .header("if-match", "\"0\"")
+                .send(&app)
+                .await
+                .status
+        })
+    };
+    let (a, b) = (send(0.2), send(0.1));
+    let mut statuses = vec![a.await.unwrap(), b.await.unwrap()];
+    statuses.sort();
+    assert_eq!(statuses, vec![StatusCode::OK, StatusCode::CONFLICT]);
+    assert_eq!(version(&app).await, 1);
+    assert_eq!(nodes.distributed().len(), 1);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn analysis_reports_theory_for_full() {
+    let (app, _, _) = app(FakeNodes::new(7), None);
+    let reply = Call::get("/v1/analysis").send(&app).await;
+    assert_eq!(reply.status, StatusCode::OK);
+    let a = reply.json();
+    assert_eq!(a["scheme"], json!({"name": "full"}));
+    assert_eq!(a["mean_stable"], true);
+    // 1 - mu r_u = 0.97 for every node
+    assert!((a["spectral_radius"].as_f64().unwrap() - 0.97).abs() < 1e-12);
+    let msd = a["theory_steady_state_msd_db"].as_f64().unwrap();
+    assert!(msd.is_finite() && msd < -10.0, "{msd}");
+    // the same numbers `diffusion analyze` computes
+    let s = Scenario::paper_fig3();
+    let direct = diffusion_estimator::analysis::analyze_scheme(&s.weights, &s.data, &s.schemes[1]);
+    assert_eq!(Some(msd), direct.theory_steady_state_msd_db);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn metrics_are_prometheus_text() {
+    let (app, nodes, _) = app(FakeNodes::new(7), None);
+    let mut three = NodeLive::new(3);
+    three.seq = 120;
+    three.msd = Some(0.0025);
+    three.payload_bits_sent = 120 * 384;
+    three.updates_dropped = 2;
+    three.resyncs = 1;
+    nodes.set_live(three);
+    let reply = Call::get("/metrics").send(&app).await;
+    assert_eq!(reply.status, StatusCode::OK);
+    assert!(
+        reply
+            .content_type()
+            .starts_with("text/plain; version=0.0.4")
+    );
+    let text = &reply.text;
+    for line in [
+        "diffusion_config_version 0",
+        "# TYPE diffusion_node_payload_bits_sent_total counter",
+        "diffusion_node_msd{node=\"3\"} 0.0025",
+        "diffusion_node_payload_bits_sent_total{node=\"3\"} 46080",
+        "diffusion_node_updates_dropped_total{node=\"3\"} 2",
+        "diffusion_node_resyncs_total{node=\"3\"} 1",
+        "diffusion_node_config_version{node=\"7\"} 0",
+        "diffusion_node_seq{node=\"3\"} 120",
+    ] {
+        assert!(
+            text.lines().any(|l| l == line),
+            "missing {line:?} in\n{text}"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn openapi_lists_every_path_and_schema() {
+    let (app, _, _) = app(FakeNodes::new(7), None);
+    let reply = Call::get("/openapi.json").send(&app).await;
+    assert_eq!(reply.status, StatusCode::OK);
+    assert!(reply.content_type().starts_with("application/json"));
+    let doc: Value = reply.json();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for (path, methods) in [
+        ("/v1/network", &["get", "patch"][..]),
+        ("/v1/nodes/{k}", &["get", "patch"]),
+        ("/v1/analysis", &["get"]),
+        ("/healthz", &["get"]),
+        ("/metrics", &["get"]),
+        ("/openapi.json", &["get"]),
+    ] {
+        for method in methods {
+            assert!(
+                paths.get(path).and_then(|p| p.get(*method)).is_some(),
+                "{method} {path} missing"
+            );
+        }
+    }
+    assert_eq!(paths.len(), 6);
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    for schema in [
+        "NetworkPatch",
+        "NodePatch",
+        "NetworkView",
+        "NodeView",
+        "ChangeView",
+        "AnalysisView",
+        "HealthView",
+        "ErrorBody",
+        "ErrorDetail",
+        "NodeLive",
+        "ApplyOutcome",
+        "Combination",
+        "SchemeBody",
+        "SchemeName",
+        "PerNode",
+    ] {
+        assert!(schemas.contains_key(schema), "schema {schema} missing");
+    }
+    assert_eq!(
+        doc["components"]["securitySchemes"]["bearer"]["scheme"],
+        "bearer"
+    );
+    let patch = &paths["/v1/network"]["patch"];
+    assert!(patch["responses"]["504"].is_object());
+    assert!(
+        patch["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["name"] == "If-Match")
+    );
+}
+
+/// Distributes nothing and never resolves by itself: the request timeout must answer.
+struct Hanging;
+
+impl Nodes for Hanging {
+    fn apply(&self, _: Arc<Versioned<ValidConfig>>, _: Duration) -> ApplyFuture<'_> {
+        Box::pin(std::future::pending::<ApplyOutcome>())
+    }
+    fn live(&self) -> Vec<NodeLive> {
+        Vec::new()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_request_timeout_answers_in_json() {
+    let options = ApiOptions {
+        token: None,
+        apply_timeout: Duration::from_millis(50),
+        request_timeout: Duration::from_millis(300),
+    };
+    let state = ControlState::from_scenario(
+        Arc::new(Scenario::paper_fig3()),
+        1,
+        Arc::new(Hanging),
+        options,
+    )
+    .unwrap();
+    let app = router(state.clone());
+    let reply = Call::patch("/v1/network", r#"{"mu": 0.2}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(reply.json()["error"]["code"], "request_timeout");
+    // accepted before distribution, so it stays
+    assert_eq!(state.current().version, 1);
+}
+
+#[test]
+fn bad_options_are_refused() {
+    let start = |options: ApiOptions| {
+        ControlState::from_scenario(
+            Arc::new(Scenario::paper_fig3()),
+            1,
+            Arc::new(FakeNodes::new(7)),
+            options,
+        )
+        .err()
+    };
+    let empty = ApiOptions {
+        token: Some(String::new()),
+        ..ApiOptions::default()
+    };
+    assert_eq!(start(empty), Some(StartError::EmptyToken));
+    let inverted = ApiOptions {
+        apply_timeout: Duration::from_secs(30),
+        request_timeout: Duration::from_secs(5),
+        ..ApiOptions::default()
+    };
+    assert!(matches!(start(inverted), Some(StartError::Timeouts { .. })));
+    let too_many = ControlState::from_scenario(
+        Arc::new(Scenario::paper_fig3()),
+        1,
+        Arc::new(FakeNodes::new(8)),
+        ApiOptions::default(),
+    );
+    assert!(matches!(
+        too_many.err(),
+        Some(StartError::NodeOutOfRange { node: 8, .. })
+    ));
+    let bad_index = ControlState::from_scenario(
+        Arc::new(Scenario::paper_fig3()),
+        9,
+        Arc::new(FakeNodes::new(7)),
+        ApiOptions::default(),
+    );
+    assert!(matches!(bad_index.err(), Some(StartError::Invalid(_))));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn serve_answers_over_tcp_and_shuts_down_gracefully() {
+    let (_, _, state) = app(FakeNodes::new(7), None);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let shutdown = CancellationToken::new();
+    let server = tokio::spawn(serve(listener, state, shutdown.clone()));
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: test\r\nConnection: close\r\n\r\n")
+        .await
+        .unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).await.unwrap();
+    assert!(response.starts_with("HTTP/1.1 200"), "{response}");
+    assert!(response.contains("\"status\":\"ok\""), "{response}");
+    shutdown.cancel();
+    tokio::time::timeout(Duration::from_secs(5), server)
+        .await
+        .expect("serve stops after shutdown")
+        .unwrap()
+        .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn unknown_routes_and_methods_answer_in_json() {
+    let (app, _, _) = app(FakeNodes::new(7), None);
+    let reply = Call::get("/v1/nope").send(&app).await;
+    assert_eq!(reply.status, StatusCode::NOT_FOUND);
+    assert_eq!(reply.json()["error"]["code"], "not_found");
+    let reply = Call::get("/v1/network")
+        .method(Method::DELETE)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::METHOD_NOT_ALLOWED);
+    assert_eq!(reply.json()["error"]["code"], "method_not_allowed");
+    assert!(reply.headers.contains_key("allow"));
+}
