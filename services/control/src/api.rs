@@ -116,6 +116,7 @@ pub async fn get_network(State(state): State<ControlState>) -> Response {
         (status = 413, description = "Body too large", body = ErrorBody),
         (status = 415, description = "Body is not JSON", body = ErrorBody),
         (status = 422, description = "Invalid or mean-unstable configuration", body = ErrorBody),
+        (status = 503, description = "Not answered within the request timeout", body = ErrorBody),
         (status = 504, description = "Accepted, but some live nodes did not apply it in time", body = ErrorBody),
     )
 )]
@@ -171,6 +172,7 @@ pub async fn get_node(State(state): State<ControlState>, node: NodeIndex) -> Res
         (status = 413, description = "Body too large", body = ErrorBody),
         (status = 415, description = "Body is not JSON", body = ErrorBody),
         (status = 422, description = "Invalid or mean-unstable configuration, or a per-node scheme", body = ErrorBody),
+        (status = 503, description = "Not answered within the request timeout", body = ErrorBody),
         (status = 504, description = "Accepted, but some live nodes did not apply it in time", body = ErrorBody),
     )
 )]
@@ -270,6 +272,6 @@ struct NodePathParam {
 struct IfMatchHeader {
     /// `*` or the quoted version the change is meant for (the ETag of a GET), e.g. `"3"`;
     /// 409 if the current version differs.
-    #[param(rename = "If-Match")]
+    #[param(rename = "If-Match", required = false, value_type = String)]
     if_match: Option<String>,
 }

@@ -11,6 +11,7 @@
 //! | [`config`] | [`NetworkConfig`], [`Versioned`], the JSON forms of schemes, rules and patches |
 //! | [`validate`] | [`validate()`](validate::validate) → [`ValidConfig`]: shapes, ranges, weights, mean stability |
 //! | [`nodes`] | the [`Nodes`] trait (distribute a version, read live state) and [`FakeNodes`] |
+//! | [`options`] | [`ApiOptions`] and the `[control]` file section [`ControlSection`] |
 //! | [`state`] | [`ControlState`]: the current version and the one serialized path that changes it |
 //! | [`api`] | the axum routes, layers and [`serve`] |
 //! | [`extract`] | body, bearer token, `If-Match` and node-id extractors with JSON errors |
@@ -40,6 +41,7 @@ pub mod extract;
 pub mod metrics;
 pub mod nodes;
 pub mod openapi;
+pub mod options;
 pub mod state;
 pub mod validate;
 pub mod views;
@@ -49,5 +51,6 @@ pub use config::{Combination, NetworkConfig, NetworkPatch, NodePatch, SchemeBody
 pub use error::ApiError;
 pub use nodes::fake::FakeNodes;
 pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
-pub use state::{ApiOptions, Change, ControlState, Expect, StartError};
+pub use options::{ApiOptions, ControlSection, DEFAULT_LISTEN};
+pub use state::{Change, ControlState, Expect, StartError};
 pub use validate::{Invalid, ValidConfig};

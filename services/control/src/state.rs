@@ -23,28 +23,8 @@ use tokio::sync::Mutex;
 use crate::config::{NetworkConfig, Versioned};
 use crate::error::ApiError;
 use crate::nodes::{ApplyOutcome, Nodes};
+use crate::options::ApiOptions;
 use crate::validate::{self, Invalid, ValidConfig};
-
-/// How the API runs.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ApiOptions {
-    /// When set, every mutation needs `Authorization: Bearer <token>`.
-    pub token: Option<String>,
-    /// How long a change waits for the live nodes' acknowledgements.
-    pub apply_timeout: Duration,
-    /// Any request is answered (503) after this long; must exceed `apply_timeout`.
-    pub request_timeout: Duration,
-}
-
-impl Default for ApiOptions {
-    fn default() -> Self {
-        Self {
-            token: None,
-            apply_timeout: Duration::from_secs(5),
-            request_timeout: Duration::from_secs(30),
-        }
-    }
-}
 
 /// Why the service cannot start.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -57,6 +37,12 @@ pub enum StartError {
         "the request timeout ({request:?}) must exceed the apply timeout ({apply:?}), or changes would be cut off while waiting for the nodes"
     )]
     Timeouts { apply: Duration, request: Duration },
+    #[error("{what} must be a positive, finite number of seconds, got {value}")]
+    BadDuration { what: &'static str, value: f64 },
+    #[error("give the API token as `token` or `token_env`, not both")]
+    TwoTokens,
+    #[error("the API token environment variable {0} is not set (or not Unicode)")]
+    MissingTokenEnv(String),
     #[error("the initial configuration is for {config} nodes but the network reports node {node}")]
     NodeOutOfRange { config: usize, node: usize },
 }

@@ -396,13 +396,14 @@ async fn openapi_lists_every_path_and_schema() {
     );
     let patch = &paths["/v1/network"]["patch"];
     assert!(patch["responses"]["504"].is_object());
-    assert!(
-        patch["parameters"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|p| p["name"] == "If-Match")
-    );
+    let if_match = patch["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "If-Match")
+        .expect("If-Match documented");
+    assert_eq!(if_match["in"], "header");
+    assert_eq!(if_match["schema"]["type"], "string");
 }
 
 /// Distributes nothing and never resolves by itself: the request timeout must answer.

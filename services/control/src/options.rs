@@ -1,0 +1,134 @@
+//! How the service runs: [`ApiOptions`] for code, [`ControlSection`] for a configuration file.
+//!
+//! `ControlSection` is the `[control]` table a network file (or `diffusion control --config
+//! FILE`) can embed: serde only, `deny_unknown_fields`, every key optional, durations in
+//! seconds with the unit in the name. The token may come from the environment
+//! (`token_env`) so that it need not sit in a file.
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::state::StartError;
+
+/// The address the API listens on by default (DESIGN §3).
+pub const DEFAULT_LISTEN: &str = "127.0.0.1:8080";
+
+/// How the API runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ApiOptions {
+    /// When set, every mutation needs `Authorization: Bearer <token>`.
+    pub token: Option<String>,
+    /// How long a change waits for the live nodes' acknowledgements.
+    pub apply_timeout: Duration,
+    /// Any request is answered (503) after this long; must exceed `apply_timeout`.
+    pub request_timeout: Duration,
+}
+
+impl Default for ApiOptions {
+    fn default() -> Self {
+        Self {
+            token: None,
+            apply_timeout: Duration::from_secs(5),
+            request_timeout: Duration::from_secs(30),
+        }
+    }
+}
+
+/// The `[control]` table of a configuration file.
+///
+/// ```toml
+/// [control]
+/// listen = "127.0.0.1:8080"          # address of the REST API
+/// token_env = "DIFFUSION_API_TOKEN"  # or: token = "..." (not both)
+/// apply_timeout_secs = 5.0           # how long a change waits for the nodes' acks
+/// request_timeout_secs = 30.0        # any request is answered within this
+/// ```
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSection {
+    pub listen: String,
+    /// The bearer token itself.
+    pub token: Option<String>,
+    /// The name of an environment variable holding the token.
+    pub token_env: Option<String>,
+    pub apply_timeout_secs: f64,
+    pub request_timeout_secs: f64,
+}
+
+impl Default for ControlSection {
+    fn default() -> Self {
+        let defaults = ApiOptions::default();
+        Self {
+            listen: DEFAULT_LISTEN.to_string(),
+            token: None,
+            token_env: None,
+            apply_timeout_secs: defaults.apply_timeout.as_secs_f64(),
+            request_timeout_secs: defaults.request_timeout.as_secs_f64(),
+        }
+    }
+}
+
+impl ControlSection {
+    /// The options, with the token read from `token_env` if named. The timeouts' relation and
+    /// an empty token are checked by [`ControlState::new`](crate::ControlState::new).
+    pub fn options(&self) -> Result<ApiOptions, StartError> {
+        self.options_with(|name| std::env::var(name).ok())
+    }
+
+    /// [`options`](Self::options) with the environment given (for tests).
+    pub fn options_with(
+        &self,
+        env: impl Fn(&str) -> Option<String>,
+    ) -> Result<ApiOptions, StartError> {
+        let token = match (&self.token, &self.token_env) {
+            (Some(_), Some(_)) => return Err(StartError::TwoTokens),
+            (Some(token), None) => Some(token.clone()),
+            (None, Some(name)) => {
+                Some(env(name).ok_or_else(|| StartError::MissingTokenEnv(name.clone()))?)
+            }
+            (None, None) => None,
+        };
+        Ok(ApiOptions {
+            token,
+            apply_timeout: seconds("apply_timeout_secs", self.apply_timeout_secs)?,
+            request_timeout: seconds("request_timeout_secs", self.request_timeout_secs)?,
+        })
+    }
+}
+
+fn seconds(what: &'static str, value: f64) -> Result<Duration, StartError> {
+    if !(value.is_finite() && value > 0.0) {
+        return Err(StartError::BadDuration { what, value });
+    }
+    Duration::try_from_secs_f64(value).map_err(|_| StartError::BadDuration { what, value })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sections() {
+        let s: ControlSection = serde_json::from_str("{}").unwrap();
+        assert_eq!(s, ControlSection::default());
+        assert_eq!(s.options().unwrap(), ApiOptions::default());
+        let s: ControlSection =
+            serde_json::from_str(r#"{"token_env": "T", "apply_timeout_secs": 0.5}"#).unwrap();
+        let o = s
+            .options_with(|n| (n == "T").then(|| "abc".to_string()))
+            .unwrap();
+        assert_eq!(o.token.as_deref(), Some("abc"));
+        assert_eq!(o.apply_timeout, Duration::from_millis(500));
+        assert_eq!(
+            s.options_with(|_| None),
+            Err(StartError::MissingTokenEnv("T".into()))
+        );
+        let both: ControlSection =
+            serde_json::from_str(r#"{"token_env": "T", "token": "x"}"#).unwrap();
+        assert_eq!(both.options(), Err(StartError::TwoTokens));
+        let bad: ControlSection = serde_json::from_str(r#"{"request_timeout_secs": -1}"#).unwrap();
+        assert!(matches!(bad.options(), Err(StartError::BadDuration { .. })));
+        assert!(serde_json::from_str::<ControlSection>(r#"{"port": 1}"#).is_err());
+    }
+}
