@@ -20,6 +20,26 @@
 //! | [`metrics`] | the Prometheus text rendering |
 //! | [`openapi`] | the utoipa document behind `/openapi.json` |
 //!
+//! ## The REST contract
+//!
+//! | route | does |
+//! |---|---|
+//! | `GET /v1/network` | the current config and its version (`ETag: "<version>"`) |
+//! | `PATCH /v1/network` | `{"scheme": {"name", "r"}, "mu", "sigma", "projection_std", "combination"}`, all optional; `mu`/`sigma` a number or `N` numbers |
+//! | `GET /v1/nodes/{k}` | node `k`'s `mu`, `sigma`, weights, neighbours and live state (ids 1..=N) |
+//! | `PATCH /v1/nodes/{k}` | `{"mu", "sigma"}` of node `k` (`scheme` only if equal to the network's) |
+//! | `GET /v1/analysis` | mean stability and theoretical MSD of the current config |
+//! | `GET /healthz`, `GET /metrics`, `GET /openapi.json` | liveness, Prometheus text, the OpenAPI document |
+//!
+//! A change answers 200 with the new version once every live node applied it, or 504
+//! (`apply_timeout`, naming the `pending` nodes) after the apply timeout; in both cases the new
+//! version is accepted (see [`state`]). Errors are `{"error": {"code", "message"}}` with codes
+//! `malformed_json`, `bad_if_match`, `bad_node_id`, `bad_request` (400), `unauthorized` (401),
+//! `not_found`, `unknown_node` (404), `method_not_allowed` (405), `version_conflict` (409),
+//! `payload_too_large` (413), `unsupported_media_type` (415), `invalid_body`, `invalid_config`,
+//! `mean_unstable`, `empty_patch`, `scheme_is_network_wide`, `analysis_timeout` (422),
+//! `request_timeout` (503), `apply_timeout` (504); a refusal changes nothing.
+//!
 //! Wiring it up:
 //!
 //! ```no_run

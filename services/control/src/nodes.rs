@@ -35,6 +35,7 @@ pub trait Nodes: Send + Sync + 'static {
     fn apply(&self, config: Arc<Versioned<ValidConfig>>, timeout: Duration) -> ApplyFuture<'_>;
 
     /// The latest known state of every node, sorted by id (nodes never heard of are absent).
+    /// Called from request handlers: it must return a snapshot at once, never block.
     fn live(&self) -> Vec<NodeLive>;
 }
 

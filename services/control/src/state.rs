@@ -174,8 +174,24 @@ impl ControlState {
             }
             let next = build(current.config.config())?;
             let scenario = Arc::clone(current.config.base());
-            let valid = tokio::task::spawn_blocking(move || validate::validate(next, &scenario))
+            // The analysis is numerical (eigenvalues, a fixed-point iteration): bounded here so
+            // that a pathological matrix cannot hold the writer lock for good.
+            let limit = inner
+                .options
+                .request_timeout
+                .saturating_sub(inner.options.apply_timeout);
+            let analysis = tokio::task::spawn_blocking(move || validate::validate(next, &scenario));
+            let valid = tokio::time::timeout(limit, analysis)
                 .await
+                .map_err(|_| {
+                    ApiError::unprocessable(
+                        "analysis_timeout",
+                        format!(
+                            "the stability analysis of this configuration did not finish within {} s; refused",
+                            limit.as_secs_f64()
+                        ),
+                    )
+                })?
                 .map_err(|e| ApiError::internal(format!("validation failed: {e}")))??;
             let version = Arc::new(Versioned {
                 version: current.version + 1,
