@@ -37,6 +37,28 @@ impl Keys {
     pub fn samples(&self, k: usize) -> String {
         format!("{}/node/{k}/samples", self.prefix)
     }
+    /// The versioned network configuration (published by the control service; also its
+    /// queryable, for late joiners).
+    pub fn config(&self) -> String {
+        format!("{}/config", self.prefix)
+    }
+    /// Node `k`'s acknowledgements of configuration versions.
+    pub fn ack(&self, k: usize) -> String {
+        format!("{}/node/{k}/ack", self.prefix)
+    }
+    /// Every node's acknowledgements.
+    pub fn all_acks(&self) -> String {
+        format!("{}/node/*/ack", self.prefix)
+    }
+    /// The node id of a per-node key (`.../node/<k>/...`).
+    pub fn node_id(&self, key: &str) -> Option<usize> {
+        key.strip_prefix(&self.prefix)?
+            .strip_prefix("/node/")?
+            .split('/')
+            .next()?
+            .parse()
+            .ok()
+    }
     /// Liveliness token of node `k`.
     pub fn alive(&self, k: usize) -> String {
         format!("{}/alive/{k}", self.prefix)
@@ -69,5 +91,9 @@ mod tests {
         assert_eq!(keys.alive_id("diffusion/paper/alive/12"), Some(12));
         assert_eq!(keys.alive_id("diffusion/other/alive/12"), None);
         assert_eq!(keys.alive_id("diffusion/paper/alive/x"), None);
+        assert_eq!(keys.config(), "diffusion/paper/config");
+        assert_eq!(keys.ack(2), "diffusion/paper/node/2/ack");
+        assert_eq!(keys.node_id("diffusion/paper/node/12/telemetry"), Some(12));
+        assert_eq!(keys.node_id("diffusion/paper/config"), None);
     }
 }
