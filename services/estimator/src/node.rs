@@ -11,13 +11,74 @@
 //! (its sender's [`NodeCore::snapshot`]) instead of being silently wrong. A neighbour can be
 //! marked down; the combination then renormalizes its weights over the live neighbours, and
 //! uses the exact weights again once all are back.
+//!
+//! The neighbours are always the topology's neighbours, whatever the scheme: under
+//! `no-cooperation` they send [`Payload::Nothing`] (which their replicas accept and ignore) and
+//! the node combines with weight 1 on itself (`w_i = phi_i`).
+//!
+//! # Reconfiguration
+//!
+//! A network's configuration (scheme and compression level, `mu`, `sigma`, projection std,
+//! combination weights) changes at runtime as numbered versions ([`NodeParams`]); version 0 is
+//! the scenario's scheme the node was built with. A node learns versions with
+//! [`add_config`](NodeCore::add_config) (it keeps the newest [`CONFIG_HISTORY`]) and switches to
+//! one with [`switch_to`](NodeCore::switch_to) at an iteration boundary of its own (after a
+//! [`combine`](NodeCore::combine), before the next `adapt_and_encode`). From then on it adapts
+//! with its new `mu`, encodes with the new scheme and its new `sigma`, and combines with its row
+//! of the new weights. Every update it sends belongs to [`config_version`](NodeCore::config_version)
+//! (the shell puts it on the wire).
+//!
+//! Each neighbour's replica has a version too: the version of the last update (or snapshot)
+//! applied to it. [`receive_at`](NodeCore::receive_at) decodes an update with the scheme and
+//! the sender's `sigma` and projection std of *that update's* version; the first update of a
+//! newer version switches the replica to it first, exactly as the sender switched its own
+//! replica. An update of a version the node does not know is refused with
+//! [`ReceiveError::UnknownVersion`] and changes nothing (the shell holds it until the config
+//! arrives); one of a version older than the replica's is refused as [`ReceiveError::Stale`].
+//!
+//! **Continuity rule** (the same function runs at the sender's switch and at every receiver's,
+//! on the same bits, so all replicas of a node stay identical): a replica switching from kind
+//! `old` to kind `new` starts from what every neighbour holds of the node at the switch
+//! boundary, `a` (the old replica's estimate: for `full` the last `phi`; for `no-cooperation`
+//! the value it was frozen at when it was entered, zeros if it ran `no-cooperation` from the
+//! start, since `no-cooperation` updates change nothing), and
+//! * if no update was sent yet (sender at iteration 0; receiver with nothing applied), the new
+//!   kind's [`initial replica`](SchemeKind::initial_replica), whatever `a` is;
+//! * else if `new == old` (only `mu`, `sigma`, std or weights change), `a` unchanged;
+//! * else if `new` is `single-bit-projection` (unit replicas), `a / ||a||`, or the initial
+//!   replica (first basis vector) when `||a||` is zero or not finite;
+//! * else `a` itself (out of `single-bit-projection` that is the unit direction, which the new
+//!   scheme then pulls to scale).
+//!
+//! The `single-bit-sign` encoder keeps its own copy of the replica: it is set to the same start.
+//! Several switches at one boundary act as one switch from the boundary's state to the last.
+//!
+//! **Transitional combination.** Neighbours switch at their own boundaries, so for a while the
+//! replicas a node holds can be of different schemes. The combination uses the node's own
+//! current weights and kind (`no-cooperation`: `w_i = phi_i`), and each replica contributes its
+//! reconstruction of `phi_k`: `a_k` itself, or `||phi_i|| a_k` for a `single-bit-projection`
+//! replica (a unit vector, scaled as in [`combine`](crate::scheme::combine)); a replica still in
+//! `no-cooperation` holds no current estimate and is left out like a dead neighbour (weights
+//! renormalized over the rest). With every replica in the node's own kind this is exactly
+//! [`scheme::combine`](crate::scheme::combine). Every term is finite, so nothing turns NaN.
+//!
+//! **Starting at a version.** A node (re)started while the network runs version `V` is built
+//! with [`NodeCore::new`], then `add_config(V)` and `switch_to(V)` before its first iteration:
+//! at iteration 0 the continuity rule gives the initial replica of `V`'s scheme, which is what
+//! its neighbours start from after [`rejoin`](NodeCore::rejoin) (a rejoined replica accepts the
+//! first update or snapshot of any known version).
 
 use thiserror::Error;
 
 use crate::data::{NodeSource, TrialDraw};
+use crate::error::ConfigError;
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
-use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, combine, squared_distance};
+use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, dot, kernel, squared_distance};
+use crate::weights::CombinationWeights;
+
+/// How many configuration versions a node remembers (the newest ones).
+pub const CONFIG_HISTORY: usize = 8;
 
 /// Why an update was not applied.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -32,7 +93,11 @@ pub enum ReceiveError {
         expected: u64,
         got: u64,
     },
-    #[error("update {got} from node {from} is older than {expected}: duplicate or late, ignored")]
+    /// A duplicate or late update (`got < expected`), or one made under a configuration
+    /// version older than the replica's (then `got` may be `>= expected`).
+    #[error(
+        "update {got} from node {from} is older than {expected} or than its replica's configuration: duplicate or late, ignored"
+    )]
     Stale {
         from: usize,
         expected: u64,
@@ -43,6 +108,256 @@ pub enum ReceiveError {
         from: usize,
         reason: crate::error::DecodeError,
     },
+    /// The update (or snapshot) was made under a configuration version this node does not know:
+    /// nothing changed; deliver it again after [`NodeCore::add_config`].
+    #[error("update from node {from} is of configuration version {version}, unknown here")]
+    UnknownVersion { from: usize, version: u64 },
+}
+
+/// Why a configuration was not added or switched to. Nothing changes then.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ReconfigureError {
+    #[error("configuration version {0} is not known to this node")]
+    UnknownVersion(u64),
+    /// Older than the node's current version (switching), or than the oldest it keeps while
+    /// its history is full (adding).
+    #[error("configuration version {got} is older than version {current}")]
+    Older { current: u64, got: u64 },
+    #[error("configuration version {0} is already known with other parameters")]
+    Conflicting(u64),
+    #[error("configuration version {version} does not fit this node: {reason}")]
+    Invalid { version: u64, reason: ConfigError },
+}
+
+/// What a node needs of one configuration version: the scheme and, for all `N` nodes, `mu`,
+/// `sigma` (a receiver decodes with its *sender's* `sigma`) and the combination weights (the
+/// node takes its row).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeParams {
+    version: u64,
+    kind: SchemeKind,
+    mu: Vec<f64>,
+    sigma: Vec<f64>,
+    projection_std: f64,
+    weights: CombinationWeights,
+}
+
+impl NodeParams {
+    /// Checks the lengths (`mu` and `sigma` have one value per node of `weights`) and that
+    /// `mu`, `sigma` and `projection_std` are positive and finite and `r >= 1`. Whether it fits
+    /// a node (node count, `r <= m`, weights inside its graph) is checked by
+    /// [`NodeCore::add_config`].
+    pub fn new(
+        version: u64,
+        kind: SchemeKind,
+        mu: Vec<f64>,
+        sigma: Vec<f64>,
+        projection_std: f64,
+        weights: CombinationWeights,
+    ) -> Result<Self, ConfigError> {
+        let n = weights.len();
+        for (what, values) in [("mu", &mu), ("sigma", &sigma)] {
+            if values.len() != n {
+                return Err(ConfigError::WrongLength {
+                    what: what.to_string(),
+                    expected: n,
+                    got: values.len(),
+                });
+            }
+            if let Some((k, x)) = values
+                .iter()
+                .enumerate()
+                .find(|(_, x)| !(x.is_finite() && **x > 0.0))
+            {
+                return Err(ConfigError::out_of_range(
+                    format!("{what} of node {}", k + 1),
+                    "positive and finite",
+                    x,
+                ));
+            }
+        }
+        if !(projection_std.is_finite() && projection_std > 0.0) {
+            return Err(ConfigError::out_of_range(
+                "projection_std",
+                "positive and finite",
+                projection_std,
+            ));
+        }
+        if kind == (SchemeKind::ReducedDim { r: 0 }) {
+            return Err(ConfigError::out_of_range("reduced-dim r", "at least 1", 0));
+        }
+        Ok(Self {
+            version,
+            kind,
+            mu,
+            sigma,
+            projection_std,
+            weights,
+        })
+    }
+
+    /// Scheme `scheme` of a checked scenario, with the scenario's weights, as version `version`.
+    ///
+    /// # Panics
+    /// If `scheme` is not an index of `scenario.schemes` (like [`NodeCore::new`]).
+    pub fn from_scenario(scenario: &Scenario, scheme: usize, version: u64) -> Self {
+        let spec = &scenario.schemes[scheme];
+        Self {
+            version,
+            kind: spec.kind,
+            mu: spec.mu.clone(),
+            sigma: spec.sigma.clone(),
+            projection_std: spec.projection_std,
+            weights: scenario.weights.clone(),
+        }
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    pub fn kind(&self) -> SchemeKind {
+        self.kind
+    }
+
+    pub fn mu(&self) -> &[f64] {
+        &self.mu
+    }
+
+    pub fn sigma(&self) -> &[f64] {
+        &self.sigma
+    }
+
+    pub fn projection_std(&self) -> f64 {
+        self.projection_std
+    }
+
+    pub fn weights(&self) -> &CombinationWeights {
+        &self.weights
+    }
+}
+
+/// One version as one node uses it (its own values and, per neighbour slot, `lambda_ik` and
+/// the neighbour's `sigma_k`): `O(degree)`, whatever `N`.
+#[derive(Debug, Clone, PartialEq)]
+struct Version {
+    version: u64,
+    kind: SchemeKind,
+    projection_std: f64,
+    mu: f64,
+    sigma: f64,
+    self_weight: f64,
+    /// `(lambda_ik, sigma_k)` per neighbour slot.
+    neighbours: Vec<(f64, f64)>,
+}
+
+impl Version {
+    /// Node `index`'s share of a version, for its neighbours `slots` (sorted).
+    #[allow(clippy::too_many_arguments)] // the pieces of a NodeParams or a SchemeSpec
+    fn of(
+        index: usize,
+        slots: &[usize],
+        m: usize,
+        version: u64,
+        kind: SchemeKind,
+        mu: &[f64],
+        sigma: &[f64],
+        projection_std: f64,
+        weights: &CombinationWeights,
+    ) -> Result<Self, ConfigError> {
+        let n = weights.len();
+        if index >= n {
+            return Err(ConfigError::WrongLength {
+                what: "combination matrix".into(),
+                expected: index + 1,
+                got: n,
+            });
+        }
+        for (what, values) in [("mu", mu), ("sigma", sigma)] {
+            if values.len() != n {
+                return Err(ConfigError::WrongLength {
+                    what: what.to_string(),
+                    expected: n,
+                    got: values.len(),
+                });
+            }
+        }
+        if let SchemeKind::ReducedDim { r } = kind
+            && !(1..=m).contains(&r)
+        {
+            return Err(ConfigError::RankOutOfRange { r, m });
+        }
+        if let Some(&(k, value)) = weights
+            .neighbour_weights(index)
+            .iter()
+            .find(|(k, _)| slots.binary_search(k).is_err())
+        {
+            return Err(ConfigError::WeightOutsideGraph {
+                row: index + 1,
+                col: k + 1,
+                value,
+            });
+        }
+        if let Some(&k) = slots.iter().find(|&&k| k >= n) {
+            return Err(ConfigError::WrongLength {
+                what: "combination matrix".into(),
+                expected: k + 1,
+                got: n,
+            });
+        }
+        let dense = weights.matrix();
+        Ok(Self {
+            version,
+            kind,
+            projection_std,
+            mu: mu[index],
+            sigma: sigma[index],
+            self_weight: weights.self_weight(index),
+            neighbours: slots
+                .iter()
+                .map(|&k| (dense[(index, k)], sigma[k]))
+                .collect(),
+        })
+    }
+}
+
+/// What a replica switches to: a version's scheme with its sender's `sigma` and the std.
+#[derive(Debug, Clone, Copy)]
+struct Target {
+    kind: SchemeKind,
+    sigma: f64,
+    projection_std: f64,
+}
+
+/// The continuity rule (module docs): where a replica of kind `old` holding `held` starts
+/// under kind `new`; `fresh`: no update sent (applied) yet.
+fn carried_replica(
+    old: SchemeKind,
+    held: &[f64],
+    fresh: bool,
+    new: SchemeKind,
+    m: usize,
+) -> Vec<f64> {
+    if fresh || held.len() != m {
+        return new.initial_replica(m);
+    }
+    if new == old || new != SchemeKind::SingleBitProjection {
+        return held.to_vec();
+    }
+    let norm = dot(held, held).sqrt();
+    if norm.is_finite() && norm > 1e-300 {
+        let inv = 1.0 / norm;
+        held.iter().map(|x| x * inv).collect()
+    } else {
+        new.initial_replica(m)
+    }
+}
+
+/// A fresh decoder of `target` starting from `start`.
+fn decoder_at(target: Target, m: usize, start: &[f64]) -> Decoder {
+    let mut d = Decoder::new(target.kind, m, target.sigma);
+    d.set_estimate(start);
+    d
 }
 
 /// What a node knows of one neighbour.
@@ -50,8 +365,15 @@ pub enum ReceiveError {
 struct Neighbour {
     /// 0-based index.
     index: usize,
+    /// `lambda_ik` under the node's own current version (0: not combined).
     weight: f64,
     replica: Decoder,
+    /// The configuration version of the replica (of the last update or snapshot applied).
+    version: u64,
+    /// The projection std of that version.
+    projection_std: f64,
+    /// After a rejoin: the next update or snapshot may be of any known version.
+    any_version: bool,
     /// Sequence number of the last update applied (0: none yet).
     applied: u64,
     live: bool,
@@ -68,15 +390,89 @@ pub struct NodeCounters {
     pub resyncs: u64,
 }
 
-/// One node of a network running one scheme.
+/// Which projection a cache slot holds: everything that shapes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct ProjectionKey {
+    t: u64,
+    rows: usize,
+    std_bits: u64,
+    with_gain: bool,
+}
+
+/// The projections of the iterations a node is handling, keyed on `(t, rows, std, gain)`: the
+/// node's own update and its neighbours' updates of a round share one, and while versions
+/// differ (a neighbour still on another scheme or std) the second slot holds the other.
+#[derive(Debug, Clone)]
+struct ProjectionCache {
+    source: ProjectionSource,
+    g: Vec<f64>,
+    none: Projection,
+    slots: [(Option<ProjectionKey>, Projection); 2],
+    recent: usize,
+}
+
+impl ProjectionCache {
+    fn new(seed: u64) -> Self {
+        Self {
+            source: ProjectionSource::new(seed),
+            g: Vec::new(),
+            none: Projection::none(),
+            slots: [(None, Projection::none()), (None, Projection::none())],
+            recent: 0,
+        }
+    }
+
+    /// The projection of iteration `t` for `kind` with entries of std `std`.
+    fn get(&mut self, t: u64, kind: SchemeKind, std: f64, m: usize) -> &Projection {
+        let rows = kind.projection_rows();
+        if rows == 0 {
+            return &self.none;
+        }
+        let key = Some(ProjectionKey {
+            t,
+            rows,
+            std_bits: std.to_bits(),
+            with_gain: matches!(kind, SchemeKind::ReducedDim { .. }),
+        });
+        let slot = if self.slots[self.recent].0 == key {
+            self.recent
+        } else if self.slots[1 - self.recent].0 == key {
+            1 - self.recent
+        } else {
+            let victim = 1 - self.recent;
+            self.source.fill_standard(t, rows, m, &mut self.g);
+            let with_gain = matches!(kind, SchemeKind::ReducedDim { .. });
+            self.slots[victim]
+                .1
+                .refill(&self.g, rows, m, std, with_gain);
+            self.slots[victim].0 = key;
+            victim
+        };
+        self.recent = slot;
+        &self.slots[slot].1
+    }
+}
+
+/// The state every neighbour holds of this node at the boundary after iteration `t`, kept while
+/// the node switches at that boundary (several switches act as one).
+#[derive(Debug, Clone)]
+struct Boundary {
+    t: u64,
+    kind: SchemeKind,
+    held: Vec<f64>,
+}
+
+/// One node of a network running one scheme at a time (see the module docs for switching).
 #[derive(Debug, Clone)]
 pub struct NodeCore {
     index: usize,
-    kind: SchemeKind,
+    nodes: usize,
     m: usize,
-    mu: f64,
-    self_weight: f64,
-    projection_std: f64,
+    /// The node's own current configuration.
+    current: Version,
+    /// Known versions, ascending, at most [`CONFIG_HISTORY`].
+    history: Vec<Version>,
+    boundary: Option<Boundary>,
     w: Vec<f64>,
     phi: Vec<f64>,
     /// The regressor of the current iteration (reused buffer).
@@ -88,10 +484,7 @@ pub struct NodeCore {
     source: NodeSource,
     /// `w_o` when the node knows it (the synthetic source does; external data may not).
     target: Option<Vec<f64>>,
-    projections: ProjectionSource,
-    projection: Projection,
-    projection_t: u64,
-    g: Vec<f64>,
+    projections: ProjectionCache,
     t: u64,
     last_error_sq: f64,
     counters: NodeCounters,
@@ -99,48 +492,56 @@ pub struct NodeCore {
 
 impl NodeCore {
     /// Node `index` (0-based) of `scenario`'s scheme `scheme`, in the trial with seed `seed`.
+    /// That scheme is configuration version 0.
     pub fn new(scenario: &Scenario, scheme: usize, index: usize, seed: u64) -> Self {
         let spec = &scenario.schemes[scheme];
         let m = scenario.dimension();
         let kind = spec.kind;
         let draw: TrialDraw = scenario.data.draw_trial(scenario.nodes(), seed);
-        let (self_weight, neighbours) = if kind.cooperates() {
-            let weights = &scenario.weights;
-            let neighbours = weights
-                .neighbour_weights(index)
-                .iter()
-                .map(|&(k, weight)| Neighbour {
-                    index: k,
-                    weight,
-                    replica: Decoder::new(kind, m, spec.sigma[k]),
-                    applied: 0,
-                    live: true,
-                    needs_resync: false,
-                })
-                .collect();
-            (weights.self_weight(index), neighbours)
-        } else {
-            (1.0, Vec::new())
-        };
+        let slots = scenario.topology.neighbours(index);
+        let current = Version::of(
+            index,
+            slots,
+            m,
+            0,
+            kind,
+            &spec.mu,
+            &spec.sigma,
+            spec.projection_std,
+            &scenario.weights,
+        )
+        .expect("a checked scenario fits its own nodes");
+        let neighbours = slots
+            .iter()
+            .zip(&current.neighbours)
+            .map(|(&k, &(weight, sigma))| Neighbour {
+                index: k,
+                weight,
+                replica: Decoder::new(kind, m, sigma),
+                version: 0,
+                projection_std: spec.projection_std,
+                any_version: false,
+                applied: 0,
+                live: true,
+                needs_resync: false,
+            })
+            .collect();
         Self {
             index,
-            kind,
+            nodes: scenario.nodes(),
             m,
-            mu: spec.mu[index],
-            self_weight,
-            projection_std: spec.projection_std,
+            encoder: Encoder::new(kind, m, current.sigma),
+            own_replica: Decoder::new(kind, m, current.sigma),
+            history: vec![current.clone()],
+            current,
+            boundary: None,
             w: vec![0.0; m],
             phi: vec![0.0; m],
             u: vec![0.0; m],
-            encoder: Encoder::new(kind, m, spec.sigma[index]),
-            own_replica: Decoder::new(kind, m, spec.sigma[index]),
             neighbours,
             source: NodeSource::new(seed, index, &scenario.data, draw.noise_variance[index]),
             target: Some(draw.target),
-            projections: ProjectionSource::new(seed),
-            projection: Projection::none(),
-            projection_t: 0,
-            g: Vec::new(),
+            projections: ProjectionCache::new(seed),
             t: 0,
             last_error_sq: 0.0,
             counters: NodeCounters::default(),
@@ -179,40 +580,56 @@ impl NodeCore {
         self.m
     }
 
+    /// The scheme of the node's current configuration.
+    pub fn kind(&self) -> SchemeKind {
+        self.current.kind
+    }
+
+    /// The node's own current configuration version: the one its next updates belong to.
+    pub fn config_version(&self) -> u64 {
+        self.current.version
+    }
+
+    /// Whether the node knows configuration `version` (can decode updates of it, switch to it).
+    pub fn knows_version(&self, version: u64) -> bool {
+        self.version(version).is_some()
+    }
+
     /// Whether this node exchanges anything with its neighbours (not `no-cooperation`).
     pub fn cooperates(&self) -> bool {
-        self.kind.cooperates()
+        self.current.kind.cooperates()
     }
 
     /// Whether the replicas of this scheme carry state between updates, so that a lost update
     /// leaves them wrong until a resync (every scheme but `full` and `no-cooperation`).
     pub fn stateful(&self) -> bool {
-        !matches!(self.kind, SchemeKind::Full | SchemeKind::NoCooperation)
+        !matches!(
+            self.current.kind,
+            SchemeKind::Full | SchemeKind::NoCooperation
+        )
     }
 
     /// The seq of the last update (or snapshot) applied to neighbour `from`'s replica.
     pub fn applied(&self, from: usize) -> Option<u64> {
-        self.neighbours
-            .iter()
-            .find(|n| n.index == from)
-            .map(|n| n.applied)
+        self.neighbour(from).map(|n| n.applied)
     }
 
     /// What this node holds of neighbour `from`'s `phi` (its replica), for inspection: after
     /// update [`applied`](Self::applied) it must equal the sender's
     /// [`snapshot`](Self::snapshot) at that seq, unless [`is_behind`](Self::is_behind).
     pub fn replica(&self, from: usize) -> Option<&[f64]> {
-        self.neighbours
-            .iter()
-            .find(|n| n.index == from)
-            .map(|n| n.replica.estimate())
+        self.neighbour(from).map(|n| n.replica.estimate())
+    }
+
+    /// The configuration version of neighbour `from`'s replica (of the last update or snapshot
+    /// applied to it).
+    pub fn replica_version(&self, from: usize) -> Option<u64> {
+        self.neighbour(from).map(|n| n.version)
     }
 
     /// Whether the replica of neighbour `from` waits for a resync.
     pub fn is_behind(&self, from: usize) -> bool {
-        self.neighbours
-            .iter()
-            .any(|n| n.index == from && n.needs_resync)
+        self.neighbour(from).is_some_and(|n| n.needs_resync)
     }
 
     /// `e_i(t)^2` of the last adaptation.
@@ -232,23 +649,127 @@ impl NodeCore {
             .map(|n| n.index)
     }
 
-    /// Makes `self.projection` the one of iteration `t` (kept while `t` stays the same: the
-    /// node's own update and its neighbours' updates of a round share it).
-    fn refresh_projection(&mut self, t: u64) {
-        if self.projection_t != t {
-            let rows = self.kind.projection_rows();
-            if rows > 0 {
-                self.projections.fill_standard(t, rows, self.m, &mut self.g);
-                let with_gain = matches!(self.kind, SchemeKind::ReducedDim { .. });
-                self.projection
-                    .refill(&self.g, rows, self.m, self.projection_std, with_gain);
-            }
-            self.projection_t = t;
+    fn neighbour(&self, from: usize) -> Option<&Neighbour> {
+        self.neighbours.iter().find(|n| n.index == from)
+    }
+
+    fn slot(&self, from: usize) -> Option<usize> {
+        self.neighbours.iter().position(|n| n.index == from)
+    }
+
+    fn version(&self, version: u64) -> Option<&Version> {
+        if self.current.version == version {
+            return Some(&self.current);
         }
+        self.history.iter().find(|v| v.version == version)
+    }
+
+    /// Remembers configuration `params` (for switching to it and for decoding neighbours'
+    /// updates of it). Adding a known version again with the same parameters does nothing;
+    /// versions may arrive out of order; only the newest [`CONFIG_HISTORY`] are kept (the
+    /// node's current one is kept regardless). Refuses, changing nothing, a version known with
+    /// other parameters or one that does not fit this node: another node count, `r > m`,
+    /// weights on links the node does not have.
+    pub fn add_config(&mut self, params: &NodeParams) -> Result<(), ReconfigureError> {
+        let invalid = |reason| ReconfigureError::Invalid {
+            version: params.version,
+            reason,
+        };
+        if params.weights.len() != self.nodes {
+            return Err(invalid(ConfigError::WrongLength {
+                what: "combination matrix".into(),
+                expected: self.nodes,
+                got: params.weights.len(),
+            }));
+        }
+        let slots: Vec<usize> = self.neighbours.iter().map(|n| n.index).collect();
+        let version = Version::of(
+            self.index,
+            &slots,
+            self.m,
+            params.version,
+            params.kind,
+            &params.mu,
+            &params.sigma,
+            params.projection_std,
+            &params.weights,
+        )
+        .map_err(invalid)?;
+        if let Some(known) = self.version(params.version) {
+            return if *known == version {
+                Ok(())
+            } else {
+                Err(ReconfigureError::Conflicting(params.version))
+            };
+        }
+        if self.history.len() >= CONFIG_HISTORY && version.version < self.history[0].version {
+            return Err(ReconfigureError::Older {
+                current: self.history[0].version,
+                got: version.version,
+            });
+        }
+        let at = self
+            .history
+            .partition_point(|v| v.version < version.version);
+        self.history.insert(at, version);
+        if self.history.len() > CONFIG_HISTORY {
+            self.history.remove(0);
+        }
+        Ok(())
+    }
+
+    /// Switches the node to configuration `version` at its iteration boundary (before the
+    /// next `adapt_and_encode`): its `mu`, weights, encoder and own replica (by the continuity
+    /// rule of the module docs). The current version again is a no-op; an older or unknown one
+    /// is refused and changes nothing.
+    pub fn switch_to(&mut self, version: u64) -> Result<(), ReconfigureError> {
+        let current = self.current.version;
+        if version == current {
+            return Ok(());
+        }
+        if version < current {
+            return Err(ReconfigureError::Older {
+                current,
+                got: version,
+            });
+        }
+        let next = self
+            .version(version)
+            .cloned()
+            .ok_or(ReconfigureError::UnknownVersion(version))?;
+        // what every neighbour holds of us now (kept over several switches at this boundary)
+        if self.boundary.as_ref().is_none_or(|b| b.t != self.t) {
+            self.boundary = Some(Boundary {
+                t: self.t,
+                kind: self.current.kind,
+                held: self.own_replica.estimate().to_vec(),
+            });
+        }
+        let boundary = self.boundary.as_ref().expect("just set");
+        let start = carried_replica(
+            boundary.kind,
+            &boundary.held,
+            self.t == 0,
+            next.kind,
+            self.m,
+        );
+        let target = Target {
+            kind: next.kind,
+            sigma: next.sigma,
+            projection_std: next.projection_std,
+        };
+        self.own_replica = decoder_at(target, self.m, &start);
+        self.encoder = Encoder::new(next.kind, self.m, next.sigma);
+        self.encoder.set_replica(&start);
+        for (n, &(weight, _)) in self.neighbours.iter_mut().zip(&next.neighbours) {
+            n.weight = weight;
+        }
+        self.current = next;
+        Ok(())
     }
 
     /// Iteration `t + 1` on the synthetic source: adapts to its next observation and returns
-    /// `(seq, payload)` to send.
+    /// `(seq, payload)` to send (of version [`config_version`](Self::config_version)).
     pub fn adapt_and_encode(&mut self) -> (u64, Payload) {
         let t = self.t + 1;
         let target = self.target.as_deref().unwrap_or(&self.phi);
@@ -280,30 +801,70 @@ impl NodeCore {
     fn encode_next(&mut self, d: f64) -> (u64, Payload) {
         self.t += 1;
         let t = self.t;
-        let e = adapt(&self.w, &self.u, d, self.mu, &mut self.phi);
+        let e = adapt(&self.w, &self.u, d, self.current.mu, &mut self.phi);
         self.last_error_sq = e * e;
         let mut payload = Payload::Nothing;
-        self.refresh_projection(t);
-        self.encoder
-            .encode(&self.phi, &self.projection, &mut payload);
+        let projection =
+            self.projections
+                .get(t, self.current.kind, self.current.projection_std, self.m);
+        self.encoder.encode(&self.phi, projection, &mut payload);
         // our own copy of what every neighbour now holds of us
-        let _ = self.own_replica.apply(&payload, &self.projection);
+        let _ = self.own_replica.apply(&payload, projection);
         self.counters.payload_bits_sent += payload.bits();
         (t, payload)
     }
 
-    /// Applies update `seq` of neighbour `from` (0-based) to its replica, in sequence order.
+    /// Applies update `seq` of neighbour `from` (0-based) to its replica, in sequence order,
+    /// as of the replica's current configuration version.
     pub fn receive(
         &mut self,
         from: usize,
         seq: u64,
         payload: &Payload,
     ) -> Result<(), ReceiveError> {
-        let pos = self
-            .neighbours
-            .iter()
-            .position(|n| n.index == from)
-            .ok_or(ReceiveError::NotANeighbour(from))?;
+        let version = self
+            .neighbour(from)
+            .ok_or(ReceiveError::NotANeighbour(from))?
+            .version;
+        self.receive_at(from, seq, version, payload)
+    }
+
+    /// What the replica in slot `pos` must switch to for an update or snapshot of `version`
+    /// (`None`: nothing, it is the replica's version). Older than the replica's: `Stale`.
+    fn target(&self, pos: usize, seq: u64, version: u64) -> Result<Option<Target>, ReceiveError> {
+        let n = &self.neighbours[pos];
+        if version == n.version {
+            return Ok(None);
+        }
+        if version < n.version && !n.any_version {
+            return Err(ReceiveError::Stale {
+                from: n.index,
+                expected: n.applied + 1,
+                got: seq,
+            });
+        }
+        let v = self.version(version).ok_or(ReceiveError::UnknownVersion {
+            from: n.index,
+            version,
+        })?;
+        Ok(Some(Target {
+            kind: v.kind,
+            sigma: v.neighbours[pos].1,
+            projection_std: v.projection_std,
+        }))
+    }
+
+    /// Applies update `seq` of neighbour `from` (0-based), made under configuration `version`,
+    /// to its replica, in sequence order. The first update of a newer version switches the
+    /// replica to that version (module docs); an unknown version changes nothing.
+    pub fn receive_at(
+        &mut self,
+        from: usize,
+        seq: u64,
+        version: u64,
+        payload: &Payload,
+    ) -> Result<(), ReceiveError> {
+        let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
         let expected = self.neighbours[pos].applied + 1;
         if seq < expected {
             return Err(ReceiveError::Stale {
@@ -312,6 +873,7 @@ impl NodeCore {
                 got: seq,
             });
         }
+        let target = self.target(pos, seq, version)?;
         if seq > expected || self.neighbours[pos].needs_resync {
             let n = &mut self.neighbours[pos];
             if !n.needs_resync {
@@ -324,11 +886,38 @@ impl NodeCore {
                 got: seq,
             });
         }
-        self.refresh_projection(seq);
+        let m = self.m;
+        let n = &self.neighbours[pos];
+        let (kind, std) = match target {
+            Some(t) => (t.kind, t.projection_std),
+            None => (n.replica.kind(), n.projection_std),
+        };
+        let projection = self.projections.get(seq, kind, std, m);
         let n = &mut self.neighbours[pos];
-        match n.replica.apply(payload, &self.projection) {
+        let result = match target {
+            None => n.replica.apply(payload, projection),
+            Some(target) => {
+                let start = carried_replica(
+                    n.replica.kind(),
+                    n.replica.estimate(),
+                    n.applied == 0,
+                    target.kind,
+                    m,
+                );
+                let mut next = decoder_at(target, m, &start);
+                let result = next.apply(payload, projection);
+                if result.is_ok() {
+                    n.replica = next;
+                    n.version = version;
+                    n.projection_std = target.projection_std;
+                }
+                result
+            }
+        };
+        match result {
             Ok(()) => {
                 n.applied = seq;
+                n.any_version = false;
                 self.counters.updates_received += 1;
                 Ok(())
             }
@@ -346,18 +935,43 @@ impl NodeCore {
         (self.t, self.own_replica.estimate().to_vec())
     }
 
-    /// Replaces the replica of neighbour `from` by its snapshot `(seq, replica)`.
+    /// `(seq, version, replica)`: [`snapshot`](Self::snapshot) with the configuration version
+    /// the replica is in (after a switch at this boundary: the new one, and the replica is the
+    /// continuity rule's start).
+    pub fn snapshot_versioned(&self) -> (u64, u64, Vec<f64>) {
+        (
+            self.t,
+            self.current.version,
+            self.own_replica.estimate().to_vec(),
+        )
+    }
+
+    /// Replaces the replica of neighbour `from` by its snapshot `(seq, replica)`, as of the
+    /// replica's current configuration version.
     pub fn apply_snapshot(
         &mut self,
         from: usize,
         seq: u64,
         replica: &[f64],
     ) -> Result<(), ReceiveError> {
-        let n = self
-            .neighbours
-            .iter_mut()
-            .find(|n| n.index == from)
-            .ok_or(ReceiveError::NotANeighbour(from))?;
+        let version = self
+            .neighbour(from)
+            .ok_or(ReceiveError::NotANeighbour(from))?
+            .version;
+        self.apply_snapshot_at(from, seq, version, replica)
+    }
+
+    /// Replaces the replica of neighbour `from` by its snapshot `(seq, version, replica)`
+    /// ([`snapshot_versioned`](Self::snapshot_versioned)); the replica takes the snapshot's
+    /// version. An unknown version, or one older than the replica's, changes nothing.
+    pub fn apply_snapshot_at(
+        &mut self,
+        from: usize,
+        seq: u64,
+        version: u64,
+        replica: &[f64],
+    ) -> Result<(), ReceiveError> {
+        let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
         let refused = if replica.len() != self.m {
             Some(crate::error::DecodeError::WrongDimension {
                 expected: self.m,
@@ -371,8 +985,19 @@ impl NodeCore {
         if let Some(reason) = refused {
             return Err(ReceiveError::Rejected { from, reason });
         }
-        n.replica.set_estimate(replica);
+        let target = self.target(pos, seq, version)?;
+        let m = self.m;
+        let n = &mut self.neighbours[pos];
+        match target {
+            Some(target) => {
+                n.replica = decoder_at(target, m, replica);
+                n.version = version;
+                n.projection_std = target.projection_std;
+            }
+            None => n.replica.set_estimate(replica),
+        }
         n.applied = seq;
+        n.any_version = false;
         n.needs_resync = false;
         self.counters.resyncs += 1;
         Ok(())
@@ -387,49 +1012,73 @@ impl NodeCore {
 
     /// Whether neighbour `from` is counted as live.
     pub fn is_live(&self, from: usize) -> bool {
-        self.neighbours.iter().any(|n| n.index == from && n.live)
+        self.neighbour(from).is_some_and(|n| n.live)
     }
 
     /// Neighbour `from` restarted: it counts its iterations from 1 again and its replica
     /// started from zero. Forget what we had of it and expect its updates from 1 on (or the
-    /// next snapshot, whatever its `seq`).
+    /// next snapshot, whatever its `seq`), of any known configuration version: a restarted
+    /// node may come back in another one (module docs, "Starting at a version").
     pub fn rejoin(&mut self, from: usize) {
+        let m = self.m;
         if let Some(n) = self.neighbours.iter_mut().find(|n| n.index == from) {
-            n.replica.set_estimate(&self.kind.initial_replica(self.m));
+            n.replica.set_estimate(&n.replica.kind().initial_replica(m));
             n.applied = 0;
             n.needs_resync = false;
+            n.any_version = true;
         }
     }
 
     /// The combination step of the current iteration: `w_i` from `phi_i` and the replicas of
     /// the live neighbours. With every neighbour live the weights are exactly the
     /// configuration's; otherwise they are renormalized to sum to one over the live ones.
+    /// While neighbours' replicas are in other schemes than the node's, see the module docs
+    /// ("Transitional combination").
     pub fn combine(&mut self) {
-        let all_live = self.neighbours.iter().all(|n| n.live);
-        let live_sum: f64 = self.self_weight
+        if self.current.kind == SchemeKind::NoCooperation {
+            self.w.copy_from_slice(&self.phi);
+            return;
+        }
+        let weighted = |n: &&Neighbour| n.weight > 0.0;
+        let counted = |n: &&Neighbour| n.live && n.replica.kind().cooperates();
+        let all_counted = self.neighbours.iter().filter(weighted).all(|n| counted(&n));
+        let self_weight = self.current.self_weight;
+        let live_sum: f64 = self_weight
             + self
                 .neighbours
                 .iter()
-                .filter(|n| n.live)
+                .filter(weighted)
+                .filter(counted)
                 .map(|n| n.weight)
                 .sum::<f64>();
-        let scale = if all_live || live_sum <= 0.0 {
+        let scale = if all_counted || live_sum <= 0.0 {
             1.0
         } else {
             1.0 / live_sum
         };
-        let neighbours = self
+        // single-bit-projection replicas are unit vectors, scaled by ||phi_i||
+        let norm = if self
             .neighbours
             .iter()
-            .filter(|n| n.live)
-            .map(|n| (n.weight * scale, n.replica.estimate()));
-        combine(
-            self.kind,
-            self.self_weight * scale,
-            &self.phi,
-            neighbours,
-            &mut self.w,
-        );
+            .any(|n| n.replica.kind() == SchemeKind::SingleBitProjection)
+        {
+            dot(&self.phi, &self.phi).sqrt()
+        } else {
+            1.0
+        };
+        let lambda_ii = self_weight * scale;
+        self.w
+            .iter_mut()
+            .zip(&self.phi)
+            .for_each(|(wj, pj)| *wj = lambda_ii * *pj);
+        for n in self.neighbours.iter().filter(weighted).filter(counted) {
+            let s = if n.replica.kind() == SchemeKind::SingleBitProjection {
+                norm
+            } else {
+                1.0
+            };
+            kernel::axpy::<0, f64>(s * (n.weight * scale), n.replica.estimate(), &mut self.w);
+        }
     }
 }
 
@@ -584,5 +1233,118 @@ mod tests {
         node.set_live(1, true);
         node.combine();
         assert_eq!(node.estimate(), &exact[..]);
+    }
+
+    /// The projection cache serves the node's own and its neighbours' projections of one `t`
+    /// by shape and std, whatever the order they are asked in.
+    #[test]
+    fn projection_cache_keys_on_shape_and_std() {
+        let m = 6;
+        let direct = |t: u64, kind: SchemeKind, std: f64| {
+            let rows = kind.projection_rows();
+            let mut g = Vec::new();
+            ProjectionSource::new(3).fill_standard(t, rows, m, &mut g);
+            let p = Projection::from_standard(
+                &g,
+                rows,
+                m,
+                std,
+                matches!(kind, SchemeKind::ReducedDim { .. }),
+            );
+            (p.matrix(), p.gain_matrix())
+        };
+        let mut cache = ProjectionCache::new(3);
+        let asks = [
+            (5, SchemeKind::ReducedDim { r: 2 }, 0.5),
+            (5, SchemeKind::SingleBitSign, 0.1),
+            (5, SchemeKind::ReducedDim { r: 2 }, 0.5),
+            (5, SchemeKind::ReducedDim { r: 3 }, 0.5),
+            (5, SchemeKind::SingleBitProjection, 0.1),
+            (5, SchemeKind::SingleBitSign, 0.5),
+            (6, SchemeKind::SingleBitSign, 0.5),
+            (5, SchemeKind::ReducedDim { r: 2 }, 0.5),
+        ];
+        for (t, kind, std) in asks {
+            let p = cache.get(t, kind, std, m);
+            let want = direct(t, kind, std);
+            assert_eq!((p.matrix(), p.gain_matrix()), want, "{t} {kind} {std}");
+        }
+    }
+
+    /// While neighbours' replicas are in other schemes, each contributes its reconstruction
+    /// of `phi_k` (unit single-bit-projection replicas scaled by `||phi_i||`), replicas in
+    /// `no-cooperation` are left out with the weights renormalized, and nothing is NaN.
+    #[test]
+    #[allow(clippy::needless_range_loop)] // the formulas index every vector by j
+    fn transitional_combination_mixes_schemes() {
+        let scenario = Scenario::paper_fig3();
+        let nodes = lockstep(&scenario, 1, 9, 100, |_, _, _| true);
+        // node 1 (neighbours 2 and 3) switches to single-bit-projection; its replicas are full
+        let mut node = nodes[0].clone();
+        node.add_config(&NodeParams::from_scenario(&scenario, 4, 1))
+            .unwrap();
+        node.switch_to(1).unwrap();
+        assert_eq!(node.kind(), SchemeKind::SingleBitProjection);
+        node.combine();
+        let l11 = scenario.weights.self_weight(0);
+        let (l12, l13) = (
+            scenario.weights.matrix()[(0, 1)],
+            scenario.weights.matrix()[(0, 2)],
+        );
+        let a2 = node.replica(1).unwrap().to_vec();
+        let a3 = node.replica(2).unwrap().to_vec();
+        for j in 0..6 {
+            let want = l11 * node.phi[j] + l12 * a2[j] + l13 * a3[j];
+            assert!((node.estimate()[j] - want).abs() < 1e-12);
+        }
+        // neighbour 2's replica turns single-bit-projection: a unit vector, scaled
+        let unit: Vec<f64> = (0..6).map(|j| if j == 1 { 1.0 } else { 0.0 }).collect();
+        let slot = node.slot(1).unwrap();
+        node.neighbours[slot].replica = Decoder::new(SchemeKind::SingleBitProjection, 6, 0.5);
+        node.neighbours[slot].replica.set_estimate(&unit);
+        node.combine();
+        let norm = dot(&node.phi, &node.phi).sqrt();
+        for j in 0..6 {
+            let want = l11 * node.phi[j] + l12 * norm * unit[j] + l13 * a3[j];
+            assert!((node.estimate()[j] - want).abs() < 1e-12);
+        }
+        // neighbour 3's replica in no-cooperation: left out, weights renormalized
+        let slot = node.slot(2).unwrap();
+        node.neighbours[slot].replica = Decoder::new(SchemeKind::NoCooperation, 6, 0.5);
+        node.combine();
+        for j in 0..6 {
+            let want = (l11 * node.phi[j] + l12 * norm * unit[j]) / (l11 + l12);
+            assert!((node.estimate()[j] - want).abs() < 1e-12);
+        }
+        // a zero phi with unit replicas: finite (zero-scaled), not NaN
+        node.phi.iter_mut().for_each(|x| *x = 0.0);
+        node.combine();
+        assert!(node.estimate().iter().all(|x| x.is_finite()));
+    }
+
+    /// The continuity rule: fresh → initial replica; same kind → unchanged; into
+    /// single-bit-projection → normalized (first basis vector for zero); otherwise unchanged.
+    #[test]
+    fn continuity_rule() {
+        let a = [3.0, 4.0, 0.0];
+        let sbp = SchemeKind::SingleBitProjection;
+        let full = SchemeKind::Full;
+        let sign = SchemeKind::SingleBitSign;
+        assert_eq!(carried_replica(full, &a, true, sbp, 3), vec![1.0, 0.0, 0.0]);
+        assert_eq!(carried_replica(full, &a, true, sign, 3), vec![0.0; 3]);
+        assert_eq!(carried_replica(full, &a, false, sign, 3), a.to_vec());
+        assert_eq!(carried_replica(sbp, &a, false, sbp, 3), a.to_vec());
+        let unit = carried_replica(full, &a, false, sbp, 3);
+        for (x, y) in unit.iter().zip([0.6, 0.8, 0.0]) {
+            assert!((x - y).abs() < 1e-15, "{unit:?}");
+        }
+        assert_eq!(
+            carried_replica(SchemeKind::NoCooperation, &[0.0; 3], false, sbp, 3),
+            vec![1.0, 0.0, 0.0]
+        );
+        assert_eq!(
+            carried_replica(sbp, &[0.6, 0.8, 0.0], false, full, 3),
+            vec![0.6, 0.8, 0.0]
+        );
     }
 }
