@@ -81,7 +81,7 @@ pub(crate) async fn run(
             Step::Resync(k, snapshot) => {
                 fetching.remove(&k);
                 if let Some(s) = snapshot {
-                    shell.resynced(k, s.seq, &s.replica);
+                    shell.resynced(k, s.seq, s.config_version, &s.replica);
                 }
             }
             Step::BadSample => shell.bad_samples += 1,

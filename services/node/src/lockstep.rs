@@ -132,7 +132,7 @@ pub(crate) async fn run(
             }
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
             match fetch_state(session, &shell.links.keys, k, Some(t), left).await {
-                Some(s) => shell.resynced(k, s.seq, &s.replica),
+                Some(s) => shell.resynced(k, s.seq, s.config_version, &s.replica),
                 None => warn!(
                     "node {}: no state of node {} for round {t}: its replica stays behind",
                     me + 1,

@@ -155,7 +155,10 @@ impl Shell {
         let from = self.links.neighbours[slot];
         if self.core.is_behind(from) {
             if let Some(kf) = &update.keyframe
-                && self.core.apply_snapshot(from, update.seq, kf).is_ok()
+                && self
+                    .core
+                    .apply_snapshot_at(from, update.seq, update.config_version, kf)
+                    .is_ok()
             {
                 self.release(slot, update.seq);
             } else {
@@ -167,10 +170,16 @@ impl Shell {
             }
             return;
         }
-        match self.core.receive(from, update.seq, &update.payload) {
+        match self
+            .core
+            .receive_at(from, update.seq, update.config_version, &update.payload)
+        {
             Err(ReceiveError::Gap { .. }) => {
                 if let Some(kf) = &update.keyframe
-                    && self.core.apply_snapshot(from, update.seq, kf).is_ok()
+                    && self
+                        .core
+                        .apply_snapshot_at(from, update.seq, update.config_version, kf)
+                        .is_ok()
                 {
                     self.release(slot, update.seq);
                 } else {
@@ -185,15 +194,36 @@ impl Shell {
                     from + 1
                 );
             }
+            Err(ReceiveError::UnknownVersion { version, .. }) => {
+                // encoded under a configuration this node has not received yet: held until
+                // the next resync of that neighbour (which carries its version)
+                warn!(
+                    "node {}: update {} of node {} is of unknown configuration {version}: held",
+                    self.links.id,
+                    update.seq,
+                    from + 1
+                );
+                let pending = &mut self.pending[slot];
+                pending.insert(update.seq, update);
+                if pending.len() > PENDING {
+                    pending.pop_first();
+                }
+            }
             Ok(()) | Err(ReceiveError::Stale { .. }) | Err(ReceiveError::NotANeighbour(_)) => {}
         }
     }
 
-    /// Applies a resync snapshot of neighbour `k` if its replica is behind it.
-    pub fn resynced(&mut self, k: usize, seq: u64, replica: &[f64]) {
+    /// Applies a resync snapshot of neighbour `k` (made under configuration `version`) if its
+    /// replica is behind it.
+    pub fn resynced(&mut self, k: usize, seq: u64, version: u64, replica: &[f64]) {
         let Some(slot) = self.slot(k) else { return };
         let newer = self.core.applied(k).is_some_and(|a| seq > a);
-        if (self.core.is_behind(k) || newer) && self.core.apply_snapshot(k, seq, replica).is_ok() {
+        if (self.core.is_behind(k) || newer)
+            && self
+                .core
+                .apply_snapshot_at(k, seq, version, replica)
+                .is_ok()
+        {
             self.release(slot, seq);
         }
     }
@@ -206,7 +236,7 @@ impl Shell {
             if self.core.is_behind(from) {
                 self.pending[slot].insert(s, u);
             } else {
-                let _ = self.core.receive(from, s, &u.payload);
+                let _ = self.core.receive_at(from, s, u.config_version, &u.payload);
             }
         }
     }
