@@ -19,6 +19,7 @@
 //! | [`views`] | response bodies |
 //! | [`metrics`] | the Prometheus text rendering |
 //! | [`openapi`] | the utoipa document behind `/openapi.json` |
+//! | [`zenoh_nodes`] | [`ZenohNodes`], the zenoh implementation of [`Nodes`] (and its ack protocol), and [`serve_zenoh`] |
 //!
 //! ## The REST contract
 //!
@@ -65,6 +66,7 @@ pub mod options;
 pub mod state;
 pub mod validate;
 pub mod views;
+pub mod zenoh_nodes;
 
 pub use api::{router, serve};
 pub use config::{Combination, NetworkConfig, NetworkPatch, NodePatch, SchemeBody, Versioned};
@@ -74,3 +76,6 @@ pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
 pub use options::{ApiOptions, ControlSection, DEFAULT_LISTEN};
 pub use state::{Change, ControlState, Expect, StartError};
 pub use validate::{Invalid, ValidConfig};
+pub use zenoh_nodes::{
+    ServeError, ZenohNodes, ZenohNodesError, serve_zenoh, to_proto, zenoh_state,
+};

@@ -1,0 +1,645 @@
+//! The zenoh implementation of [`Nodes`]: [`ZenohNodes`], and [`serve_zenoh`], the whole
+//! control service on one zenoh session.
+//!
+//! ## What it declares (keys of [`Keys`], DESIGN §3)
+//!
+//! | key | declaration | carries |
+//! |---|---|---|
+//! | `diffusion/<net>/alive/*` | liveliness subscriber, with history | which nodes are up |
+//! | `diffusion/<net>/node/*/telemetry` | subscriber | `Telemetry`: the latest per node, for [`Nodes::live`] |
+//! | `diffusion/<net>/node/*/ack` | subscriber | `ConfigAck`: which version each node runs |
+//! | `diffusion/<net>/config` | publisher | `NetworkConfig`: each new version, republished until acknowledged |
+//! | `diffusion/<net>/config` | queryable | `NetworkConfig`: the current version, for late joiners and restarts |
+//!
+//! ## The acknowledgement protocol (what a node must do)
+//!
+//! 1. At start, and whenever it restarts, a node queries `diffusion/<net>/config` (a `get`).
+//!    The queryable answers with one reply on that key: the current version encoded as
+//!    `NetworkConfig` (`version`, `nodes`, `scheme`, `mu`, `sigma`, `projection_std`,
+//!    `weights` row-major `N x N`; see [`to_proto`]). It always answers, version 0 included.
+//! 2. It subscribes to `diffusion/<net>/config`. Every new version is published there, and
+//!    **republished every [`REPUBLISH_PERIOD`] until every live node acknowledged it** (or the
+//!    apply timeout), so a node must treat a `NetworkConfig` whose `version` is not newer than
+//!    the one it runs as a no-op (no switch, no reset) — but acknowledging it again is allowed
+//!    and harmless.
+//! 3. It switches to a newer version at its next iteration boundary and then puts a `ConfigAck
+//!    { node: k, version, seq }` on `diffusion/<net>/node/<k>/ack` (`node` must equal the `k` of
+//!    the key, or the ack is ignored; `seq` is the first iteration run under `version`).
+//!    Versions only grow: an ack says "I run `version` or newer".
+//! 4. Its `Telemetry.config_version` on `node/<k>/telemetry` counts as an acknowledgement of
+//!    that version too (redundancy: a lost ack is covered by the next telemetry).
+//!
+//! A version `v` counts as applied by node `k` once any ack (or telemetry) from `k` names a
+//! version `>= v`. [`Nodes::apply`] resolves once every node that was live when it started, or
+//! became live during it, applied `v`; nodes that were down throughout are `not_live`.
+//!
+//! ## Callbacks never block
+//!
+//! Every zenoh callback here takes one short `std::sync::Mutex` (never held across an await),
+//! updates the per-node record and bumps a `tokio::sync::watch` counter (which never blocks
+//! and keeps no queue). The queryable feeds a [`RingChannel`] of [`QUERY_QUEUE`] queries
+//! drained by one task; when it is full the oldest query is dropped (its querier times out and
+//! asks again).
+//!
+//! Liveliness history arrives asynchronously: right after [`ZenohNodes::new`] the nodes that
+//! are already up may not be known yet (a few milliseconds on a LAN).
+
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+use std::time::{Duration, Instant};
+
+use diffusion_estimator::Scenario;
+use diffusion_estimator::scheme::SchemeKind;
+use diffusion_node::Keys;
+use diffusion_proto::pb;
+use prost::Message;
+use thiserror::Error;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+use zenoh::Session;
+use zenoh::bytes::ZBytes;
+use zenoh::handlers::RingChannel;
+use zenoh::key_expr::KeyExpr;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::{Sample, SampleKind};
+
+use crate::api::serve;
+use crate::config::Versioned;
+use crate::nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
+use crate::options::ApiOptions;
+use crate::state::{ControlState, StartError};
+use crate::validate::{self, ValidConfig};
+
+/// How often [`Nodes::apply`] republishes a version until every live node acknowledged it.
+pub const REPUBLISH_PERIOD: Duration = Duration::from_millis(200);
+
+/// Queries on `config` buffered for the answering task; beyond that the oldest is dropped.
+pub const QUERY_QUEUE: usize = 64;
+
+/// Largest `ConfigAck` or `Telemetry` accepted, in bytes (bigger ones are ignored).
+pub const MAX_NODE_MESSAGE_BYTES: usize = diffusion_proto::MAX_MESSAGE_BYTES;
+
+/// Why [`ZenohNodes::new`] failed.
+#[derive(Debug, Error)]
+pub enum ZenohNodesError {
+    #[error(
+        "network name {name:?} cannot be used in key expressions: {reason} (use letters, digits, '-', '_', '.')"
+    )]
+    BadNetwork { name: String, reason: String },
+    #[error("the initial configuration is for {config} nodes, but the network has {nodes}")]
+    NodeCount { config: usize, nodes: usize },
+    #[error("a network needs at least one node")]
+    NoNodes,
+    #[error("declaring {what} on zenoh failed: {message}")]
+    Zenoh { what: &'static str, message: String },
+}
+
+/// Why [`serve_zenoh`] (or [`zenoh_state`]) stopped.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    #[error(transparent)]
+    Start(#[from] StartError),
+    #[error(transparent)]
+    Nodes(#[from] ZenohNodesError),
+    #[error("the control API failed: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The wire form of a version, as published on and served from `config`.
+pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
+    let c = &config.config;
+    pb::NetworkConfig {
+        version: config.version,
+        nodes: u32::try_from(c.nodes()).unwrap_or(u32::MAX),
+        scheme: Some(scheme_to_proto(c.scheme())),
+        mu: c.mu().to_vec(),
+        sigma: c.sigma().to_vec(),
+        projection_std: c.projection_std(),
+        weights: c.weights_row_major(),
+    }
+}
+
+/// The wire form of a scheme (`reduced-dim` carries its rank `r`).
+pub fn scheme_to_proto(kind: SchemeKind) -> pb::SchemeConfig {
+    use pb::scheme_config::Kind;
+    let kind = match kind {
+        SchemeKind::NoCooperation => Kind::NoCooperation(pb::Empty {}),
+        SchemeKind::Full => Kind::Full(pb::Empty {}),
+        SchemeKind::ReducedDim { r } => Kind::ReducedDim(u32::try_from(r).unwrap_or(u32::MAX)),
+        SchemeKind::SingleBitSign => Kind::SingleBitSign(pb::Empty {}),
+        SchemeKind::SingleBitProjection => Kind::SingleBitProjection(pb::Empty {}),
+    };
+    pb::SchemeConfig { kind: Some(kind) }
+}
+
+/// What is known of one node.
+#[derive(Debug, Default)]
+struct Seen {
+    /// Liveliness tokens of this id present (a restarted node's new token can arrive before
+    /// the old one's removal).
+    tokens: u32,
+    /// Heard of at all (token, ack or telemetry): only those appear in [`Nodes::live`].
+    heard: bool,
+    /// The highest version it acknowledged (by `ConfigAck` or telemetry).
+    acked: Option<u64>,
+    /// The version its latest ack or telemetry named.
+    running: u64,
+    telemetry: Option<pb::Telemetry>,
+    last_seen: Option<Instant>,
+}
+
+impl Seen {
+    fn alive(&self) -> bool {
+        self.tokens > 0
+    }
+
+    fn has_applied(&self, version: u64) -> bool {
+        self.acked.is_some_and(|a| a >= version)
+    }
+
+    fn acknowledge(&mut self, version: u64) -> bool {
+        self.running = version;
+        if self.has_applied(version) {
+            return false;
+        }
+        self.acked = Some(version);
+        true
+    }
+}
+
+/// The current version and its encoding.
+struct Current {
+    config: Arc<Versioned<ValidConfig>>,
+    bytes: ZBytes,
+}
+
+/// State shared with the zenoh callbacks.
+struct Shared {
+    keys: Keys,
+    nodes: Mutex<Vec<Seen>>,
+    /// Bumped whenever liveliness or an acknowledgement changes.
+    changed: watch::Sender<u64>,
+    current: RwLock<Current>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Vec<Seen>> {
+        self.nodes.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn bump(&self) {
+        self.changed.send_modify(|g| *g = g.wrapping_add(1));
+    }
+
+    fn current(&self) -> (Arc<Versioned<ValidConfig>>, ZBytes) {
+        let c = self.current.read().unwrap_or_else(|e| e.into_inner());
+        (Arc::clone(&c.config), c.bytes.clone())
+    }
+
+    fn set_current(&self, config: Arc<Versioned<ValidConfig>>, bytes: ZBytes) {
+        *self.current.write().unwrap_or_else(|e| e.into_inner()) = Current { config, bytes };
+    }
+
+    /// The 0-based index of a node id from a key, if it is one of ours.
+    fn index(&self, id: Option<usize>, n: usize) -> Option<usize> {
+        id.filter(|k| (1..=n).contains(k)).map(|k| k - 1)
+    }
+
+    fn on_alive(&self, sample: &Sample) {
+        let mut nodes = self.lock();
+        let n = nodes.len();
+        let Some(i) = self.index(self.keys.alive_id(sample.key_expr().as_str()), n) else {
+            return;
+        };
+        let seen = &mut nodes[i];
+        match sample.kind() {
+            SampleKind::Put => {
+                seen.tokens = seen.tokens.saturating_add(1);
+                seen.heard = true;
+                seen.last_seen = Some(Instant::now());
+            }
+            SampleKind::Delete => seen.tokens = seen.tokens.saturating_sub(1),
+        }
+        drop(nodes);
+        self.bump();
+    }
+
+    fn on_ack(&self, sample: &Sample) {
+        let key = sample.key_expr().as_str();
+        let Some(ack) = decode::<pb::ConfigAck>(sample) else {
+            tracing::debug!(key, "ignored a malformed ConfigAck");
+            return;
+        };
+        let mut nodes = self.lock();
+        let n = nodes.len();
+        let Some(i) = self.index(self.keys.node_id(key), n) else {
+            return;
+        };
+        if ack.node as usize != i + 1 {
+            tracing::debug!(
+                key,
+                node = ack.node,
+                "ignored a ConfigAck naming another node"
+            );
+            return;
+        }
+        let seen = &mut nodes[i];
+        seen.heard = true;
+        seen.last_seen = Some(Instant::now());
+        let newer = seen.acknowledge(ack.version);
+        drop(nodes);
+        if newer {
+            tracing::debug!(node = i + 1, version = ack.version, seq = ack.seq, "ack");
+            self.bump();
+        }
+    }
+
+    fn on_telemetry(&self, sample: &Sample) {
+        let key = sample.key_expr().as_str();
+        let Some(t) = decode::<pb::Telemetry>(sample) else {
+            tracing::debug!(key, "ignored malformed telemetry");
+            return;
+        };
+        let mut nodes = self.lock();
+        let n = nodes.len();
+        let Some(i) = self.index(self.keys.node_id(key), n) else {
+            return;
+        };
+        if t.sender as usize != i + 1 {
+            tracing::debug!(
+                key,
+                sender = t.sender,
+                "ignored telemetry naming another node"
+            );
+            return;
+        }
+        let seen = &mut nodes[i];
+        seen.heard = true;
+        seen.last_seen = Some(Instant::now());
+        let newer = seen.acknowledge(t.config_version);
+        seen.telemetry = Some(t);
+        drop(nodes);
+        if newer {
+            self.bump();
+        }
+    }
+}
+
+fn decode<M: Message + Default>(sample: &Sample) -> Option<M> {
+    let payload = sample.payload();
+    if payload.len() > MAX_NODE_MESSAGE_BYTES {
+        return None;
+    }
+    M::decode(&*payload.to_bytes()).ok()
+}
+
+fn zenoh_err(what: &'static str) -> impl FnOnce(zenoh::Error) -> ZenohNodesError {
+    move |e| ZenohNodesError::Zenoh {
+        what,
+        message: e.to_string(),
+    }
+}
+
+fn check_network(name: &str) -> Result<(), ZenohNodesError> {
+    let bad = |reason: &str| ZenohNodesError::BadNetwork {
+        name: name.to_string(),
+        reason: reason.to_string(),
+    };
+    if name.is_empty() {
+        return Err(bad("it is empty"));
+    }
+    if let Some(c) = name.chars().find(|c| "/*$?#".contains(*c)) {
+        return Err(bad(&format!("it contains {c:?}")));
+    }
+    KeyExpr::try_from(format!("diffusion/{name}/config"))
+        .map(drop)
+        .map_err(|e| bad(&e.to_string()))
+}
+
+/// The live network of `N` nodes on one zenoh session (see the module docs).
+///
+/// Dropping it undeclares everything.
+pub struct ZenohNodes {
+    shared: Arc<Shared>,
+    publisher: Publisher<'static>,
+    queryable: JoinHandle<()>,
+    _subscribers: Vec<Subscriber<()>>,
+}
+
+impl std::fmt::Debug for ZenohNodes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZenohNodes")
+            .field("prefix", &self.shared.keys.prefix())
+            .field("nodes", &self.shared.lock().len())
+            .field("version", &self.current().version)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for ZenohNodes {
+    fn drop(&mut self) {
+        // The task owns the queryable: aborting it undeclares it.
+        self.queryable.abort();
+    }
+}
+
+impl ZenohNodes {
+    /// Declares the subscribers, the `config` publisher and queryable for network `network`
+    /// of `nodes` nodes, serving `initial` (usually version 0) until the first
+    /// [`Nodes::apply`]. Must run inside a multi-thread tokio runtime.
+    pub async fn new(
+        session: &Session,
+        network: &str,
+        nodes: usize,
+        initial: Arc<Versioned<ValidConfig>>,
+    ) -> Result<Self, ZenohNodesError> {
+        check_network(network)?;
+        if nodes == 0 {
+            return Err(ZenohNodesError::NoNodes);
+        }
+        if initial.config.nodes() != nodes {
+            return Err(ZenohNodesError::NodeCount {
+                config: initial.config.nodes(),
+                nodes,
+            });
+        }
+        let keys = Keys::new(network);
+        let bytes = ZBytes::from(to_proto(&initial).encode_to_vec());
+        let shared = Arc::new(Shared {
+            keys: keys.clone(),
+            nodes: Mutex::new((0..nodes).map(|_| Seen::default()).collect()),
+            changed: watch::Sender::new(0),
+            current: RwLock::new(Current {
+                config: initial,
+                bytes,
+            }),
+        });
+
+        let mut subscribers = Vec::with_capacity(3);
+        let s = Arc::clone(&shared);
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys.all_alive())
+                .history(true)
+                .callback(move |sample| s.on_alive(&sample))
+                .await
+                .map_err(zenoh_err("the liveliness subscriber"))?,
+        );
+        let s = Arc::clone(&shared);
+        subscribers.push(
+            session
+                .declare_subscriber(keys.all_acks())
+                .callback(move |sample| s.on_ack(&sample))
+                .await
+                .map_err(zenoh_err("the ack subscriber"))?,
+        );
+        let s = Arc::clone(&shared);
+        subscribers.push(
+            session
+                .declare_subscriber(keys.all_telemetry())
+                .callback(move |sample| s.on_telemetry(&sample))
+                .await
+                .map_err(zenoh_err("the telemetry subscriber"))?,
+        );
+        let publisher = session
+            .declare_publisher(keys.config())
+            .await
+            .map_err(zenoh_err("the config publisher"))?;
+        let queryable = session
+            .declare_queryable(keys.config())
+            .with(RingChannel::new(QUERY_QUEUE))
+            .await
+            .map_err(zenoh_err("the config queryable"))?;
+        let queryable = {
+            let shared = Arc::clone(&shared);
+            let key = keys.config();
+            tokio::spawn(async move {
+                while let Ok(query) = queryable.recv_async().await {
+                    let (config, bytes) = shared.current();
+                    match query.reply(key.as_str(), bytes).await {
+                        Ok(()) => tracing::debug!(version = config.version, "served config"),
+                        Err(e) => tracing::debug!("config reply failed: {e}"),
+                    }
+                }
+            })
+        };
+        tracing::info!(prefix = keys.prefix(), nodes, "control declared on zenoh");
+        Ok(Self {
+            shared,
+            publisher,
+            queryable,
+            _subscribers: subscribers,
+        })
+    }
+
+    /// The version the queryable serves (the latest one handed to [`Nodes::apply`]).
+    pub fn current(&self) -> Arc<Versioned<ValidConfig>> {
+        self.shared.current().0
+    }
+
+    /// The highest version node `id` (1-based) acknowledged, if any.
+    pub fn acked(&self, id: usize) -> Option<u64> {
+        self.shared
+            .lock()
+            .get(id.checked_sub(1)?)
+            .and_then(|s| s.acked)
+    }
+
+    /// The key expressions in use.
+    pub fn keys(&self) -> &Keys {
+        &self.shared.keys
+    }
+
+    async fn distribute(
+        &self,
+        config: Arc<Versioned<ValidConfig>>,
+        timeout: Duration,
+    ) -> ApplyOutcome {
+        let start = tokio::time::Instant::now();
+        let deadline = start + timeout;
+        let version = config.version;
+        let bytes = ZBytes::from(to_proto(&config).encode_to_vec());
+        // Current first: a node that (re)joins from now on fetches this version.
+        self.shared.set_current(config, bytes.clone());
+        // Subscribed before the first look, so no change after it is missed.
+        let mut changed = self.shared.changed.subscribe();
+        let mut waited = vec![false; self.shared.lock().len()];
+        let mut next_publish = start;
+        let mut publications = 0u32;
+        let complete = loop {
+            let now = tokio::time::Instant::now();
+            if now >= next_publish {
+                if let Err(e) = self.publisher.put(bytes.clone()).await {
+                    tracing::warn!(version, "publishing the config failed: {e}");
+                }
+                publications += 1;
+                next_publish = now + REPUBLISH_PERIOD;
+            }
+            let complete = {
+                let nodes = self.shared.lock();
+                let mut complete = true;
+                for (w, seen) in waited.iter_mut().zip(nodes.iter()) {
+                    *w |= seen.alive();
+                    complete &= !*w || seen.has_applied(version);
+                }
+                complete
+            };
+            if complete || tokio::time::Instant::now() >= deadline {
+                break complete;
+            }
+            tokio::select! {
+                _ = changed.changed() => {}
+                _ = tokio::time::sleep_until(next_publish.min(deadline)) => {}
+            }
+        };
+        let mut outcome = ApplyOutcome::default();
+        for (i, (w, seen)) in waited.iter().zip(self.shared.lock().iter()).enumerate() {
+            let id = i + 1;
+            if seen.has_applied(version) {
+                outcome.applied.push(id);
+            } else if *w {
+                outcome.pending.push(id);
+            } else {
+                outcome.not_live.push(id);
+            }
+        }
+        tracing::debug!(
+            version,
+            complete,
+            publications,
+            elapsed_ms = start.elapsed().as_millis() as u64,
+            ?outcome,
+            "distributed"
+        );
+        outcome
+    }
+}
+
+impl Nodes for ZenohNodes {
+    fn apply(&self, config: Arc<Versioned<ValidConfig>>, timeout: Duration) -> ApplyFuture<'_> {
+        Box::pin(self.distribute(config, timeout))
+    }
+
+    fn live(&self) -> Vec<NodeLive> {
+        let now = Instant::now();
+        let nodes = self.shared.lock();
+        nodes
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.heard)
+            .map(|(i, s)| {
+                let mut live = NodeLive::new(i + 1);
+                live.alive = s.alive();
+                live.config_version = s.running;
+                live.last_seen_secs = s
+                    .last_seen
+                    .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
+                if let Some(t) = &s.telemetry {
+                    live.seq = t.seq;
+                    live.msd = t.msd;
+                    live.payload_bits_sent = t.payload_bits_sent;
+                    live.encoded_bytes_sent = t.encoded_bytes_sent;
+                    live.updates_received = t.updates_received;
+                    live.updates_dropped = t.updates_dropped;
+                    live.updates_rejected = t.updates_rejected;
+                    live.resyncs = t.resyncs;
+                }
+                live
+            })
+            .collect()
+    }
+}
+
+/// The control state of network `network` on `session`: version 0 is scheme `scheme` (an
+/// index) of `scenario`, distributed by a [`ZenohNodes`] (returned too, for callers that want
+/// [`ZenohNodes::acked`] or the keys).
+pub async fn zenoh_state(
+    session: &Session,
+    network: &str,
+    scenario: Arc<Scenario>,
+    scheme: usize,
+    options: ApiOptions,
+) -> Result<(ControlState, Arc<ZenohNodes>), ServeError> {
+    let config = validate::initial(&scenario, scheme).map_err(StartError::from)?;
+    let initial = Versioned { version: 0, config };
+    let nodes = Arc::new(
+        ZenohNodes::new(
+            session,
+            network,
+            scenario.nodes(),
+            Arc::new(initial.clone()),
+        )
+        .await?,
+    );
+    let state = ControlState::new(initial, Arc::clone(&nodes) as Arc<dyn Nodes>, options)?;
+    Ok((state, nodes))
+}
+
+/// The whole control service: [`zenoh_state`], then the REST API on `listener` until
+/// `shutdown` is cancelled (requests in flight finish; then the zenoh declarations go away).
+/// What `diffusion control` and `diffusion run` call.
+pub async fn serve_zenoh(
+    session: &Session,
+    network: &str,
+    scenario: Arc<Scenario>,
+    scheme: usize,
+    options: ApiOptions,
+    listener: TcpListener,
+    shutdown: CancellationToken,
+) -> Result<(), ServeError> {
+    let (state, _nodes) = zenoh_state(session, network, scenario, scheme, options).await?;
+    serve(listener, state, shutdown).await?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wire_form_carries_every_field() {
+        let scenario = Arc::new(Scenario::paper_fig3());
+        for (i, spec) in scenario.schemes.iter().enumerate() {
+            let config = validate::initial(&scenario, i).unwrap();
+            let v = Versioned { version: 7, config };
+            let pb = to_proto(&v);
+            assert_eq!(pb.version, 7);
+            assert_eq!(pb.nodes, 7);
+            assert_eq!(pb.mu, spec.mu);
+            assert_eq!(pb.sigma, spec.sigma);
+            assert_eq!(pb.projection_std, spec.projection_std);
+            assert_eq!(pb.weights, v.config.weights_row_major());
+            assert_eq!(pb.weights.len(), 49);
+            let decoded = pb::NetworkConfig::decode(&*pb.encode_to_vec()).unwrap();
+            assert_eq!(decoded, pb);
+        }
+        use pb::scheme_config::Kind;
+        let kind = |k| scheme_to_proto(k).kind.unwrap();
+        assert_eq!(kind(SchemeKind::ReducedDim { r: 2 }), Kind::ReducedDim(2));
+        assert_eq!(kind(SchemeKind::Full), Kind::Full(pb::Empty {}));
+        assert_eq!(
+            kind(SchemeKind::NoCooperation),
+            Kind::NoCooperation(pb::Empty {})
+        );
+        assert_eq!(
+            kind(SchemeKind::SingleBitSign),
+            Kind::SingleBitSign(pb::Empty {})
+        );
+        assert_eq!(
+            kind(SchemeKind::SingleBitProjection),
+            Kind::SingleBitProjection(pb::Empty {})
+        );
+    }
+
+    #[test]
+    fn network_names_must_fit_in_a_key_expression() {
+        assert!(check_network("paper").is_ok());
+        assert!(check_network("paper-fig3_v1.2").is_ok());
+        for bad in ["", "a/b", "a*", "x$y", "q?", "h#"] {
+            let e = check_network(bad).unwrap_err().to_string();
+            assert!(e.contains("cannot be used"), "{bad}: {e}");
+        }
+    }
+}
