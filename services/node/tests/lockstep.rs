@@ -9,51 +9,8 @@ use diffusion_estimator::sim::Trial;
 use diffusion_node::{Faults, Mode, NodeReport, NodeSpec, run_node};
 use tokio_util::sync::CancellationToken;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// Node `k` listens on a free port of its own and connects to every node before it: a clique.
-/// A port taken between the probe and zenoh's bind (tests run in parallel) is retried.
-async fn sessions(n: usize) -> Vec<zenoh::Session> {
-    let mut out: Vec<zenoh::Session> = Vec::new();
-    let mut endpoints: Vec<String> = Vec::new();
-    for _ in 0..n {
-        let mut attempt = 0;
-        let (session, endpoint) = loop {
-            let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-            let mut config = zenoh::Config::default();
-            config.insert_json5("mode", r#""peer""#).unwrap();
-            config
-                .insert_json5("scouting/multicast/enabled", "false")
-                .unwrap();
-            config
-                .insert_json5("listen/endpoints", &format!(r#"["{endpoint}"]"#))
-                .unwrap();
-            config
-                .insert_json5(
-                    "connect/endpoints",
-                    &serde_json::to_string(&endpoints).unwrap(),
-                )
-                .unwrap();
-            match zenoh::open(config).await {
-                Ok(s) => break (s, endpoint),
-                Err(e) if attempt < 10 => {
-                    attempt += 1;
-                    eprintln!("retrying zenoh::open: {e}");
-                }
-                Err(e) => panic!("zenoh::open: {e}"),
-            }
-        };
-        endpoints.push(endpoint);
-        out.push(session);
-    }
-    out
-}
+mod common;
+use common::sessions;
 
 async fn run_network(
     sessions: &[zenoh::Session],
