@@ -10,9 +10,13 @@
 //! Dimensions are checked against the receiver's configuration by the decoder
 //! ([`Decoder::apply`](diffusion_estimator::scheme::Decoder::apply)).
 
+mod config;
+
 use diffusion_estimator::scheme::Payload;
 use prost::Message;
 use thiserror::Error;
+
+pub use config::{MAX_CONFIG_BYTES, MAX_CONFIG_NODES, WireConfig, scheme_kind, scheme_to_proto};
 
 /// The generated protobuf types.
 #[allow(clippy::all, missing_docs)]
@@ -42,6 +46,22 @@ pub enum WireError {
     NotFinite,
     #[error("payload has {got} values, more than the limit of {max}")]
     TooManyValues { got: usize, max: usize },
+    #[error("configuration carries no scheme")]
+    MissingScheme,
+    #[error("configuration of 0 nodes")]
+    NoNodes,
+    #[error("configuration of {got} nodes, more than the limit of {max}")]
+    TooManyNodes { got: usize, max: usize },
+    #[error("reduced-dim rank r = 0 (r is 1..=m)")]
+    RankZero,
+    #[error("configuration {what} has {got} values, expected {expected}")]
+    Shape {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("configuration does not fit the network: {0}")]
+    Config(String),
 }
 
 /// A checked update: node `sender` (1-based) encoded `payload` at its iteration `seq` under

@@ -16,6 +16,10 @@
 //!   telemetry says; [`Harness::wait_until`] to wait for a condition on it;
 //! - [`Harness::check_replicas`]: compares what a node holds of each neighbour with that
 //!   neighbour's own snapshot at the same seq, served by its `state` queryable;
+//! - [`Harness::api`]: with [`HarnessConfig::control`] set, the control service runs on the
+//!   observer's session ([`diffusion_control::zenoh_state`], declared before any node starts)
+//!   and its REST router answers requests in-process (`tower`'s `oneshot`, the whole axum
+//!   stack: extractors, layers, errors);
 //! - [`Harness::stop`]: every node's [`NodeReport`].
 //!
 //! Why it is built this way:
@@ -77,6 +81,9 @@ use std::ops::RangeInclusive;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
+use axum::body::Body;
+use axum::http::Request;
+use diffusion_control::{ControlState, ZenohNodes};
 use diffusion_estimator::Scenario;
 use diffusion_node::{
     Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, run_node,
@@ -86,9 +93,13 @@ use prost::Message;
 use thiserror::Error;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
+use tower::ServiceExt;
 use zenoh::Session;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
+
+pub use axum::http::{Method, StatusCode};
+pub use diffusion_control::ApiOptions;
 
 /// How many times opening a session on a fresh port is tried.
 const OPEN_ATTEMPTS: usize = 10;
@@ -135,6 +146,8 @@ pub enum HarnessError {
     Timeout(Duration),
     #[error("node {index} did not answer an inspection within {waited:?}")]
     Inspect { index: usize, waited: Duration },
+    #[error("control service: {0}")]
+    Control(String),
 }
 
 fn zenoh_err(e: impl std::fmt::Display) -> HarnessError {
@@ -178,6 +191,8 @@ pub struct HarnessConfig {
     /// The faults every node consults, so that a run can be faulty from its first update
     /// (also reachable as [`Harness::faults`]).
     pub faults: Arc<Faults>,
+    /// Run the control service with these options (`None`: no control service).
+    pub control: Option<ApiOptions>,
 }
 
 impl HarnessConfig {
@@ -207,6 +222,7 @@ impl HarnessConfig {
             history: 8192,
             close_timeout: Duration::from_secs(5),
             faults: Arc::new(Faults::default()),
+            control: None,
         }
     }
 }
@@ -360,6 +376,24 @@ pub struct Harness {
     observed: Arc<Mutex<Observed>>,
     _subscribers: Vec<Subscriber<()>>,
     slots: Vec<Slot>,
+    control: Option<Control>,
+}
+
+/// The control service of a harness.
+struct Control {
+    state: ControlState,
+    nodes: Arc<ZenohNodes>,
+    router: axum::Router,
+}
+
+/// An answer of the control API: status, `ETag` and the JSON body (`Null` when not JSON).
+#[derive(Debug, Clone)]
+pub struct ApiResponse {
+    pub status: StatusCode,
+    pub etag: Option<String>,
+    pub body: serde_json::Value,
+    /// The body as text (for `/metrics`).
+    pub text: String,
 }
 
 impl Drop for Harness {
@@ -487,7 +521,28 @@ impl Harness {
                 .await
                 .map_err(zenoh_err)?
         };
+        let control = match &config.control {
+            Some(options) => {
+                let (state, nodes) = diffusion_control::zenoh_state(
+                    &observer,
+                    &config.network,
+                    config.scenario.clone(),
+                    config.scheme,
+                    options.clone(),
+                )
+                .await
+                .map_err(|e| HarnessError::Control(e.to_string()))?;
+                let router = diffusion_control::router(state.clone());
+                Some(Control {
+                    state,
+                    nodes,
+                    router,
+                })
+            }
+            None => None,
+        };
         let mut harness = Self {
+            control,
             root: CancellationToken::new(),
             observer: Some(observer),
             observer_endpoint,
@@ -582,6 +637,66 @@ impl Harness {
                 nodes: self.slots.len(),
             })
         }
+    }
+
+    fn control(&self) -> Result<&Control, HarnessError> {
+        self.control
+            .as_ref()
+            .ok_or_else(|| HarnessError::Control("not started (HarnessConfig::control)".into()))
+    }
+
+    /// The control service's state (its current version).
+    pub fn control_state(&self) -> Result<&ControlState, HarnessError> {
+        Ok(&self.control()?.state)
+    }
+
+    /// The control service's view of the nodes (which version each acknowledged).
+    pub fn control_nodes(&self) -> Result<&Arc<ZenohNodes>, HarnessError> {
+        Ok(&self.control()?.nodes)
+    }
+
+    /// One request to the control API: `body` is sent as JSON; `headers` are added as given
+    /// (e.g. `("if-match", "\"3\"")`, `("authorization", "Bearer …")`).
+    pub async fn api(
+        &self,
+        method: Method,
+        path: &str,
+        body: Option<serde_json::Value>,
+        headers: &[(&str, &str)],
+    ) -> Result<ApiResponse, HarnessError> {
+        let router = self.control()?.router.clone();
+        let mut request = Request::builder().method(method).uri(path);
+        for (name, value) in headers {
+            request = request.header(*name, *value);
+        }
+        let request = match body {
+            Some(json) => request
+                .header("content-type", "application/json")
+                .body(Body::from(json.to_string())),
+            None => request.body(Body::empty()),
+        }
+        .map_err(|e| HarnessError::Control(format!("building the request: {e}")))?;
+        let response = router
+            .oneshot(request)
+            .await
+            .map_err(|e| HarnessError::Control(format!("the router failed: {e}")))?;
+        let status = response.status();
+        let etag = response
+            .headers()
+            .get("etag")
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_string);
+        let bytes = axum::body::to_bytes(response.into_body(), 16 << 20)
+            .await
+            .map_err(|e| HarnessError::Control(format!("reading the response: {e}")))?;
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let body = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
+        Ok(ApiResponse {
+            status,
+            etag,
+            body,
+            text,
+        })
     }
 
     /// Number of nodes.
@@ -904,6 +1019,8 @@ impl Harness {
             }
         }
         self._subscribers.clear();
+        // the control's declarations live on the observer's session
+        self.control = None;
         if let Some(observer) = self.observer.take() {
             close(observer, self.config.close_timeout).await;
         }

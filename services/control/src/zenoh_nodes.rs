@@ -29,6 +29,12 @@
 //! 4. Its `Telemetry.config_version` on `node/<k>/telemetry` counts as an acknowledgement of
 //!    that version too (redundancy: a lost ack is covered by the next telemetry).
 //!
+//! 5. **Reconciliation:** a live node whose latest ack or telemetry names an older version
+//!    than the current one is sent the current version again, every [`REPUBLISH_PERIOD`] at
+//!    first and backing off to [`RECONCILE_MAX_PERIOD`] while some node stays behind. So a node
+//!    that missed its fetch at start (its links were not up yet), restarted, or hung through
+//!    an apply catches up without a new change.
+//!
 //! A version `v` counts as applied by node `k` once any ack (or telemetry) from `k` names a
 //! version `>= v`. [`Nodes::apply`] resolves once every node that was live when it started, or
 //! became live during it, applied `v`; nodes that were down throughout are `not_live`.
@@ -48,7 +54,6 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
-use diffusion_estimator::scheme::SchemeKind;
 use diffusion_node::Keys;
 use diffusion_proto::pb;
 use prost::Message;
@@ -73,6 +78,9 @@ use crate::validate::{self, ValidConfig};
 
 /// How often [`Nodes::apply`] republishes a version until every live node acknowledged it.
 pub const REPUBLISH_PERIOD: Duration = Duration::from_millis(200);
+
+/// The longest period between two reconciliation publications (module docs, item 5).
+pub const RECONCILE_MAX_PERIOD: Duration = Duration::from_secs(5);
 
 /// Queries on `config` buffered for the answering task; beyond that the oldest is dropped.
 pub const QUERY_QUEUE: usize = 64;
@@ -121,17 +129,7 @@ pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
 }
 
 /// The wire form of a scheme (`reduced-dim` carries its rank `r`).
-pub fn scheme_to_proto(kind: SchemeKind) -> pb::SchemeConfig {
-    use pb::scheme_config::Kind;
-    let kind = match kind {
-        SchemeKind::NoCooperation => Kind::NoCooperation(pb::Empty {}),
-        SchemeKind::Full => Kind::Full(pb::Empty {}),
-        SchemeKind::ReducedDim { r } => Kind::ReducedDim(u32::try_from(r).unwrap_or(u32::MAX)),
-        SchemeKind::SingleBitSign => Kind::SingleBitSign(pb::Empty {}),
-        SchemeKind::SingleBitProjection => Kind::SingleBitProjection(pb::Empty {}),
-    };
-    pb::SchemeConfig { kind: Some(kind) }
-}
+pub use diffusion_proto::scheme_to_proto;
 
 /// What is known of one node.
 #[derive(Debug, Default)]
@@ -322,8 +320,9 @@ fn check_network(name: &str) -> Result<(), ZenohNodesError> {
 /// Dropping it undeclares everything.
 pub struct ZenohNodes {
     shared: Arc<Shared>,
-    publisher: Publisher<'static>,
+    publisher: Arc<Publisher<'static>>,
     queryable: JoinHandle<()>,
+    reconcile: JoinHandle<()>,
     _subscribers: Vec<Subscriber<()>>,
 }
 
@@ -341,6 +340,7 @@ impl Drop for ZenohNodes {
     fn drop(&mut self) {
         // The task owns the queryable: aborting it undeclares it.
         self.queryable.abort();
+        self.reconcile.abort();
     }
 }
 
@@ -403,10 +403,12 @@ impl ZenohNodes {
                 .await
                 .map_err(zenoh_err("the telemetry subscriber"))?,
         );
-        let publisher = session
-            .declare_publisher(keys.config())
-            .await
-            .map_err(zenoh_err("the config publisher"))?;
+        let publisher = Arc::new(
+            session
+                .declare_publisher(keys.config())
+                .await
+                .map_err(zenoh_err("the config publisher"))?,
+        );
         let queryable = session
             .declare_queryable(keys.config())
             .with(RingChannel::new(QUERY_QUEUE))
@@ -425,11 +427,13 @@ impl ZenohNodes {
                 }
             })
         };
+        let reconcile = tokio::spawn(reconcile(Arc::clone(&shared), Arc::clone(&publisher)));
         tracing::info!(prefix = keys.prefix(), nodes, "control declared on zenoh");
         Ok(Self {
             shared,
             publisher,
             queryable,
+            reconcile,
             _subscribers: subscribers,
         })
     }
@@ -517,6 +521,50 @@ impl ZenohNodes {
     }
 }
 
+/// Sends the current version again while a live node runs an older one (module docs, item 5).
+async fn reconcile(shared: Arc<Shared>, publisher: Arc<Publisher<'static>>) {
+    let mut tick = tokio::time::interval(REPUBLISH_PERIOD);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut period = REPUBLISH_PERIOD;
+    let mut next = tokio::time::Instant::now();
+    let mut last_version = None;
+    loop {
+        tick.tick().await;
+        let (config, bytes) = shared.current();
+        let version = config.version;
+        if last_version != Some(version) {
+            last_version = Some(version);
+            period = REPUBLISH_PERIOD;
+        }
+        let behind: Vec<usize> = shared
+            .lock()
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.alive() && s.running < version)
+            .map(|(i, _)| i + 1)
+            .collect();
+        let now = tokio::time::Instant::now();
+        if behind.is_empty() {
+            period = REPUBLISH_PERIOD;
+            next = now;
+            continue;
+        }
+        if now < next {
+            continue;
+        }
+        tracing::debug!(
+            version,
+            ?behind,
+            "nodes behind the current version: republished"
+        );
+        if let Err(e) = publisher.put(bytes).await {
+            tracing::warn!(version, "republishing the config failed: {e}");
+        }
+        next = now + period;
+        period = (period * 2).min(RECONCILE_MAX_PERIOD);
+    }
+}
+
 impl Nodes for ZenohNodes {
     fn apply(&self, config: Arc<Versioned<ValidConfig>>, timeout: Duration) -> ApplyFuture<'_> {
         Box::pin(self.distribute(config, timeout))
@@ -597,6 +645,7 @@ pub async fn serve_zenoh(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use diffusion_estimator::scheme::SchemeKind;
 
     #[test]
     fn the_wire_form_carries_every_field() {

@@ -414,8 +414,10 @@ async fn a_lost_publication_is_republished_until_acknowledged() {
     let elapsed = started.elapsed();
     assert_eq!(outcome.applied, vec![1], "{outcome:?}");
     assert!(outcome.is_complete());
-    // the third publication (~400 ms in) was the one that got through
-    assert!(elapsed >= Duration::from_millis(350), "{elapsed:?}");
+    // the third publication was the one that got through: the apply loop and the
+    // reconciliation (the node runs an older version) both republish every 200 ms, so it
+    // came at least one period in
+    assert!(elapsed >= Duration::from_millis(150), "{elapsed:?}");
     assert!(elapsed < Duration::from_secs(3), "{elapsed:?}");
     let received = n1.received();
     assert!(

@@ -3,6 +3,7 @@
 //! (bad scenario, bad flag value) exits with 2, any other failure with 1.
 
 mod analyze;
+mod control;
 mod node;
 mod plot;
 mod run;
@@ -38,6 +39,8 @@ enum Command {
     Run(run::Args),
     /// One node of a deployment: its own zenoh session, until done or Ctrl-C/SIGTERM.
     Node(node::Args),
+    /// The control API of a deployment (REST): reconfigures the live nodes over zenoh.
+    Control(control::Args),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Analyze(args) => analyze::run(args),
         Command::Run(args) => run::run(args),
         Command::Node(args) => node::run(args),
+        Command::Control(args) => control::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -77,5 +77,7 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "updates_rejected": r.counters.updates_rejected + r.malformed,
         "resyncs": r.counters.resyncs,
         "bad_samples": r.bad_samples,
+        "bad_configs": r.bad_configs,
+        "config_version": r.config_version,
     })
 }

@@ -4,7 +4,9 @@
 //! `tcp/127.0.0.1:7447`, DESIGN §3) and every node is a client of it, so any outside zenoh
 //! session that connects there sees every update and telemetry message (since zenoh 1.9 peers
 //! do not relay for each other; a router does). The router's session also observes the
-//! telemetry for the progress line. Ctrl-C or SIGTERM stops every node cleanly.
+//! telemetry for the progress line, and hosts the control API (`--api`, default
+//! `127.0.0.1:8080`; `--no-api` leaves it out), declared before the nodes start so that they
+//! fetch their configuration from it. Ctrl-C or SIGTERM stops every node and the API cleanly.
 
 use std::io::IsTerminal;
 use std::sync::{Arc, Mutex};
@@ -46,9 +48,13 @@ pub struct Args {
     /// Zenoh endpoint the in-process network listens on, for outside zenoh clients.
     #[arg(long, default_value = "tcp/127.0.0.1:7447", value_name = "ENDPOINT")]
     zenoh_listen: String,
-    /// Control API address (not available yet: the control API is not built).
-    #[arg(long, value_name = "ADDR")]
-    api: Option<String>,
+    /// Address of the control API (REST; port 0 picks a free one, printed at start).
+    /// Mutations need `Authorization: Bearer $DIFFUSION_API_TOKEN` when that variable is set.
+    #[arg(long, value_name = "ADDR", default_value = diffusion_control::DEFAULT_LISTEN)]
+    api: String,
+    /// Run without the control API.
+    #[arg(long, conflicts_with = "api")]
+    no_api: bool,
     /// Save a rerun recording (not available yet: the dashboard is not built).
     #[arg(long, value_name = "FILE")]
     rrd: Option<std::path::PathBuf>,
@@ -63,11 +69,6 @@ struct Latest {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if args.api.is_some() {
-        return Err(
-            UsageError("--api: the control API is not available in this version".into()).into(),
-        );
-    }
     if args.rrd.is_some() {
         return Err(UsageError(
             "--rrd: the rerun dashboard is not available in this version".into(),
@@ -132,6 +133,13 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
             args.zenoh_listen
         )
     })?;
+    // the control API first: the nodes fetch their configuration from it when they start
+    let api_stop = shutdown.child_token();
+    let api = if args.no_api {
+        None
+    } else {
+        Some(start_api(&router, &args, scenario.clone(), scheme, api_stop.clone()).await?)
+    };
     let keys = Keys::new(&args.network);
     let latest: Arc<Mutex<Vec<Latest>>> = Arc::new(Mutex::new(vec![Latest::default(); n]));
     let observer = {
@@ -180,8 +188,12 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         sessions.push(session);
     }
     let label = &scenario.schemes[scheme].label;
+    let api_line = match &api {
+        Some((_, addr)) => format!("control API on http://{addr}"),
+        None => "no control API".to_string(),
+    };
     eprintln!(
-        "diffusion run: {} nodes, scheme {label}, {}, zenoh on {} (network `{}`); Ctrl-C stops",
+        "diffusion run: {} nodes, scheme {label}, {}, zenoh on {} (network `{}`), {api_line}; Ctrl-C stops",
         n,
         if args.lockstep {
             "lockstep".to_string()
@@ -205,11 +217,12 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     let mut tick = tokio::time::interval(Duration::from_millis(if plain { 1000 } else { 200 }));
     let all = futures_join(tasks);
     tokio::pin!(all);
+    let mut last = (0, 0);
     let reports = loop {
         tokio::select! {
             r = &mut all => break r,
             _ = tick.tick() => {
-                let line = progress(&latest);
+                let line = progress(&latest, &mut last);
                 bar.set_position(line.0);
                 bar.set_message(line.1.clone());
                 if plain {
@@ -219,6 +232,14 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         }
     };
     bar.finish_and_clear();
+    api_stop.cancel();
+    if let Some((task, _)) = api {
+        match task.await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!("control API: {e}"),
+            Err(e) => tracing::warn!("control API task: {e}"),
+        }
+    }
     drop(observer);
     for s in sessions {
         crate::shutdown::close(s).await;
@@ -229,8 +250,44 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     Ok(())
 }
 
-/// `(min iteration over nodes, "network MSD … dB, … bits/node-iteration")`.
-fn progress(latest: &Mutex<Vec<Latest>>) -> (u64, String) {
+type ApiTask = tokio::task::JoinHandle<Result<(), std::io::Error>>;
+
+/// Binds `--api`, declares the control service on the router's session and serves it until
+/// `stop`; the task and the address it listens on.
+async fn start_api(
+    router: &zenoh::Session,
+    args: &Args,
+    scenario: Arc<Scenario>,
+    scheme: usize,
+    stop: tokio_util::sync::CancellationToken,
+) -> Result<(ApiTask, std::net::SocketAddr)> {
+    let listener = tokio::net::TcpListener::bind(&args.api)
+        .await
+        .map_err(|e| {
+            anyhow!(
+                "cannot listen on {} for the control API ({e}); pass --api ADDR or --no-api",
+                args.api
+            )
+        })?;
+    let addr = listener.local_addr()?;
+    let options = diffusion_control::ApiOptions {
+        token: std::env::var("DIFFUSION_API_TOKEN")
+            .ok()
+            .filter(|t| !t.is_empty()),
+        ..diffusion_control::ApiOptions::default()
+    };
+    let (state, _nodes) =
+        diffusion_control::zenoh_state(router, &args.network, scenario, scheme, options)
+            .await
+            .map_err(crate::control::serve_error)?;
+    let task = tokio::spawn(diffusion_control::serve(listener, state, stop));
+    Ok((task, addr))
+}
+
+/// `(min iteration over nodes, "network MSD … dB, … bits/node-iteration")`; the bits are
+/// those sent since the previous line (`last`: node-iterations and bits then), so a scheme
+/// switched through the API shows at once.
+fn progress(latest: &Mutex<Vec<Latest>>, last: &mut (u64, u64)) -> (u64, String) {
     let l = latest.lock().unwrap_or_else(|e| e.into_inner());
     let seq = l.iter().map(|x| x.seq).min().unwrap_or(0);
     let msds: Vec<f64> = l.iter().filter_map(|x| x.msd).collect();
@@ -241,11 +298,18 @@ fn progress(latest: &Mutex<Vec<Latest>>) -> (u64, String) {
     };
     let iterations: u64 = l.iter().map(|x| x.seq).sum();
     let bits: u64 = l.iter().map(|x| x.payload_bits).sum();
-    let per = if iterations > 0 {
-        bits as f64 / iterations as f64
+    let (di, dbits) = (
+        iterations.saturating_sub(last.0),
+        bits.saturating_sub(last.1),
+    );
+    let per = if di > 0 {
+        dbits as f64 / di as f64
     } else {
         0.0
     };
+    if di > 0 {
+        *last = (iterations, bits);
+    }
     (
         seq,
         format!("network MSD {msd}, {per:.1} bits/node-iteration"),

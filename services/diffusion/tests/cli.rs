@@ -304,7 +304,6 @@ fn run_and_node_refuse_bad_input() {
         (vec!["run", "--scenario", "nope"], "unknown scenario"),
         (vec!["run", "--iterations", "0"], "--iterations"),
         (vec!["run", "--rate-hz=-5"], "--rate-hz"),
-        (vec!["run", "--api", "127.0.0.1:8080"], "not available"),
         (
             vec!["node", "--config", "/nonexistent.toml", "--id", "1"],
             "cannot read",
@@ -345,6 +344,7 @@ fn run_stops_after_its_iterations() {
             "reduced-dim-r1",
         ])
         .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--api", "127.0.0.1:0"])
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);

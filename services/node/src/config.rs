@@ -61,9 +61,16 @@ pub struct NetworkFile {
     pub source: SourceSection,
     #[serde(default)]
     pub zenoh: ZenohSection,
+    /// The control service's `[control]` table, read by `diffusion control` (see
+    /// [`section`](Self::section)); nodes ignore it.
+    #[serde(default)]
+    pub control: Option<toml::Table>,
     /// Directory relative paths are resolved against.
     #[serde(skip)]
     base: PathBuf,
+    /// The file's name, for errors.
+    #[serde(skip)]
+    origin: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -150,6 +157,7 @@ impl NetworkFile {
             message: e.message().to_string(),
         })?;
         file.base = base.to_path_buf();
+        file.origin = origin.to_string();
         file.check()?;
         Ok(file)
     }
@@ -188,6 +196,24 @@ impl NetworkFile {
             ));
         }
         Ok(())
+    }
+
+    /// The `[control]` table as `T` (its default when the table is absent); errors name the
+    /// file and the table.
+    pub fn control_section<T: serde::de::DeserializeOwned + Default>(
+        &self,
+    ) -> Result<T, ConfigFileError> {
+        match &self.control {
+            None => Ok(T::default()),
+            Some(table) => {
+                toml::Value::Table(table.clone())
+                    .try_into()
+                    .map_err(|e: toml::de::Error| ConfigFileError::Parse {
+                        path: self.origin.clone(),
+                        message: format!("[control]: {}", e.message()),
+                    })
+            }
+        }
     }
 
     /// The scenario the file names.
@@ -392,6 +418,35 @@ mod tests {
         let file = NetworkFile::from_toml("[source]\ntarget = [1.0]", "t", Path::new(".")).unwrap();
         let message = file.node_spec(scenario, 1).unwrap_err().to_string();
         assert!(message.contains("m = 6"), "{message}");
+    }
+
+    #[derive(Debug, Default, Deserialize, PartialEq)]
+    #[serde(deny_unknown_fields, default)]
+    struct Section {
+        listen: String,
+    }
+
+    #[test]
+    fn the_control_table_is_passed_through() {
+        let file = NetworkFile::from_toml(
+            "[control]\nlisten = \"0.0.0.0:9\"",
+            "t.toml",
+            Path::new("."),
+        )
+        .unwrap();
+        let s: Section = file.control_section().unwrap();
+        assert_eq!(s.listen, "0.0.0.0:9");
+        let none = NetworkFile::from_toml("", "t.toml", Path::new(".")).unwrap();
+        assert_eq!(
+            none.control_section::<Section>().unwrap(),
+            Section::default()
+        );
+        let bad = NetworkFile::from_toml("[control]\nport = 1", "t.toml", Path::new(".")).unwrap();
+        let e = bad.control_section::<Section>().unwrap_err().to_string();
+        assert!(
+            e.contains("t.toml") && e.contains("[control]") && e.contains("port"),
+            "{e}"
+        );
     }
 
     #[test]

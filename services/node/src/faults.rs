@@ -1,5 +1,6 @@
 //! Fault injection, for tests and for users who want to see what loss does: drop a fraction
-//! of the updates on chosen links, or cut links altogether. The coin for "drop update `seq` on
+//! of the updates on chosen links, cut links altogether, or freeze a node (a hung process: its
+//! session and liveliness token stay, but it neither iterates nor answers anything new). The coin for "drop update `seq` on
 //! link `from → to`" is a hash of the three, so a faulty run is repeatable. A node consults the
 //! [`Faults`] it was given on every update it receives and every resync it asks for; an empty
 //! `Faults` (the default) costs one uncontended lock per update.
@@ -21,6 +22,8 @@ struct Inner {
     links: HashMap<(usize, usize), f64>,
     /// Links cut in both directions: no update and no resync crosses them.
     cut: HashSet<(usize, usize)>,
+    /// Frozen nodes.
+    frozen: HashSet<usize>,
 }
 
 fn pair(a: usize, b: usize) -> (usize, usize) {
@@ -51,6 +54,21 @@ impl Faults {
     /// Whether the link between `a` and `b` is cut.
     pub fn is_cut(&self, a: usize, b: usize) -> bool {
         self.read().cut.contains(&pair(a, b))
+    }
+
+    /// Freezes node `k`: between two iterations it stops and waits, taking in nothing (no
+    /// update, no configuration), until [`thaw`](Self::thaw); what arrives meanwhile queues
+    /// (bounded) as it would for a process that hangs.
+    pub fn freeze(&self, k: usize) {
+        self.write().frozen.insert(k);
+    }
+
+    pub fn thaw(&self, k: usize) {
+        self.write().frozen.remove(&k);
+    }
+
+    pub fn is_frozen(&self, k: usize) -> bool {
+        self.read().frozen.contains(&k)
     }
 
     /// Whether update `seq` of `from` is lost on its way to `to`.
@@ -109,5 +127,14 @@ mod tests {
         assert!(!faults.drops(2, 3, 1));
         faults.heal(2, 4);
         assert!(!faults.drops(4, 2, 1));
+    }
+
+    #[test]
+    fn freezing_is_per_node_until_thawed() {
+        let faults = Faults::default();
+        faults.freeze(3);
+        assert!(faults.is_frozen(3) && !faults.is_frozen(2));
+        faults.thaw(3);
+        assert!(!faults.is_frozen(3));
     }
 }

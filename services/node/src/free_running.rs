@@ -22,6 +22,8 @@ use crate::{Feed, NodeError, NodeReport, NodeSpec};
 /// What the loop does next.
 enum Step {
     Update(Vec<u8>),
+    /// A `NetworkConfig` from the control service.
+    Config(Vec<u8>),
     Resync(usize, Option<Snapshot>),
     /// Iterate, on the synthetic source (`None`) or an observation.
     Iterate(Option<Observation>),
@@ -46,6 +48,7 @@ pub(crate) async fn run(
             spec.startup_timeout
         );
     }
+    shell.start_config(session, &mut queues.configs).await?;
     let mut ticker: Option<Interval> = rate_hz.filter(|hz| *hz > 0.0).map(|hz| {
         let mut i = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
         i.set_missed_tick_behavior(MissedTickBehavior::Delay);
@@ -57,6 +60,9 @@ pub(crate) async fn run(
     let me = shell.core.index();
     let mut updates_open = true;
     loop {
+        if !shell.wait_while_frozen(&shutdown).await {
+            break;
+        }
         shell.serve_inspection();
         if spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
             break;
@@ -68,6 +74,7 @@ pub(crate) async fn run(
                 Some(bytes) => Step::Update(bytes),
                 None => { updates_open = false; continue }
             },
+            Some(bytes) = queues.configs.recv() => Step::Config(bytes),
             Some((k, s)) = resync_rx.recv() => Step::Resync(k, s),
             step = next(&mut feed, &mut ticker, queues.samples.as_mut()) => step,
         };
@@ -77,6 +84,11 @@ pub(crate) async fn run(
                 if let Some((slot, update)) = shell.accept(&bytes) {
                     shell.deliver(slot, update);
                 }
+            }
+            Step::Config(bytes) => {
+                // between iterations: switches before the next one
+                shell.on_config(&bytes);
+                shell.switch_if_due().await?;
             }
             Step::Resync(k, snapshot) => {
                 fetching.remove(&k);

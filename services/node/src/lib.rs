@@ -11,6 +11,8 @@
 //! | `node/<k>/telemetry` | publishes its telemetry |
 //! | `node/<k>/samples` | with the `samples` source: observations from an external process |
 //! | `alive/<k>` | liveliness token while it runs |
+//! | `config` | subscribes to the control service's `NetworkConfig` versions (and queries it at start) |
+//! | `node/<k>/ack` | publishes a `ConfigAck` when it switched to a new version |
 //!
 //! Two modes ([`Mode`]):
 //! - **lockstep**: round `t` waits until every live neighbour's update `t` arrived or the round
@@ -24,6 +26,13 @@
 //! Neighbours whose liveliness token goes away (or, free-running, that fall silent) are left
 //! out of the combination with the weights renormalized; a restarted neighbour is followed
 //! from its update 1 again.
+//!
+//! Runtime reconfiguration: a `NetworkConfig` is checked against the node's graph and added
+//! to its core (the neighbours' updates of that version decode from then on, and the ones
+//! held for it are applied); the node switches to the newest version at its next iteration
+//! boundary, acknowledges it, and its updates and telemetry carry the new version. Every
+//! node subscribes to all its graph neighbours whatever its scheme, and a `no-cooperation`
+//! node sends empty heartbeat updates, so a scheme switch needs no new declarations.
 
 mod config;
 mod faults;
@@ -164,6 +173,10 @@ pub struct NodeReport {
     /// Observations refused or lost (wrong dimension, not finite, queue full).
     pub bad_samples: u64,
     pub encoded_bytes_sent: u64,
+    /// Configuration messages refused (malformed, or not fitting this node).
+    pub bad_configs: u64,
+    /// The configuration version it ran last.
+    pub config_version: u64,
 }
 
 /// Runs one node until its iterations are done, its data ends, or `shutdown`.
@@ -202,11 +215,8 @@ pub async fn run_node(
             }
         }
     };
-    let neighbours: Vec<usize> = if core.cooperates() {
-        spec.scenario.topology.neighbours(spec.index).to_vec()
-    } else {
-        Vec::new()
-    };
+    // every graph neighbour, whatever the scheme: the control service may switch it at runtime
+    let neighbours: Vec<usize> = spec.scenario.topology.neighbours(spec.index).to_vec();
     let (links, queues) = links::Links::declare(
         session,
         Keys::new(&spec.network),
@@ -215,7 +225,13 @@ pub async fn run_node(
         matches!(feed, Feed::Samples),
     )
     .await?;
-    let mut shell = shell::Shell::new(core, links, spec.faults.clone(), spec.keyframe_every);
+    let mut shell = shell::Shell::new(
+        core,
+        links,
+        spec.scenario.topology.clone(),
+        spec.faults.clone(),
+        spec.keyframe_every,
+    );
     shell.inspector = spec.inspector.clone();
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,

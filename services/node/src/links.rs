@@ -45,11 +45,17 @@ struct Inbox {
     overflow: Arc<AtomicU64>,
 }
 
+/// Configuration messages buffered for the node loop. The control service republishes a
+/// version until it is acknowledged, so one dropped here (queue full) comes again.
+pub(crate) const CONFIG_QUEUE: usize = 16;
+
 /// The receiving ends of a node's queues, owned by its loop.
 pub(crate) struct Queues {
     pub updates: mpsc::Receiver<Vec<u8>>,
     /// With the `samples` source.
     pub samples: Option<mpsc::Receiver<Vec<u8>>>,
+    /// `NetworkConfig` messages published by the control service.
+    pub configs: mpsc::Receiver<Vec<u8>>,
 }
 
 /// The declarations of one node.
@@ -67,8 +73,11 @@ pub(crate) struct Links {
     pub reported: Arc<Vec<AtomicU64>>,
     /// Per neighbour slot.
     pub presence: Arc<Vec<Presence>>,
+    /// Configuration messages that did not fit in the queue.
+    pub configs_overflow: Arc<AtomicU64>,
     publisher: Publisher<'static>,
     telemetry: Publisher<'static>,
+    acks: Publisher<'static>,
     history: Arc<Mutex<VecDeque<Snapshot>>>,
     serve: JoinHandle<()>,
     _token: LivelinessToken,
@@ -81,9 +90,13 @@ impl Drop for Links {
     }
 }
 
-async fn inbox(session: &Session, key: String) -> Result<(Inbox, Subscriber<()>), NodeError> {
+async fn inbox(
+    session: &Session,
+    key: String,
+    capacity: usize,
+) -> Result<(Inbox, Subscriber<()>), NodeError> {
     {
-        let (tx, rx) = mpsc::channel::<Vec<u8>>(QUEUE);
+        let (tx, rx) = mpsc::channel::<Vec<u8>>(capacity);
         let overflow = Arc::new(AtomicU64::new(0));
         let counter = overflow.clone();
         let subscriber = session
@@ -148,12 +161,14 @@ impl Links {
         }
         drop(tx);
         let (samples, samples_overflow) = if with_samples {
-            let (inbox, subscriber) = inbox(session, keys.samples(id)).await?;
+            let (inbox, subscriber) = inbox(session, keys.samples(id), QUEUE).await?;
             subscribers.push(subscriber);
             (Some(inbox.rx), inbox.overflow)
         } else {
             (None, Arc::new(AtomicU64::new(0)))
         };
+        let (configs, subscriber) = inbox(session, keys.config(), CONFIG_QUEUE).await?;
+        subscribers.push(subscriber);
         // Liveliness of the neighbours, with the tokens already present (history).
         let presence: Arc<Vec<Presence>> =
             Arc::new(neighbours.iter().map(|_| Presence::default()).collect());
@@ -190,6 +205,10 @@ impl Links {
             .map_err(zenoh_err)?;
         let telemetry = session
             .declare_publisher(keys.telemetry(id))
+            .await
+            .map_err(zenoh_err)?;
+        let acks = session
+            .declare_publisher(keys.ack(id))
             .await
             .map_err(zenoh_err)?;
         let history = Arc::new(Mutex::new(VecDeque::with_capacity(SNAPSHOT_HISTORY)));
@@ -233,8 +252,10 @@ impl Links {
             samples_overflow,
             reported,
             presence,
+            configs_overflow: configs.overflow,
             publisher,
             telemetry,
+            acks,
             history,
             serve,
             _token: token,
@@ -245,6 +266,7 @@ impl Links {
             Queues {
                 updates: rx,
                 samples,
+                configs: configs.rx,
             },
         ))
     }
@@ -272,6 +294,17 @@ impl Links {
             .put(msg.encode_to_vec())
             .await
             .map_err(zenoh_err)
+    }
+
+    /// Tells the control service that this node runs configuration `version` since its
+    /// iteration `seq`.
+    pub async fn publish_ack(&self, version: u64, seq: u64) -> Result<(), NodeError> {
+        let ack = pb::ConfigAck {
+            node: self.id as u32,
+            version,
+            seq,
+        };
+        self.acks.put(ack.encode_to_vec()).await.map_err(zenoh_err)
     }
 
     /// Whether neighbour slot `slot` has its liveliness token.
@@ -332,4 +365,25 @@ pub(crate) async fn fetch_state(
         // the neighbour has not reached `seq` yet, or did not answer
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+}
+
+/// Asks the control service for the current configuration (`None` when none answers within
+/// `timeout`, e.g. no control service is running: the node keeps the one it started with).
+pub(crate) async fn fetch_config(
+    session: &Session,
+    keys: &Keys,
+    timeout: Duration,
+) -> Option<Vec<u8>> {
+    let replies = session
+        .get(keys.config())
+        .timeout(timeout)
+        .await
+        .map_err(|e| debug!("config query failed: {e}"))
+        .ok()?;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.into_result() {
+            return Some(sample.payload().to_bytes().into_owned());
+        }
+    }
+    None
 }

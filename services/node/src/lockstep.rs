@@ -38,12 +38,21 @@ pub(crate) async fn run(
             waited: spec.startup_timeout,
         });
     }
+    shell.start_config(session, &mut queues.configs).await?;
     let slots = shell.links.neighbours.len();
     let mut early: Vec<BTreeMap<u64, WireUpdate>> = vec![BTreeMap::new(); slots];
     loop {
         if shutdown.is_cancelled() || spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
             break;
         }
+        if !shell.wait_while_frozen(&shutdown).await {
+            break;
+        }
+        // configurations from the control service take effect at this round boundary
+        while let Ok(bytes) = queues.configs.try_recv() {
+            shell.on_config(&bytes);
+        }
+        shell.switch_if_due().await?;
         let (t, payload) = match &mut feed {
             Feed::Synthetic => shell.core.adapt_and_encode(),
             Feed::Csv { rows, next } => {

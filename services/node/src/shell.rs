@@ -9,13 +9,17 @@ use std::time::Duration;
 
 use diffusion_estimator::node::{NodeCore, ReceiveError};
 use diffusion_estimator::scheme::Payload;
-use diffusion_proto::{WireUpdate, pb};
+use diffusion_estimator::topology::Topology;
+use diffusion_proto::{WireConfig, WireUpdate, pb};
 use tokio::time::Instant;
 use tracing::{info, warn};
 
 use crate::faults::Faults;
 use crate::inspect::{Inspection, Inspector, ReplicaState};
 use crate::links::Links;
+
+/// How long a starting node waits for the control service's current configuration.
+const CONFIG_FETCH: Duration = Duration::from_secs(1);
 
 /// Updates a node holds per neighbour while that neighbour's replica waits for a resync.
 const PENDING: usize = 256;
@@ -25,7 +29,13 @@ pub(crate) struct Shell {
     pub core: NodeCore,
     pub links: Links,
     pub faults: Arc<Faults>,
-    pub config_version: u64,
+    /// The graph, for checking configurations from the control service.
+    topology: Topology,
+    /// The newest configuration version received and added to the core; the node switches to
+    /// it at its next iteration boundary.
+    wanted_version: u64,
+    /// Configuration messages refused (malformed, or not fitting this node).
+    pub bad_configs: u64,
     pub keyframe_every: u64,
     pub encoded_bytes_sent: u64,
     /// Messages that did not decode (counted as rejected in telemetry).
@@ -43,13 +53,21 @@ pub(crate) struct Shell {
 }
 
 impl Shell {
-    pub fn new(core: NodeCore, links: Links, faults: Arc<Faults>, keyframe_every: u64) -> Self {
+    pub fn new(
+        core: NodeCore,
+        links: Links,
+        topology: Topology,
+        faults: Arc<Faults>,
+        keyframe_every: u64,
+    ) -> Self {
         let n = links.neighbours.len();
         Self {
+            wanted_version: core.config_version(),
             core,
             links,
             faults,
-            config_version: 0,
+            topology,
+            bad_configs: 0,
             keyframe_every,
             encoded_bytes_sent: 0,
             malformed: 0,
@@ -59,6 +77,18 @@ impl Shell {
             pending: vec![BTreeMap::new(); n],
             inspector: None,
         }
+    }
+
+    /// While fault injection freezes this node: waits (`false` once `shutdown` fires).
+    pub async fn wait_while_frozen(&self, shutdown: &tokio_util::sync::CancellationToken) -> bool {
+        let me = self.core.index();
+        while self.faults.is_frozen(me) {
+            tokio::select! {
+                _ = shutdown.cancelled() => return false,
+                _ = tokio::time::sleep(Duration::from_millis(10)) => {}
+            }
+        }
+        true
     }
 
     /// Answers pending inspection requests (one atomic load when there are none).
@@ -196,7 +226,7 @@ impl Shell {
             }
             Err(ReceiveError::UnknownVersion { version, .. }) => {
                 // encoded under a configuration this node has not received yet: held until
-                // the next resync of that neighbour (which carries its version)
+                // that configuration arrives (or the next resync of that neighbour)
                 warn!(
                     "node {}: update {} of node {} is of unknown configuration {version}: held",
                     self.links.id,
@@ -241,6 +271,99 @@ impl Shell {
         }
     }
 
+    /// Takes a `NetworkConfig` from the control service: checked against this node's graph
+    /// and added to the core (so neighbours' updates of that version decode, and the held
+    /// ones are applied now); a newer version than the one running is switched to at the next
+    /// iteration boundary ([`switch_if_due`](Self::switch_if_due)). A version not newer is a
+    /// no-op. A refused one is counted and logged; nothing changes.
+    pub fn on_config(&mut self, bytes: &[u8]) {
+        let id = self.links.id;
+        let params = match WireConfig::decode(bytes).and_then(|c| c.params(&self.topology)) {
+            Ok(p) => p,
+            Err(e) => {
+                self.bad_configs += 1;
+                warn!("node {id}: configuration refused: {e}");
+                return;
+            }
+        };
+        let version = params.version();
+        if self.core.knows_version(version) && version <= self.wanted_version {
+            return;
+        }
+        if let Err(e) = self.core.add_config(&params) {
+            self.bad_configs += 1;
+            warn!("node {id}: configuration {version} refused: {e}");
+            return;
+        }
+        info!(
+            "node {id}: configuration {version} received ({}, mu {})",
+            params.kind(),
+            params.mu()[self.core.index()]
+        );
+        if version > self.wanted_version {
+            self.wanted_version = version;
+        }
+        self.retry_held();
+    }
+
+    /// Before the first iteration (once the links are up): the control service's current
+    /// configuration, if one runs, and whatever came on `configs` meanwhile. A restarted node
+    /// thus starts under the version the others run; a fetch that gets no answer is repaired
+    /// by the control service's reconciliation.
+    pub async fn start_config(
+        &mut self,
+        session: &zenoh::Session,
+        configs: &mut tokio::sync::mpsc::Receiver<Vec<u8>>,
+    ) -> Result<(), crate::NodeError> {
+        if let Some(bytes) =
+            crate::links::fetch_config(session, &self.links.keys, CONFIG_FETCH).await
+        {
+            self.on_config(&bytes);
+        }
+        while let Ok(bytes) = configs.try_recv() {
+            self.on_config(&bytes);
+        }
+        self.switch_if_due().await
+    }
+
+    /// Switches to the newest configuration received, if it is newer than the one running,
+    /// and acknowledges it to the control service (`seq`: the first iteration under it).
+    pub async fn switch_if_due(&mut self) -> Result<(), crate::NodeError> {
+        let version = self.wanted_version;
+        if version <= self.core.config_version() {
+            return Ok(());
+        }
+        let id = self.links.id;
+        match self.core.switch_to(version) {
+            Ok(()) => {
+                let seq = self.core.iteration() + 1;
+                info!(
+                    "node {id}: runs configuration {version} from iteration {seq} ({})",
+                    self.core.kind()
+                );
+                self.links.publish_ack(version, seq).await
+            }
+            Err(e) => {
+                warn!("node {id}: cannot switch to configuration {version}: {e}");
+                self.wanted_version = self.core.config_version();
+                Ok(())
+            }
+        }
+    }
+
+    /// Delivers again the updates held for neighbours whose replicas are not behind (those
+    /// held for an unknown configuration version).
+    fn retry_held(&mut self) {
+        for slot in 0..self.pending.len() {
+            if self.pending[slot].is_empty() || self.core.is_behind(self.links.neighbours[slot]) {
+                continue;
+            }
+            for (_, u) in std::mem::take(&mut self.pending[slot]) {
+                self.deliver(slot, u);
+            }
+        }
+    }
+
     /// Records the snapshot after our update `seq` and publishes the update (with a keyframe
     /// every `keyframe_every` updates of a stateful scheme).
     pub async fn send(&mut self, seq: u64, payload: Payload) -> Result<(), crate::NodeError> {
@@ -250,14 +373,14 @@ impl Shell {
             && self.core.stateful()
             && seq.is_multiple_of(self.keyframe_every))
         .then(|| replica.clone());
-        self.links.record(seq, self.config_version, replica);
-        if !self.core.cooperates() {
-            return Ok(());
-        }
+        let config_version = self.core.config_version();
+        self.links.record(seq, config_version, replica);
+        // no-cooperation sends an empty payload: a heartbeat that keeps lockstep rounds and
+        // runtime scheme switches uniform
         let update = WireUpdate {
             sender: self.links.id as u32,
             seq,
-            config_version: self.config_version,
+            config_version,
             payload,
             keyframe,
         };
@@ -271,7 +394,7 @@ impl Shell {
         pb::Telemetry {
             sender: self.links.id as u32,
             seq: self.core.iteration(),
-            config_version: self.config_version,
+            config_version: self.core.config_version(),
             estimate: self.core.estimate().to_vec(),
             msd: self.core.msd(),
             squared_error: self.core.squared_error(),
@@ -295,6 +418,8 @@ impl Shell {
             malformed: self.malformed,
             bad_samples: self.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
             encoded_bytes_sent: self.encoded_bytes_sent,
+            bad_configs: self.bad_configs + self.links.configs_overflow.load(Ordering::Relaxed),
+            config_version: self.core.config_version(),
         }
     }
 }

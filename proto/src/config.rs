@@ -1,0 +1,291 @@
+//! The versioned network configuration on the wire (`NetworkConfig`), as a checked domain type.
+//!
+//! A `NetworkConfig` carries the dense `N x N` combination matrix, so it is the one message
+//! that grows with the network: it has its own size limit, [`MAX_CONFIG_BYTES`] (a network of
+//! up to [`MAX_CONFIG_NODES`] nodes), instead of [`MAX_MESSAGE_BYTES`](crate::MAX_MESSAGE_BYTES).
+//! [`WireConfig`] checks shapes and finiteness; whether the weights fit a node's graph is
+//! checked when it becomes [`NodeParams`] ([`WireConfig::params`]).
+
+use diffusion_estimator::node::NodeParams;
+use diffusion_estimator::scheme::SchemeKind;
+use diffusion_estimator::topology::Topology;
+use diffusion_estimator::weights::CombinationWeights;
+use nalgebra::DMatrix;
+use prost::Message;
+
+use crate::{WireError, pb};
+
+/// Largest network a configuration message describes.
+pub const MAX_CONFIG_NODES: usize = 1024;
+
+/// Largest encoded `NetworkConfig` accepted, in bytes: the dense matrix of
+/// [`MAX_CONFIG_NODES`] nodes, their `mu` and `sigma`, and room for the framing.
+pub const MAX_CONFIG_BYTES: usize =
+    (MAX_CONFIG_NODES * MAX_CONFIG_NODES + 2 * MAX_CONFIG_NODES) * 8 + 4096;
+
+/// A checked configuration version: every field present, lengths consistent with `nodes`,
+/// values finite.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WireConfig {
+    pub version: u64,
+    pub nodes: usize,
+    pub kind: SchemeKind,
+    pub mu: Vec<f64>,
+    pub sigma: Vec<f64>,
+    pub projection_std: f64,
+    /// Row-major `nodes x nodes`.
+    pub weights: Vec<f64>,
+}
+
+fn shape(what: &'static str, expected: usize, got: usize) -> Result<(), WireError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(WireError::Shape {
+            what,
+            expected,
+            got,
+        })
+    }
+}
+
+/// The domain form of a wire scheme.
+pub fn scheme_kind(msg: &pb::SchemeConfig) -> Result<SchemeKind, WireError> {
+    use pb::scheme_config::Kind;
+    Ok(match msg.kind.ok_or(WireError::MissingScheme)? {
+        Kind::NoCooperation(_) => SchemeKind::NoCooperation,
+        Kind::Full(_) => SchemeKind::Full,
+        Kind::ReducedDim(0) => return Err(WireError::RankZero),
+        Kind::ReducedDim(r) => SchemeKind::ReducedDim { r: r as usize },
+        Kind::SingleBitSign(_) => SchemeKind::SingleBitSign,
+        Kind::SingleBitProjection(_) => SchemeKind::SingleBitProjection,
+    })
+}
+
+/// The wire form of a scheme (`reduced-dim` carries its rank `r`).
+pub fn scheme_to_proto(kind: SchemeKind) -> pb::SchemeConfig {
+    use pb::scheme_config::Kind;
+    let kind = match kind {
+        SchemeKind::NoCooperation => Kind::NoCooperation(pb::Empty {}),
+        SchemeKind::Full => Kind::Full(pb::Empty {}),
+        SchemeKind::ReducedDim { r } => Kind::ReducedDim(u32::try_from(r).unwrap_or(u32::MAX)),
+        SchemeKind::SingleBitSign => Kind::SingleBitSign(pb::Empty {}),
+        SchemeKind::SingleBitProjection => Kind::SingleBitProjection(pb::Empty {}),
+    };
+    pb::SchemeConfig { kind: Some(kind) }
+}
+
+impl TryFrom<pb::NetworkConfig> for WireConfig {
+    type Error = WireError;
+
+    fn try_from(msg: pb::NetworkConfig) -> Result<Self, WireError> {
+        let nodes = msg.nodes as usize;
+        if nodes == 0 {
+            return Err(WireError::NoNodes);
+        }
+        if nodes > MAX_CONFIG_NODES {
+            return Err(WireError::TooManyNodes {
+                got: nodes,
+                max: MAX_CONFIG_NODES,
+            });
+        }
+        let kind = scheme_kind(msg.scheme.as_ref().ok_or(WireError::MissingScheme)?)?;
+        shape("mu", nodes, msg.mu.len())?;
+        shape("sigma", nodes, msg.sigma.len())?;
+        shape("weights", nodes * nodes, msg.weights.len())?;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(&msg.mu)
+            && finite(&msg.sigma)
+            && finite(&msg.weights)
+            && msg.projection_std.is_finite())
+        {
+            return Err(WireError::NotFinite);
+        }
+        Ok(Self {
+            version: msg.version,
+            nodes,
+            kind,
+            mu: msg.mu,
+            sigma: msg.sigma,
+            projection_std: msg.projection_std,
+            weights: msg.weights,
+        })
+    }
+}
+
+impl From<&WireConfig> for pb::NetworkConfig {
+    fn from(c: &WireConfig) -> Self {
+        Self {
+            version: c.version,
+            nodes: u32::try_from(c.nodes).unwrap_or(u32::MAX),
+            scheme: Some(scheme_to_proto(c.kind)),
+            mu: c.mu.clone(),
+            sigma: c.sigma.clone(),
+            projection_std: c.projection_std,
+            weights: c.weights.clone(),
+        }
+    }
+}
+
+impl WireConfig {
+    /// The protobuf encoding.
+    pub fn encode_to_vec(&self) -> Vec<u8> {
+        pb::NetworkConfig::from(self).encode_to_vec()
+    }
+
+    /// Decodes and checks received bytes (up to [`MAX_CONFIG_BYTES`]).
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        if bytes.len() > MAX_CONFIG_BYTES {
+            return Err(WireError::Oversize {
+                got: bytes.len(),
+                max: MAX_CONFIG_BYTES,
+            });
+        }
+        pb::NetworkConfig::decode(bytes)
+            .map_err(|e| WireError::Malformed(e.to_string().replace('\n', " ")))?
+            .try_into()
+    }
+
+    /// What a node of graph `topology` runs under this version: the weights are checked
+    /// against the graph (stochastic rows, non-negative, no weight on a missing link), `mu`,
+    /// `sigma` and `projection_std` positive.
+    pub fn params(&self, topology: &Topology) -> Result<NodeParams, WireError> {
+        let dense = DMatrix::from_row_slice(self.nodes, self.nodes, &self.weights);
+        let weights = CombinationWeights::from_dense(dense, topology)
+            .map_err(|e| WireError::Config(e.to_string()))?;
+        NodeParams::new(
+            self.version,
+            self.kind,
+            self.mu.clone(),
+            self.sigma.clone(),
+            self.projection_std,
+            weights,
+        )
+        .map_err(|e| WireError::Config(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use diffusion_estimator::Scenario;
+
+    fn paper(version: u64, kind: SchemeKind) -> WireConfig {
+        let s = Scenario::paper_fig3();
+        let n = s.nodes();
+        let m = s.weights.matrix();
+        WireConfig {
+            version,
+            nodes: n,
+            kind,
+            mu: vec![0.05; n],
+            sigma: vec![0.5; n],
+            projection_std: 1.0,
+            weights: (0..n)
+                .flat_map(|i| (0..n).map(move |k| m[(i, k)]))
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn configs_round_trip_and_become_node_params() {
+        let s = Scenario::paper_fig3();
+        for kind in [
+            SchemeKind::NoCooperation,
+            SchemeKind::Full,
+            SchemeKind::ReducedDim { r: 2 },
+            SchemeKind::SingleBitSign,
+            SchemeKind::SingleBitProjection,
+        ] {
+            let c = paper(4, kind);
+            let back = WireConfig::decode(&c.encode_to_vec()).unwrap();
+            assert_eq!(back, c);
+            let p = back.params(&s.topology).unwrap();
+            assert_eq!(p.version(), 4);
+            assert_eq!(p.kind(), kind);
+            assert_eq!(p.weights().matrix(), s.weights.matrix());
+        }
+    }
+
+    #[test]
+    fn malformed_configs_are_typed_errors() {
+        let s = Scenario::paper_fig3();
+        let bad = |f: &dyn Fn(&mut pb::NetworkConfig)| {
+            let mut msg = pb::NetworkConfig::from(&paper(1, SchemeKind::Full));
+            f(&mut msg);
+            WireConfig::decode(&msg.encode_to_vec())
+        };
+        assert_eq!(bad(&|m| m.nodes = 0), Err(WireError::NoNodes));
+        assert!(matches!(
+            bad(&|m| m.nodes = 5000),
+            Err(WireError::TooManyNodes { .. })
+        ));
+        assert_eq!(bad(&|m| m.scheme = None), Err(WireError::MissingScheme));
+        assert_eq!(
+            bad(&|m| m.scheme = Some(pb::SchemeConfig { kind: None })),
+            Err(WireError::MissingScheme)
+        );
+        assert_eq!(
+            bad(&|m| m.scheme = Some(scheme_to_proto(SchemeKind::ReducedDim { r: 0 }))),
+            Err(WireError::RankZero)
+        );
+        assert!(matches!(
+            bad(&|m| {
+                m.mu.pop();
+            }),
+            Err(WireError::Shape { what: "mu", .. })
+        ));
+        assert!(matches!(
+            bad(&|m| {
+                m.weights.push(0.0);
+            }),
+            Err(WireError::Shape {
+                what: "weights",
+                ..
+            })
+        ));
+        assert_eq!(bad(&|m| m.sigma[2] = f64::NAN), Err(WireError::NotFinite));
+        assert_eq!(
+            bad(&|m| m.projection_std = f64::INFINITY),
+            Err(WireError::NotFinite)
+        );
+        assert!(matches!(
+            WireConfig::decode(&[0xff, 0xff]),
+            Err(WireError::Malformed(_))
+        ));
+        assert!(matches!(
+            WireConfig::decode(&vec![0u8; MAX_CONFIG_BYTES + 1]),
+            Err(WireError::Oversize { .. })
+        ));
+        // well-formed, but not for this graph or not positive
+        let mut c = paper(1, SchemeKind::Full);
+        c.weights[1] += 0.5; // row 1 no longer stochastic
+        assert!(matches!(c.params(&s.topology), Err(WireError::Config(_))));
+        let mut c = paper(1, SchemeKind::Full);
+        c.mu[0] = -1.0;
+        assert!(matches!(c.params(&s.topology), Err(WireError::Config(_))));
+    }
+
+    /// A 1024-node configuration fits the limit (it would not fit the 64 KiB of the others).
+    #[test]
+    fn large_networks_fit() {
+        let n = MAX_CONFIG_NODES;
+        let mut weights = vec![0.0; n * n];
+        for i in 0..n {
+            weights[i * n + i] = 1.0;
+        }
+        let c = WireConfig {
+            version: 1,
+            nodes: n,
+            kind: SchemeKind::Full,
+            mu: vec![0.01; n],
+            sigma: vec![1.0; n],
+            projection_std: 1.0,
+            weights,
+        };
+        let bytes = c.encode_to_vec();
+        assert!(bytes.len() > crate::MAX_MESSAGE_BYTES);
+        assert!(bytes.len() <= MAX_CONFIG_BYTES, "{}", bytes.len());
+        assert_eq!(WireConfig::decode(&bytes).unwrap(), c);
+    }
+}
