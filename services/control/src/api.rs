@@ -272,6 +272,11 @@ struct NodePathParam {
 struct IfMatchHeader {
     /// `*` or the quoted version the change is meant for (the ETag of a GET), e.g. `"3"`;
     /// 409 if the current version differs.
-    #[param(rename = "If-Match", required = false, value_type = String)]
+    #[param(
+        rename = "If-Match",
+        required = false,
+        value_type = String,
+        pattern = r#"^\s*(\*|"[0-9]{1,19}"(\s*,\s*"[0-9]{1,19}")*)\s*$"#
+    )]
     if_match: Option<String>,
 }

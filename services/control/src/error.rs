@@ -141,6 +141,7 @@ impl From<Invalid> for ApiError {
         let code = match e {
             Invalid::Config(_) => "invalid_config",
             Invalid::Unstable { .. } => "mean_unstable",
+            Invalid::MeanSquareUnstable { .. } => "mean_square_unstable",
         };
         Self::unprocessable(code, e.to_string())
     }

@@ -5,16 +5,26 @@
 //! non-negative and inside the graph (the estimator's own [`CombinationWeights`] checks), and
 //! finally mean stability by the same analysis `diffusion analyze` runs
 //! ([`analyze_scheme`]). A mean-unstable network would diverge on the live nodes, so it is
-//! refused with the spectral radius in the message. The analysis is kept with the config, so
-//! `GET /v1/analysis` costs nothing.
+//! refused with the spectral radius in the message. Mean stability is not enough, though:
+//! `mu` between the mean-square and the mean bounds keeps the mean estimate stable while its
+//! MSD grows without bound (a fuzzing run found `mu = 5` on one node of the paper network:
+//! MSD +1200 dB within 3000 iterations). So the adaptation must also be stable in the mean
+//! square: the second-order recursion of diffusion LMS with these step sizes and weights
+//! ([`steady_state_msd`], Gaussian regressors, exact for `full`) must converge, for networks
+//! up to [`THEORY_MAX_NODES`]; larger ones must meet the per-node sufficient condition
+//! `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable). The analysis is kept
+//! with the config, so `GET /v1/analysis` costs nothing.
 
 use std::sync::Arc;
 
-use diffusion_estimator::analysis::{SchemeAnalysis, analyze_scheme};
+use diffusion_estimator::analysis::{
+    SchemeAnalysis, THEORY_MAX_NODES, analyze_scheme, steady_state_msd,
+};
 use diffusion_estimator::network::SchemeSpec;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::weights::CombinationWeights;
 use diffusion_estimator::{ConfigError, Scenario};
+use nalgebra::DMatrix;
 use thiserror::Error;
 
 use crate::config::NetworkConfig;
@@ -31,6 +41,17 @@ pub enum Invalid {
         scheme: String,
         spectral_radius: f64,
         detail: String,
+    },
+    #[error(
+        "refused: {scheme} would be unstable in the mean square: {detail}; each node's own LMS is mean-square stable for mu < {bound:.4} = 2 / ((m + 2) r_u){nodes}"
+    )]
+    MeanSquareUnstable {
+        scheme: String,
+        detail: String,
+        /// `2 / ((m + 2) r_u)`.
+        bound: f64,
+        /// The nodes above that bound, as text.
+        nodes: String,
     },
 }
 
@@ -179,12 +200,60 @@ fn finish(
     if !analysis.mean_stable {
         return Err(unstable(config.scheme, &analysis));
     }
+    mean_square(&config, &weights, scenario)?;
     Ok(ValidConfig {
         config,
         weights,
         analysis,
         scenario: Arc::clone(scenario),
     })
+}
+
+/// The mean-square check of the module docs.
+fn mean_square(
+    config: &NetworkConfig,
+    weights: &CombinationWeights,
+    scenario: &Scenario,
+) -> Result<(), Invalid> {
+    let data = &scenario.data;
+    let n = weights.len();
+    let bound = 2.0 / ((data.dimension as f64 + 2.0) * data.regressor_variance);
+    let above: Vec<String> = config
+        .mu
+        .iter()
+        .enumerate()
+        .filter(|(_, mu)| **mu >= bound)
+        .map(|(k, mu)| format!("{} (mu {mu})", k + 1))
+        .collect();
+    let nodes = if above.is_empty() {
+        String::new()
+    } else {
+        format!("; above it: node(s) {}", above.join(", "))
+    };
+    let refuse = |detail: String| Invalid::MeanSquareUnstable {
+        scheme: config.scheme.to_string(),
+        detail,
+        bound,
+        nodes: nodes.clone(),
+    };
+    if n <= THEORY_MAX_NODES {
+        let lambda = if config.scheme == SchemeKind::NoCooperation {
+            DMatrix::identity(n, n)
+        } else {
+            weights.matrix().clone()
+        };
+        if steady_state_msd(&lambda, data, &config.mu, true).is_none() {
+            return Err(refuse(
+                "the MSD recursion of diffusion LMS with these step sizes and weights diverges"
+                    .into(),
+            ));
+        }
+    } else if !above.is_empty() {
+        return Err(refuse(format!(
+            "{n} nodes is beyond the exact recursion ({THEORY_MAX_NODES}), and the per-node condition fails"
+        )));
+    }
+    Ok(())
 }
 
 fn spec_of(config: &NetworkConfig) -> SchemeSpec {
@@ -262,5 +331,40 @@ mod tests {
             c.sigma = vec![2.5; 7];
         });
         assert!(e.contains("unstable"), "{e}");
+    }
+
+    /// `mu = 5` on node 1 is stable in the mean (spectral radius 0.965) but not in the mean
+    /// square: on the live network its MSD grew by ~1200 dB in 3000 iterations.
+    #[test]
+    fn mean_square_unstable_step_sizes_are_refused() {
+        let s = paper();
+        let good = initial(&s, 1).unwrap().config().clone();
+        let bound = 2.0 / ((s.dimension() as f64 + 2.0) * s.data.regressor_variance);
+        for scheme in [
+            SchemeKind::Full,
+            SchemeKind::SingleBitProjection,
+            SchemeKind::NoCooperation,
+        ] {
+            let mut c = good.clone();
+            c.scheme = scheme;
+            c.mu[0] = 5.0;
+            let a = analyze_scheme(
+                &CombinationWeights::new(&c.combination.rule(), &s.topology).unwrap(),
+                &s.data,
+                &spec_of(&c),
+            );
+            assert!(a.mean_stable, "{scheme}: {a:?}");
+            let e = validate(c, &s).unwrap_err();
+            assert!(matches!(e, Invalid::MeanSquareUnstable { .. }), "{e}");
+            let text = e.to_string();
+            assert!(
+                text.contains("mean square") && text.contains("node(s) 1 (mu 5)"),
+                "{text}"
+            );
+        }
+        // just below the per-node bound every node is fine
+        let mut c = good.clone();
+        c.mu = vec![0.9 * bound; 7];
+        validate(c, &s).unwrap();
     }
 }

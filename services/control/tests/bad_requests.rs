@@ -95,6 +95,7 @@ fn cases() -> Vec<Case> {
         case("ragged matrix", net(&ragged), 422, "invalid_config", "row 2 has 6 entries, expected 7"),
         case("unstable mu (1 - 25 * 0.1 = -1.5)", net(r#"{"mu": 25}"#), 422, "mean_unstable", "spectral radius 1.5"),
         case("unstable sigma for reduced-dim", net(r#"{"scheme": {"name": "reduced-dim", "r": 2}, "sigma": 2.5}"#), 422, "mean_unstable", "max_k |1 - sigma_k| = 1.5"),
+        case("mean-stable but mean-square-unstable mu", net(r#"{"mu": 4}"#), 422, "mean_square_unstable", "unstable in the mean square"),
         case("tiny mu does not adapt", net(r#"{"mu": 1e-300}"#), 422, "mean_unstable", "spectral radius 1"),
         // nodes
         case("unknown node", Call::patch("/v1/nodes/8", r#"{"mu": 0.1}"#), 404, "unknown_node", "node ids are 1..=7"),
@@ -105,6 +106,7 @@ fn cases() -> Vec<Case> {
         case("per-node scheme", Call::patch("/v1/nodes/2", r#"{"scheme": {"name": "single-bit-sign"}}"#), 422, "scheme_is_network_wide", "the scheme is network-wide"),
         case("unknown node field", Call::patch("/v1/nodes/2", r#"{"r": 2}"#), 422, "invalid_body", "unknown field `r`"),
         case("unstable mu on one node", Call::patch("/v1/nodes/1", r#"{"mu": 25}"#), 422, "mean_unstable", "spectral radius"),
+        case("mu = 5 on one node (fuzzing found it: MSD +1200 dB)", Call::patch("/v1/nodes/1", r#"{"mu": 5}"#), 422, "mean_square_unstable", "node(s) 1 (mu 5)"),
         case("node sigma negative", Call::patch("/v1/nodes/5", r#"{"sigma": -1}"#), 422, "invalid_config", "sigma of node 5"),
         case("empty node patch", Call::patch("/v1/nodes/5", "{}"), 422, "empty_patch", "changes nothing"),
         // authentication (checked before anything else)
