@@ -189,7 +189,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     }
     let label = &scenario.schemes[scheme].label;
     let api_line = match &api {
-        Some((_, addr)) => format!("control API on http://{addr}"),
+        Some((_, addr, _)) => format!("control API on http://{addr}"),
         None => "no control API".to_string(),
     };
     eprintln!(
@@ -233,7 +233,9 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     };
     bar.finish_and_clear();
     api_stop.cancel();
-    if let Some((task, _)) = api {
+    // the scheme the network ended on (the control API may have switched it)
+    let ended = api.as_ref().map(|(_, _, state)| state.current()).filter(|c| c.version > 0);
+    if let Some((task, _, _)) = api {
         match task.await {
             Ok(Ok(())) => {}
             Ok(Err(e)) => tracing::warn!("control API: {e}"),
@@ -246,21 +248,29 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     }
     crate::shutdown::close(router).await;
     let reports = reports?;
-    print_summary(label, &reports);
+    let label = match ended {
+        Some(c) => format!(
+            "{} (configuration version {}, started as {label})",
+            c.config.scheme(),
+            c.version
+        ),
+        None => label.clone(),
+    };
+    print_summary(&label, &reports);
     Ok(())
 }
 
 type ApiTask = tokio::task::JoinHandle<Result<(), std::io::Error>>;
 
 /// Binds `--api`, declares the control service on the router's session and serves it until
-/// `stop`; the task and the address it listens on.
+/// `stop`; the task, the address it listens on and the control state.
 async fn start_api(
     router: &zenoh::Session,
     args: &Args,
     scenario: Arc<Scenario>,
     scheme: usize,
     stop: tokio_util::sync::CancellationToken,
-) -> Result<(ApiTask, std::net::SocketAddr)> {
+) -> Result<(ApiTask, std::net::SocketAddr, diffusion_control::ControlState)> {
     let listener = tokio::net::TcpListener::bind(&args.api)
         .await
         .map_err(|e| {
@@ -280,8 +290,8 @@ async fn start_api(
         diffusion_control::zenoh_state(router, &args.network, scenario, scheme, options)
             .await
             .map_err(crate::control::serve_error)?;
-    let task = tokio::spawn(diffusion_control::serve(listener, state, stop));
-    Ok((task, addr))
+    let task = tokio::spawn(diffusion_control::serve(listener, state.clone(), stop));
+    Ok((task, addr, state))
 }
 
 /// `(min iteration over nodes, "network MSD … dB, … bits/node-iteration")`; the bits are

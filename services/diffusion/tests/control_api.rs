@@ -169,7 +169,10 @@ fn run_serves_the_control_api() {
         err.contains(&format!("control API on http://127.0.0.1:{api}")),
         "{err}"
     );
-    assert!(out.contains("network MSD"), "{out}");
+    assert!(
+        out.contains("single-bit-sign (configuration version 1, started as full): network MSD"),
+        "the summary names the scheme the network ended on: {out}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     // the port is free again: the API stopped with the run
     std::net::TcpListener::bind(("127.0.0.1", api)).expect("the API's port is released");
