@@ -42,12 +42,7 @@ pub fn serve_error(e: ServeError) -> anyhow::Error {
 
 pub fn run(args: Args) -> Result<()> {
     let mut file = NetworkFile::load(&args.config)?;
-    if !args.listen.is_empty() {
-        file.zenoh.listen = args.listen.clone();
-    }
-    if !args.connect.is_empty() {
-        file.zenoh.connect = args.connect.clone();
-    }
+    file.zenoh.override_endpoints(&args.listen, &args.connect);
     let section: ControlSection = file.control_section()?;
     let options = section
         .options()

@@ -4,8 +4,12 @@
 
 mod analyze;
 mod control;
+mod dashboard;
+mod health;
 mod node;
 mod plot;
+mod probe;
+mod router;
 mod run;
 mod shutdown;
 mod simulate;
@@ -41,6 +45,13 @@ enum Command {
     Node(node::Args),
     /// The control API of a deployment (REST): reconfigures the live nodes over zenoh.
     Control(control::Args),
+    /// The live rerun dashboard of a deployment: every node's telemetry, until Ctrl-C/SIGTERM.
+    Dashboard(dashboard::Args),
+    /// A zenoh router for a deployment (nodes, control and dashboard as its clients).
+    Router(router::Args),
+    /// Health check of a service (`http://...` answers 2xx, or `tcp/HOST:PORT` accepts), for
+    /// images without a shell.
+    Probe(probe::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +62,9 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Node(args) => node::run(args),
         Command::Control(args) => control::run(args),
+        Command::Dashboard(args) => dashboard::run(args),
+        Command::Router(args) => router::run(args),
+        Command::Probe(args) => probe::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -26,16 +26,15 @@ pub struct Args {
     /// Stop after this many iterations (overrides the file's `iterations`).
     #[arg(long)]
     iterations: Option<u64>,
+    /// Serve `GET /healthz` on this address (200 while the node iterates, 503 when it has
+    /// not for 5 s), for container health checks.
+    #[arg(long, value_name = "ADDR")]
+    health: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
     let mut file = NetworkFile::load(&args.config)?;
-    if !args.listen.is_empty() {
-        file.zenoh.listen = args.listen.clone();
-    }
-    if !args.connect.is_empty() {
-        file.zenoh.connect = args.connect.clone();
-    }
+    file.zenoh.override_endpoints(&args.listen, &args.connect);
     if args.iterations.is_some() {
         file.iterations = args.iterations;
     }
@@ -46,9 +45,27 @@ pub fn run(args: Args) -> Result<()> {
     let rt = crate::shutdown::runtime()?;
     let report = rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
+        let health_listener = match &args.health {
+            Some(addr) => Some(
+                tokio::net::TcpListener::bind(addr)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("--health: cannot listen on {addr}: {e}"))?,
+            ),
+            None => None,
+        };
         let session = zenoh::open(config)
             .await
             .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let health_stop = shutdown.child_token();
+        let health = health_listener.map(|listener| {
+            tokio::spawn(crate::health::serve(
+                session.clone(),
+                diffusion_node::Keys::new(&spec.network),
+                args.id,
+                listener,
+                health_stop.clone(),
+            ))
+        });
         tracing::info!(
             "node {} of network `{}` running ({:?})",
             args.id,
@@ -56,6 +73,14 @@ pub fn run(args: Args) -> Result<()> {
             spec.mode
         );
         let report = run_node(&session, spec, shutdown).await;
+        health_stop.cancel();
+        if let Some(task) = health {
+            match task.await {
+                Ok(Err(e)) => tracing::warn!("health endpoint: {e}"),
+                Err(e) => tracing::warn!("health endpoint task: {e}"),
+                Ok(Ok(())) => {}
+            }
+        }
         crate::shutdown::close(session).await;
         report.with_context(|| format!("node {}", args.id))
     })?;

@@ -6,7 +6,9 @@
 //! do not relay for each other; a router does). The router's session also observes the
 //! telemetry for the progress line, and hosts the control API (`--api`, default
 //! `127.0.0.1:8080`; `--no-api` leaves it out), declared before the nodes start so that they
-//! fetch their configuration from it. Ctrl-C or SIGTERM stops every node and the API cleanly.
+//! fetch their configuration from it, and the rerun dashboard (`--rrd FILE`, or live: a spawned
+//! viewer or a served web viewer; `--no-dashboard` leaves it out). Ctrl-C or SIGTERM stops every
+//! node, the API and the dashboard cleanly (the recording is flushed).
 
 use std::io::IsTerminal;
 use std::sync::{Arc, Mutex};
@@ -55,9 +57,13 @@ pub struct Args {
     /// Run without the control API.
     #[arg(long, conflicts_with = "api")]
     no_api: bool,
-    /// Save a rerun recording (not available yet: the dashboard is not built).
-    #[arg(long, value_name = "FILE")]
-    rrd: Option<std::path::PathBuf>,
+    /// The live dashboard: a `rerun` viewer on PATH is spawned, else the web viewer is served
+    /// from this process (its URL is printed); `--rrd FILE` saves the recording instead.
+    #[command(flatten)]
+    viewer: crate::dashboard::SinkArgs,
+    /// Run without the dashboard.
+    #[arg(long, conflicts_with_all = ["rrd", "serve"])]
+    no_dashboard: bool,
 }
 
 /// The latest telemetry of one node, for the progress line.
@@ -69,12 +75,7 @@ struct Latest {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if args.rrd.is_some() {
-        return Err(UsageError(
-            "--rrd: the rerun dashboard is not available in this version".into(),
-        )
-        .into());
-    }
+    args.viewer.check()?;
     if !(args.rate_hz.is_finite() && args.rate_hz >= 0.0) {
         return Err(UsageError(format!("--rate-hz must be ≥ 0, got {}", args.rate_hz)).into());
     }
@@ -139,6 +140,21 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         None
     } else {
         Some(start_api(&router, &args, scenario.clone(), scheme, api_stop.clone()).await?)
+    };
+    // the dashboard before the nodes too: it sees every iteration from the first
+    let dashboard = if args.no_dashboard {
+        None
+    } else {
+        Some(
+            crate::dashboard::start(
+                &router,
+                &args.network,
+                scenario.clone(),
+                &args.viewer,
+                shutdown.child_token(),
+            )
+            .await?,
+        )
     };
     let keys = Keys::new(&args.network);
     let latest: Arc<Mutex<Vec<Latest>>> = Arc::new(Mutex::new(vec![Latest::default(); n]));
@@ -234,7 +250,10 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     bar.finish_and_clear();
     api_stop.cancel();
     // the scheme the network ended on (the control API may have switched it)
-    let ended = api.as_ref().map(|(_, _, state)| state.current()).filter(|c| c.version > 0);
+    let ended = api
+        .as_ref()
+        .map(|(_, _, state)| state.current())
+        .filter(|c| c.version > 0);
     if let Some((task, _, _)) = api {
         match task.await {
             Ok(Ok(())) => {}
@@ -242,6 +261,13 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
             Err(e) => tracing::warn!("control API task: {e}"),
         }
     }
+    let dashboard_line = match dashboard {
+        Some(d) => Some(match d.finish().await {
+            Ok(report) => crate::dashboard::summary(&report),
+            Err(e) => format!("dashboard: {e}"),
+        }),
+        None => None,
+    };
     drop(observer);
     for s in sessions {
         crate::shutdown::close(s).await;
@@ -257,6 +283,9 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         None => label.clone(),
     };
     print_summary(&label, &reports);
+    if let Some(line) = dashboard_line {
+        println!("{line}");
+    }
     Ok(())
 }
 
@@ -270,7 +299,11 @@ async fn start_api(
     scenario: Arc<Scenario>,
     scheme: usize,
     stop: tokio_util::sync::CancellationToken,
-) -> Result<(ApiTask, std::net::SocketAddr, diffusion_control::ControlState)> {
+) -> Result<(
+    ApiTask,
+    std::net::SocketAddr,
+    diffusion_control::ControlState,
+)> {
     let listener = tokio::net::TcpListener::bind(&args.api)
         .await
         .map_err(|e| {

@@ -305,6 +305,10 @@ fn run_and_node_refuse_bad_input() {
         (vec!["run", "--iterations", "0"], "--iterations"),
         (vec!["run", "--rate-hz=-5"], "--rate-hz"),
         (
+            vec!["run", "--rrd", "/nonexistent/dir/x.rrd"],
+            "does not exist",
+        ),
+        (
             vec!["node", "--config", "/nonexistent.toml", "--id", "1"],
             "cannot read",
         ),
@@ -326,7 +330,8 @@ fn run_and_node_refuse_bad_input() {
 }
 
 /// `diffusion run --iterations N` runs the paper network over zenoh and stops by itself with
-/// a summary; a lockstep run reports exactly N iterations on every node.
+/// a summary; a lockstep run reports exactly N iterations on every node. With `--rrd` the
+/// dashboard records every iteration of `network/msd_db` to the file.
 #[test]
 fn run_stops_after_its_iterations() {
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -334,6 +339,9 @@ fn run_stops_after_its_iterations() {
         .local_addr()
         .unwrap()
         .port();
+    let dir = std::env::temp_dir().join(format!("diffusion-cli-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("run.rrd");
     let o = bin()
         .args([
             "run",
@@ -345,6 +353,8 @@ fn run_stops_after_its_iterations() {
         ])
         .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{port}")])
         .args(["--api", "127.0.0.1:0"])
+        .arg("--rrd")
+        .arg(&rrd)
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
@@ -352,5 +362,43 @@ fn run_stops_after_its_iterations() {
     assert!(o.status.success(), "{err}");
     assert!(out.contains("reduced-dim-r1: network MSD"), "{out}");
     assert_eq!(out.matches(": 200 iterations").count(), 7, "{out}");
+    assert!(
+        out.contains("network/msd_db: 200 values up to iteration 200"),
+        "one network MSD value per iteration: {out}"
+    );
+    assert!(out.contains("saved to"), "{out}");
+    assert!(
+        std::fs::metadata(&rrd).unwrap().len() > 1000,
+        "a recording was written"
+    );
     assert!(!err.contains("panicked"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Without a `rerun` viewer on PATH, `diffusion run` serves the web viewer itself and prints
+/// where to open it.
+#[test]
+fn run_without_a_viewer_serves_the_web_viewer() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let empty = std::env::temp_dir().join(format!("diffusion-no-path-{}", std::process::id()));
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = bin()
+        .env("PATH", &empty)
+        .args(["run", "--iterations", "300", "--rate-hz", "500"])
+        .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--api", "127.0.0.1:0"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("dashboard: open http://127.0.0.1:"), "{err}");
+    assert!(out.contains("full: network MSD"), "{out}");
+    assert!(out.contains("dashboard: "), "{out}");
+    assert!(!err.contains("panicked"), "{err}");
+    let _ = std::fs::remove_dir_all(&empty);
 }

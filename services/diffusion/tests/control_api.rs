@@ -121,7 +121,7 @@ fn run_serves_the_control_api() {
     let child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
         .args(["run", "--scheme", "full", "--rate-hz", "500"])
         .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{}", free_port())])
-        .args(["--api", &format!("127.0.0.1:{api}")])
+        .args(["--api", &format!("127.0.0.1:{api}"), "--no-dashboard"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -20,7 +20,7 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
         .args(["run", "--scheme", "single-bit-sign", "--rate-hz", "500"])
-        .args(["--zenoh-listen", &endpoint, "--no-api"])
+        .args(["--zenoh-listen", &endpoint, "--no-api", "--no-dashboard"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()

@@ -309,6 +309,16 @@ impl NetworkFile {
 }
 
 impl ZenohSection {
+    /// Command-line endpoints replace the file's, when given (`--listen`, `--connect`).
+    pub fn override_endpoints(&mut self, listen: &[String], connect: &[String]) {
+        if !listen.is_empty() {
+            self.listen = listen.to_vec();
+        }
+        if !connect.is_empty() {
+            self.connect = connect.to_vec();
+        }
+    }
+
     /// The zenoh configuration: `config_file`, else `$ZENOH_CONFIG`, else a peer with
     /// multicast scouting off; then the keys set here on top.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, ConfigFileError> {

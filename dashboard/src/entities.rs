@@ -1,0 +1,94 @@
+//! The rerun names of the dashboard (DESIGN §3, "Rerun"), in one place so that the logger, the
+//! blueprint, the tests and `check_rrd.py` agree on them. Node ids `k` are 1-based, as on the
+//! wire.
+//!
+//! | entity | archetype | what |
+//! |---|---|---|
+//! | `network/msd_db` | `Scalars` | network MSD in dB at iteration `t` (see [`crate::network_msd`]) |
+//! | `network/topology` | `GraphNodes` + `GraphEdges` | the scenario's graph, nodes `1..=N` coloured by their MSD |
+//! | `nodes/<k>/msd_db` | `Scalars` | node `k`'s MSD in dB, `10 log10 ‖w_o − w_k‖²` |
+//! | `nodes/<k>/estimate` | `Scalars` (m instances) | node `k`'s estimate `w_k`, one series per coefficient `w[1]..w[m]` |
+//! | `nodes/<k>/payload_bits` | `Scalars` | payload bits per node-iteration: Δ`payload_bits_sent` / Δ`seq` |
+//! | `nodes/<k>/updates_dropped` | `Scalars` | cumulative updates lost (telemetry counter) |
+//! | `nodes/<k>/updates_rejected` | `Scalars` | cumulative updates refused by the decoder |
+//! | `nodes/<k>/resyncs` | `Scalars` | cumulative resyncs |
+//! | `events/config` | `TextLog` | one entry per configuration version: `version v: scheme …, mu …` |
+//! | `events/nodes` | `TextLog` | a node's first report; a node left, came back, restarted, or switched configuration version |
+//! | `diagnostics/decimated` | `Scalars` | cumulative telemetry reports not logged per node (see [`crate::Policy`]) |
+//! | `diagnostics/malformed` | `Scalars` | cumulative telemetry messages refused |
+//!
+//! Timelines: [`ITERATION`] (sequence: the node's `seq` for per-node entities, `t` for
+//! `network/msd_db`, the network iteration reached for the graph, the events and the
+//! diagnostics) and [`WALL_TIME`] (timestamp: when the dashboard logged the row). Rerun's own
+//! `log_time` is turned off: it would duplicate `wall_time`.
+
+use rerun::EntityPath;
+
+/// The sequence timeline: iterations (1-based, as `seq` on the wire).
+pub const ITERATION: &str = "iteration";
+/// The timestamp timeline: the dashboard's clock when it logged the row.
+pub const WALL_TIME: &str = "wall_time";
+
+/// The rerun application id of every dashboard recording.
+pub const APPLICATION_ID: &str = "diffusion-net";
+
+pub const NETWORK_MSD_DB: &str = "network/msd_db";
+pub const NETWORK_TOPOLOGY: &str = "network/topology";
+pub const EVENTS_CONFIG: &str = "events/config";
+pub const EVENTS_NODES: &str = "events/nodes";
+pub const DIAGNOSTICS_DECIMATED: &str = "diagnostics/decimated";
+pub const DIAGNOSTICS_MALFORMED: &str = "diagnostics/malformed";
+
+/// `nodes/<k>/msd_db`.
+pub fn node_msd_db(k: usize) -> String {
+    format!("nodes/{k}/msd_db")
+}
+/// `nodes/<k>/estimate`.
+pub fn node_estimate(k: usize) -> String {
+    format!("nodes/{k}/estimate")
+}
+/// `nodes/<k>/payload_bits`.
+pub fn node_payload_bits(k: usize) -> String {
+    format!("nodes/{k}/payload_bits")
+}
+/// `nodes/<k>/updates_dropped`.
+pub fn node_updates_dropped(k: usize) -> String {
+    format!("nodes/{k}/updates_dropped")
+}
+/// `nodes/<k>/updates_rejected`.
+pub fn node_updates_rejected(k: usize) -> String {
+    format!("nodes/{k}/updates_rejected")
+}
+/// `nodes/<k>/resyncs`.
+pub fn node_resyncs(k: usize) -> String {
+    format!("nodes/{k}/resyncs")
+}
+
+/// The per-node paths of node `k`, built once (an [`EntityPath`] clone is a reference count).
+#[derive(Debug, Clone)]
+pub(crate) struct NodePaths {
+    pub msd_db: EntityPath,
+    pub estimate: EntityPath,
+    pub payload_bits: EntityPath,
+    pub updates_dropped: EntityPath,
+    pub updates_rejected: EntityPath,
+    pub resyncs: EntityPath,
+}
+
+impl NodePaths {
+    pub fn new(k: usize) -> Self {
+        Self {
+            msd_db: EntityPath::from(node_msd_db(k)),
+            estimate: EntityPath::from(node_estimate(k)),
+            payload_bits: EntityPath::from(node_payload_bits(k)),
+            updates_dropped: EntityPath::from(node_updates_dropped(k)),
+            updates_rejected: EntityPath::from(node_updates_rejected(k)),
+            resyncs: EntityPath::from(node_resyncs(k)),
+        }
+    }
+}
+
+/// MSD in dB; values at or below zero are floored at -300 dB (a node that knows `w_o` exactly).
+pub fn db(msd: f64) -> f64 {
+    10.0 * msd.max(1e-30).log10()
+}
