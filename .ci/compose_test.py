@@ -1,0 +1,188 @@
+#!/usr/bin/env python3
+"""Checks a docker-compose deployment of diffusion-net through its REST API and telemetry.
+Run by .ci/compose-test, which builds the image and sets COMPOSE_PROJECT_NAME, API_PORT,
+ZENOH_PORT and DIFFUSION_IMAGE. Each step prints what it measured."""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+
+API = f"http://127.0.0.1:{os.environ['API_PORT']}"
+ZENOH = f"tcp/127.0.0.1:{os.environ['ZENOH_PORT']}"
+WEB = f"http://127.0.0.1:{os.environ['WEB_PORT']}/"
+PROJECT = os.environ["COMPOSE_PROJECT_NAME"]
+NODES = 7
+START = time.time()
+
+
+def log(msg):
+    print(f"[{time.time() - START:6.1f} s] {msg}", flush=True)
+
+
+def dc(*args, check=True):
+    r = subprocess.run(["docker-compose", *args], capture_output=True, text=True)
+    if check and r.returncode != 0:
+        sys.exit(f"docker-compose {' '.join(args)} failed: {r.stderr}")
+    return r.stdout
+
+
+def docker(*args, check=True):
+    r = subprocess.run(["docker", *args], capture_output=True, text=True)
+    if check and r.returncode != 0:
+        sys.exit(f"docker {' '.join(args)} failed: {r.stderr}")
+    return r.stdout
+
+
+def request(method, path, body=None):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(API + path, data=data, method=method)
+    if data is not None:
+        req.add_header("content-type", "application/json")
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, json.load(r)
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"null")
+
+
+def get(path):
+    status, body = request("GET", path)
+    if status != 200:
+        raise RuntimeError(f"GET {path}: {status} {body}")
+    return body
+
+
+def live():
+    return [get(f"/v1/nodes/{k}").get("live") or {} for k in range(1, NODES + 1)]
+
+
+def wait(what, cond, timeout):
+    deadline = time.time() + timeout
+    last = None
+    while time.time() < deadline:
+        try:
+            last = cond()
+            if last:
+                return last
+        except (OSError, RuntimeError, ValueError) as e:
+            last = e
+        time.sleep(0.5)
+    dc("logs", "--tail", "30", check=False)
+    sys.exit(f"timed out after {timeout} s waiting for: {what} (last: {last})")
+
+
+def db(x):
+    return 10 * math.log10(x)
+
+
+def network_msd_db(nodes):
+    msd = [l["msd"] for l in nodes if l.get("alive") and l.get("msd") is not None]
+    return db(sum(msd) / len(msd)) if msd else None
+
+
+def converged(ids, below):
+    l = live()
+    sel = [l[k - 1] for k in ids]
+    m = network_msd_db(sel)
+    return m is not None and m < below and all(x.get("alive") for x in sel) and m
+
+
+def container(service):
+    return f"{PROJECT}_{service}_1"
+
+
+def main():
+    log("docker-compose up")
+    dc("up", "-d", "--no-build")
+    wait("control API up, 7 nodes alive",
+         lambda: get("/healthz")["nodes_alive"] == NODES, 180)
+    wait("every container healthy", lambda: all(
+        docker("inspect", "-f", "{{.State.Health.Status}}", container(s)).strip() == "healthy"
+        for s in ["router", "control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]),
+        180)
+    log("all 10 containers healthy")
+    with urllib.request.urlopen(WEB, timeout=10) as r:
+        page = r.read()
+    if r.status != 200 or len(page) < 100:
+        sys.exit(f"the dashboard's web viewer at {WEB}: {r.status}, {len(page)} bytes")
+    log(f"dashboard web viewer at {WEB}: 200, {len(page)} bytes")
+    m = wait("full converges below -12 dB", lambda: converged(range(1, 8), -12.0), 180)
+    log(f"converged under full: network MSD {m:.2f} dB")
+
+    # an outside client (Python zenoh + generated protobuf) decodes every message
+    r = subprocess.run([sys.executable, ".ci/outside_client.py", "--connect", ZENOH,
+                        "--network", "paper", "--nodes", str(NODES), "--seconds", "4"],
+                       capture_output=True, text=True, timeout=120)
+    if r.returncode != 0:
+        sys.exit(f"outside client: {r.stdout} {r.stderr}")
+    log(f"outside Python client: {r.stdout.strip()}")
+
+    # the compression level, on every container
+    before = live()
+    status, body = request("PATCH", "/v1/network", {"scheme": {"name": "single-bit-sign"}})
+    if status != 200 or body["outcome"]["applied"] != list(range(1, 8)):
+        sys.exit(f"PATCH single-bit-sign: {status} {body}")
+    a = live()
+    time.sleep(3)
+    b = live()
+    rates = [(y["payload_bits_sent"] - x["payload_bits_sent"]) / max(1, y["seq"] - x["seq"])
+             for x, y in zip(a, b)]
+    if any(l["config_version"] != 1 for l in b) or any(r != 1.0 for r in rates):
+        sys.exit(f"after the PATCH: versions {[l['config_version'] for l in b]}, bits/iteration {rates}")
+    log(f"single-bit-sign on every container: version 1, payload bits per node-iteration {rates} "
+        f"(was {before[0]['payload_bits_sent'] / max(1, before[0]['seq']):.0f})")
+
+    # a stopped node: the others go on; started again it comes back resynced
+    dc("stop", "-t", "15", "node4")
+    wait("node 4 gone", lambda: not live()[3].get("alive"), 60)
+    others = [1, 2, 3, 5, 6, 7]
+    s0 = [l["seq"] for l in live()]
+    time.sleep(5)
+    s1 = [l["seq"] for l in live()]
+    moved = min(s1[k - 1] - s0[k - 1] for k in others)
+    m = network_msd_db([live()[k - 1] for k in others])
+    if moved < 300 or m is None or m > -10:
+        sys.exit(f"without node 4: the others advanced {moved} iterations in 5 s, MSD {m}")
+    log(f"node 4 stopped: the others advanced >= {moved} iterations in 5 s, MSD {m:.2f} dB")
+    dc("start", "node4")
+    n4 = wait("node 4 back on version 1, resynced, converged", lambda: (
+        lambda l: l.get("alive") and l.get("config_version") == 1 and l.get("resyncs", 0) >= 1
+        and l.get("msd") is not None and db(l["msd"]) < -10 and l)(live()[3]), 120)
+    log(f"node 4 restarted: version {n4['config_version']}, {n4['resyncs']} resyncs, "
+        f"MSD {db(n4['msd']):.2f} dB at its iteration {n4['seq']}")
+
+    # a partition: node 5 cut off the network, then reconnected
+    net = f"{PROJECT}_default"
+    docker("network", "disconnect", net, container("node5"))
+    wait("node 5 partitioned away", lambda: not live()[4].get("alive"), 60)
+    m = wait("the others converge without node 5",
+             lambda: converged([1, 2, 3, 4, 6, 7], -10.0), 60)
+    log(f"node 5 partitioned: the others at {m:.2f} dB")
+    docker("network", "connect", net, container("node5"))
+    n5 = wait("node 5 back, on version 1, converged", lambda: (
+        lambda l: l.get("alive") and l.get("config_version") == 1 and l.get("msd") is not None
+        and db(l["msd"]) < -10 and l)(live()[4]), 120)
+    m = wait("all 7 converge after healing", lambda: converged(range(1, 8), -10.0), 60)
+    log(f"partition healed: node 5 at its iteration {n5['seq']}, {n5['resyncs']} resyncs; "
+        f"network MSD {m:.2f} dB")
+
+    # clean stop: every container exits 0 on SIGTERM
+    dc("stop", "-t", "20")
+    ids = dc("ps", "-q").split()
+    codes = {docker("inspect", "-f", "{{.Name}}", i).strip(): docker(
+        "inspect", "-f", "{{.State.ExitCode}}", i).strip() for i in ids}
+    if any(c != "0" for c in codes.values()):
+        sys.exit(f"exit codes on stop: {codes}")
+    if len(codes) != NODES + 3:
+        sys.exit(f"expected {NODES + 3} containers, got {codes}")
+    log(f"docker-compose stop: {len(codes)} containers exited 0")
+    dc("down", "-v", "-t", "20")
+    log("down")
+
+
+if __name__ == "__main__":
+    main()

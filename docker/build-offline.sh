@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Builds the diffusion-net image without any registry: FROM scratch, with a `diffusion`
+# binary built on this host and the shared libraries `ldd` says it needs.
+#   cargo build --release --bin diffusion
+#   docker/build-offline.sh target/release/diffusion [diffusion-net:latest]
+set -euo pipefail
+bin="${1:?usage: $0 PATH/TO/diffusion [TAG]}"
+tag="${2:-diffusion-net:latest}"
+here="$(cd "$(dirname "$0")" && pwd)"
+ctx="$(mktemp -d)"
+trap 'rm -rf "$ctx"' EXIT
+root="$ctx/rootfs"
+mkdir -p "$root/usr/local/bin" "$root/etc/diffusion" "$root/tmp"
+chmod 1777 "$root/tmp"
+if command -v strip >/dev/null; then
+  strip -o "$root/usr/local/bin/diffusion" "$bin"
+else
+  cp "$bin" "$root/usr/local/bin/diffusion"
+fi
+# the dynamic loader and every library the binary links, at the same paths
+for lib in $(ldd "$bin" | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}'); do
+  mkdir -p "$root$(dirname "$lib")"
+  cp -L "$lib" "$root$lib"
+done
+# name resolution of compose service names (glibc >= 2.34 has files and dns built in)
+printf 'hosts: files dns\n' >"$root/etc/nsswitch.conf"
+cp "$here/Dockerfile.scratch" "$ctx/Dockerfile"
+docker build --quiet -t "$tag" "$ctx" >/dev/null
+echo "built $tag ($(du -sh "$root" | cut -f1) on disk): $(docker image inspect -f '{{.Id}}' "$tag")"
