@@ -71,7 +71,7 @@ def wait(what, cond, timeout):
         except (OSError, RuntimeError, ValueError) as e:
             last = e
         time.sleep(0.5)
-    dc("logs", "--tail", "30", check=False)
+    print(dc("logs", "--tail", "30", check=False))
     sys.exit(f"timed out after {timeout} s waiting for: {what} (last: {last})")
 
 
@@ -92,7 +92,8 @@ def converged(ids, below):
 
 
 def container(service):
-    return f"{PROJECT}_{service}_1"
+    """The container of a service (by id: compose v1 and v2 name them differently)."""
+    return dc("ps", "-q", service).strip()
 
 
 def main():

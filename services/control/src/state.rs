@@ -193,8 +193,18 @@ impl ControlState {
                     )
                 })?
                 .map_err(|e| ApiError::internal(format!("validation failed: {e}")))??;
+            // Above anything a node runs too: after a restart of this service its own count
+            // starts again at 0 while the nodes may run version 3; a new change must still be
+            // newer for them (or they would ignore it while their telemetry "acknowledged" it).
+            let newest = inner
+                .nodes
+                .live()
+                .iter()
+                .map(|n| n.config_version)
+                .max()
+                .unwrap_or(0);
             let version = Arc::new(Versioned {
-                version: current.version + 1,
+                version: current.version.max(newest) + 1,
                 config: valid,
             });
             *inner.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::clone(&version);

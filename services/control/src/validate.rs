@@ -12,7 +12,9 @@
 //! square: the second-order recursion of diffusion LMS with these step sizes and weights
 //! ([`steady_state_msd`], Gaussian regressors, exact for `full`) must converge, for networks
 //! up to [`THEORY_MAX_NODES`]; larger ones must meet the per-node sufficient condition
-//! `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable). The analysis is kept
+//! `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable). A configuration that
+//! meets that condition is accepted at once (the recursion is only run when some node exceeds
+//! it: a tiny `mu` would otherwise take millions of recursion steps to converge). The analysis is kept
 //! with the config, so `GET /v1/analysis` costs nothing.
 
 use std::sync::Arc;
@@ -236,6 +238,11 @@ fn mean_square(
         bound,
         nodes: nodes.clone(),
     };
+    if above.is_empty() {
+        // every node's own LMS is mean-square stable: so is the diffusion network (a convex
+        // combination of stable nodes), and the recursion (slow for tiny mu) is not needed
+        return Ok(());
+    }
     if n <= THEORY_MAX_NODES {
         let lambda = if config.scheme == SchemeKind::NoCooperation {
             DMatrix::identity(n, n)
@@ -362,9 +369,14 @@ mod tests {
                 "{text}"
             );
         }
-        // just below the per-node bound every node is fine
+        // just below the per-node bound every node is fine, and so is a tiny mu (whose
+        // recursion would need ~1e7 steps), at once
         let mut c = good.clone();
         c.mu = vec![0.9 * bound; 7];
+        validate(c, &s).unwrap();
+        let mut c = good.clone();
+        c.mu = vec![1e-5; 7];
+        c.mu[0] = 1e-3;
         validate(c, &s).unwrap();
     }
 }

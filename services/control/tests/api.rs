@@ -521,3 +521,27 @@ async fn unknown_routes_and_methods_answer_in_json() {
     assert_eq!(reply.json()["error"]["code"], "method_not_allowed");
     assert!(reply.headers.contains_key("allow"));
 }
+
+/// A restarted control service starts again at version 0 while the nodes still run, say,
+/// version 3: its next change must be newer than what they run (version 4), or the nodes would
+/// ignore it while their telemetry (naming 3 >= 1) "acknowledged" it.
+#[tokio::test(flavor = "multi_thread")]
+async fn after_a_restart_new_versions_are_above_what_the_nodes_run() {
+    let (app, nodes, _) = app(FakeNodes::new(7), None);
+    for id in 1..=7 {
+        let mut live = diffusion_control::NodeLive::new(id);
+        live.alive = true;
+        live.config_version = if id == 2 { 3 } else { 2 };
+        nodes.set_live(live);
+    }
+    let reply = Call::patch("/v1/network", r#"{"mu": 0.25}"#)
+        .without("authorization")
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(reply.json()["version"], 4, "{}", reply.text);
+    assert_eq!(reply.etag(), Some("\"4\""));
+    let network = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(network["version"], 4);
+    assert_eq!(nodes.version_of(5), Some(4));
+}

@@ -1,7 +1,8 @@
 //! `diffusion control --config FILE`: the control API of a deployment. It reads the same
 //! network file as the nodes (their scenario, scheme and zenoh settings, so its version 0 is
 //! what they start with) plus its `[control]` table, joins the nodes' zenoh network, and
-//! serves the REST API until Ctrl-C/SIGTERM.
+//! serves the REST API until Ctrl-C/SIGTERM. Without `token`/`token_env` in the file, a
+//! non-empty `DIFFUSION_API_TOKEN` in the environment is the bearer token.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -44,9 +45,18 @@ pub fn run(args: Args) -> Result<()> {
     let mut file = NetworkFile::load(&args.config)?;
     file.zenoh.override_endpoints(&args.listen, &args.connect);
     let section: ControlSection = file.control_section()?;
-    let options = section
+    let mut options = section
         .options()
         .map_err(|e| UsageError(format!("[control]: {e}")))?;
+    // like `diffusion run`: the environment's token when the file names none
+    if section.token.is_none() && section.token_env.is_none() {
+        options.token = std::env::var("DIFFUSION_API_TOKEN")
+            .ok()
+            .filter(|t| !t.is_empty());
+    }
+    if options.token.is_some() {
+        eprintln!("diffusion control: mutations need `Authorization: Bearer <token>`");
+    }
     let addr = args.api.clone().unwrap_or_else(|| section.listen.clone());
     let scenario = Arc::new(file.scenario()?);
     let scheme = file.scheme_index(&scenario)?;

@@ -50,6 +50,8 @@ pub(crate) struct Shell {
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
     /// Answers in-process inspection requests between steps.
     pub inspector: Option<Arc<Inspector>>,
+    /// `(neighbour, version)` pairs already warned about as unknown.
+    unknown_warned: std::collections::HashSet<(usize, u64)>,
 }
 
 impl Shell {
@@ -76,6 +78,7 @@ impl Shell {
             last_heard: vec![Instant::now(); n],
             pending: vec![BTreeMap::new(); n],
             inspector: None,
+            unknown_warned: std::collections::HashSet::new(),
         }
     }
 
@@ -226,13 +229,15 @@ impl Shell {
             }
             Err(ReceiveError::UnknownVersion { version, .. }) => {
                 // encoded under a configuration this node has not received yet: held until
-                // that configuration arrives (or the next resync of that neighbour)
-                warn!(
-                    "node {}: update {} of node {} is of unknown configuration {version}: held",
-                    self.links.id,
-                    update.seq,
-                    from + 1
-                );
+                // that configuration arrives (or the next resync of that neighbour); said once
+                // per neighbour and version, not per update
+                if self.unknown_warned.insert((from, version)) {
+                    warn!(
+                        "node {}: updates of node {} are of configuration {version}, unknown here: held until it arrives",
+                        self.links.id,
+                        from + 1
+                    );
+                }
                 let pending = &mut self.pending[slot];
                 pending.insert(update.seq, update);
                 if pending.len() > PENDING {
