@@ -4,38 +4,14 @@
 //! acknowledged, and `GET /v1/nodes/{k}` shows each node running the new version; SIGTERM
 //! stops everything with exit 0.
 
-use std::path::PathBuf;
+mod common;
+
 use std::process::{Child, Command, Stdio};
+
+use common::{Children, dir, free_port};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("diffusion-api-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Kills the children when the test ends, passed or not.
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 fn agent() -> ureq::Agent {
     ureq::Agent::config_builder()
@@ -203,7 +179,7 @@ mu = 0.3
 
 #[test]
 fn the_control_process_reconfigures_node_processes() {
-    let d = dir("control");
+    let d = dir("api", "control");
     std::fs::write(d.join("triangle.toml"), SCENARIO).unwrap();
     let (api, control_port) = (free_port(), free_port());
     std::fs::write(

@@ -2,8 +2,12 @@
 //! and connects to the ones before it; multicast off) form a 3-node network from one network
 //! file. In lockstep they reproduce the simulator's trial exactly; free-running they converge.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use common::{Children, dir, free_port};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
@@ -36,33 +40,6 @@ mu = 0.3
 sigma = 0.01
 projection_std = 0.1
 "#;
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("diffusion-procs-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Kills the children when the test ends, passed or not.
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 /// Starts nodes 1..=3 from `network.toml` in `dir` and returns their JSON reports.
 fn run_three(dir: &Path, network_file: &str) -> Vec<serde_json::Value> {
@@ -114,7 +91,7 @@ fn estimate(report: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn three_processes_in_lockstep_equal_the_simulator() {
-    let d = dir("lockstep");
+    let d = dir("procs", "lockstep");
     let reports = run_three(
         &d,
         r#"
@@ -145,7 +122,7 @@ mode = "lockstep"
 
 #[test]
 fn three_free_running_processes_converge() {
-    let d = dir("free");
+    let d = dir("procs", "free");
     let reports = run_three(
         &d,
         r#"
