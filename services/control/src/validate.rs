@@ -152,28 +152,8 @@ pub fn validate(config: NetworkConfig, scenario: &Arc<Scenario>) -> Result<Valid
     {
         return Err(ConfigError::RankOutOfRange { r, m }.into());
     }
-    for (what, values) in [("mu", &config.mu), ("sigma", &config.sigma)] {
-        if values.len() != n {
-            return Err(ConfigError::WrongLength {
-                what: what.to_string(),
-                expected: n,
-                got: values.len(),
-            }
-            .into());
-        }
-        if let Some((k, x)) = values
-            .iter()
-            .enumerate()
-            .find(|(_, x)| !(x.is_finite() && **x > 0.0))
-        {
-            return Err(ConfigError::out_of_range(
-                format!("{what} of node {}", k + 1),
-                "positive and finite",
-                x,
-            )
-            .into());
-        }
-    }
+    ConfigError::check_per_node("mu", &config.mu, n)?;
+    ConfigError::check_per_node("sigma", &config.sigma, n)?;
     let std = config.projection_std;
     if !(std.is_finite() && std > 0.0) {
         return Err(ConfigError::out_of_range("projection_std", "positive and finite", std).into());

@@ -8,7 +8,7 @@ mod common;
 
 use std::process::{Child, Command, Stdio};
 
-use common::{Children, dir, free_port};
+use common::{Children, SCENARIO, dir, free_port};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
@@ -153,29 +153,6 @@ fn run_serves_the_control_api() {
     // the port is free again: the API stopped with the run
     std::net::TcpListener::bind(("127.0.0.1", api)).expect("the API's port is released");
 }
-
-const SCENARIO: &str = r#"
-name = "triangle"
-iterations = 300
-trials = 1
-seed = 3
-[topology]
-kind = "edges"
-nodes = 3
-edges = [[1, 2], [2, 3], [1, 3]]
-[combination]
-rule = "scaled-metropolis"
-alpha = 0.1
-[data]
-dimension = 6
-regressor_variance = 0.1
-noise_scale = 0.1
-beta = "uniform"
-target = "gaussian"
-[[scheme]]
-name = "full"
-mu = 0.3
-"#;
 
 #[test]
 fn the_control_process_reconfigures_node_processes() {

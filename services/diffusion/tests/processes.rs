@@ -7,39 +7,11 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use common::{Children, dir, free_port};
+use common::{Children, SCENARIO, dir, free_port};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
 use diffusion_estimator::sim::Trial;
-
-const SCENARIO: &str = r#"
-name = "triangle"
-iterations = 300
-trials = 1
-seed = 3
-[topology]
-kind = "edges"
-nodes = 3
-edges = [[1, 2], [2, 3], [1, 3]]
-[combination]
-rule = "scaled-metropolis"
-alpha = 0.1
-[data]
-dimension = 6
-regressor_variance = 0.1
-noise_scale = 0.1
-beta = "uniform"
-target = "gaussian"
-[[scheme]]
-name = "full"
-mu = 0.3
-[[scheme]]
-name = "single-bit-sign"
-mu = 0.3
-sigma = 0.01
-projection_std = 0.1
-"#;
 
 /// Starts nodes 1..=3 from `network.toml` in `dir` and returns their JSON reports.
 fn run_three(dir: &Path, network_file: &str) -> Vec<serde_json::Value> {

@@ -68,6 +68,29 @@ impl ConfigError {
             value: value.to_string(),
         }
     }
+
+    /// `values` holds one value per node (`n`), each positive and finite (step sizes).
+    pub fn check_per_node(what: &str, values: &[f64], n: usize) -> Result<(), Self> {
+        if values.len() != n {
+            return Err(Self::WrongLength {
+                what: what.to_string(),
+                expected: n,
+                got: values.len(),
+            });
+        }
+        match values
+            .iter()
+            .enumerate()
+            .find(|(_, x)| !(x.is_finite() && **x > 0.0))
+        {
+            Some((k, x)) => Err(Self::out_of_range(
+                format!("{what} of node {}", k + 1),
+                "positive and finite",
+                x,
+            )),
+            None => Ok(()),
+        }
+    }
 }
 
 /// A compressed update that a decoder refuses; the replica is left unchanged.

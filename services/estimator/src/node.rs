@@ -156,26 +156,8 @@ impl NodeParams {
         weights: CombinationWeights,
     ) -> Result<Self, ConfigError> {
         let n = weights.len();
-        for (what, values) in [("mu", &mu), ("sigma", &sigma)] {
-            if values.len() != n {
-                return Err(ConfigError::WrongLength {
-                    what: what.to_string(),
-                    expected: n,
-                    got: values.len(),
-                });
-            }
-            if let Some((k, x)) = values
-                .iter()
-                .enumerate()
-                .find(|(_, x)| !(x.is_finite() && **x > 0.0))
-            {
-                return Err(ConfigError::out_of_range(
-                    format!("{what} of node {}", k + 1),
-                    "positive and finite",
-                    x,
-                ));
-            }
-        }
+        ConfigError::check_per_node("mu", &mu, n)?;
+        ConfigError::check_per_node("sigma", &sigma, n)?;
         if !(projection_std.is_finite() && projection_std > 0.0) {
             return Err(ConfigError::out_of_range(
                 "projection_std",

@@ -31,3 +31,33 @@ impl Drop for Children {
         }
     }
 }
+
+/// A 3-node triangle with m = 6 and two schemes (`full` first, then `single-bit-sign`): small
+/// enough for separate processes on two cores.
+pub const SCENARIO: &str = r#"
+name = "triangle"
+iterations = 300
+trials = 1
+seed = 3
+[topology]
+kind = "edges"
+nodes = 3
+edges = [[1, 2], [2, 3], [1, 3]]
+[combination]
+rule = "scaled-metropolis"
+alpha = 0.1
+[data]
+dimension = 6
+regressor_variance = 0.1
+noise_scale = 0.1
+beta = "uniform"
+target = "gaussian"
+[[scheme]]
+name = "full"
+mu = 0.3
+[[scheme]]
+name = "single-bit-sign"
+mu = 0.3
+sigma = 0.01
+projection_std = 0.1
+"#;
