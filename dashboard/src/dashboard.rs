@@ -289,6 +289,23 @@ impl Dashboard {
         stats(&self.inbox, &snapshot)
     }
 
+    /// Waits until `network/msd_db` has been logged through `iteration`, or `timeout` passed;
+    /// true when it was. A caller that knows where the nodes stopped calls this before
+    /// [`Dashboard::finish`]: the nodes' last telemetry may still be in flight when their
+    /// tasks end, and finishing at once would leave the last iterations out of the recording.
+    pub async fn wait_settled(&self, iteration: u64, timeout: Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if self.stats().last_iteration.is_some_and(|t| t >= iteration) {
+                return true;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
     /// Stops the subscriptions, logs what is still queued, flushes the sink (an `.rrd` file is
     /// complete on disk when this returns; served viewers stop) and gives the final accounting.
     pub async fn finish(mut self) -> Result<DashboardReport, DashboardError> {

@@ -23,6 +23,9 @@ use prost::Message;
 
 use crate::UsageError;
 
+/// How long the dashboard may take, once the nodes stopped, to log their last telemetry.
+const SETTLE_TIMEOUT: Duration = Duration::from_secs(3);
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Built-in scenario (paper-fig3, paper-fig4) or a scenario TOML file.
@@ -262,9 +265,20 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         }
     }
     let dashboard_line = match dashboard {
-        Some(d) => Some(match d.finish().await {
-            Ok(report) => crate::dashboard::summary(&report),
-            Err(e) => format!("dashboard: {e}"),
+        Some(d) => Some({
+            // the nodes' last telemetry may still be in flight: let it reach the recording
+            if let (Ok(reports), false) = (&reports, shutdown.is_cancelled()) {
+                let last = reports.iter().map(|r| r.iterations).min().unwrap_or(0);
+                if last > 0 && !d.wait_settled(last, SETTLE_TIMEOUT).await {
+                    tracing::warn!(
+                        "dashboard: iteration {last} not settled within {SETTLE_TIMEOUT:?}; the recording ends earlier"
+                    );
+                }
+            }
+            match d.finish().await {
+                Ok(report) => crate::dashboard::summary(&report),
+                Err(e) => format!("dashboard: {e}"),
+            }
         }),
         None => None,
     };
