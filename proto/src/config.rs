@@ -59,7 +59,25 @@ pub fn scheme_kind(msg: &pb::SchemeConfig) -> Result<SchemeKind, WireError> {
         Kind::ReducedDim(r) => SchemeKind::ReducedDim { r: r as usize },
         Kind::SingleBitSign(_) => SchemeKind::SingleBitSign,
         Kind::SingleBitProjection(_) => SchemeKind::SingleBitProjection,
+        Kind::AdaptiveSingleBit(_) => SchemeKind::AdaptiveSingleBit,
+        Kind::QuantizedDifferential(bits) => SchemeKind::QuantizedDifferential {
+            bits: level(bits, "quantized-differential bits")?,
+        },
+        Kind::PartialDiffusion(coords) => SchemeKind::PartialDiffusion {
+            coords: level(coords, "partial-diffusion coords")?,
+        },
+        Kind::BatchedSingleBit(batch) => SchemeKind::BatchedSingleBit {
+            batch: level(batch, "batched-single-bit batch")?,
+        },
     })
+}
+
+/// A compression level: at least 1 (the range against `m` is checked with the network).
+fn level(value: u32, what: &'static str) -> Result<usize, WireError> {
+    match usize::try_from(value) {
+        Ok(v) if v >= 1 => Ok(v),
+        _ => Err(WireError::Level { what, got: value }),
+    }
 }
 
 /// The wire form of a scheme (`reduced-dim` carries its rank `r`).
@@ -71,6 +89,16 @@ pub fn scheme_to_proto(kind: SchemeKind) -> pb::SchemeConfig {
         SchemeKind::ReducedDim { r } => Kind::ReducedDim(u32::try_from(r).unwrap_or(u32::MAX)),
         SchemeKind::SingleBitSign => Kind::SingleBitSign(pb::Empty {}),
         SchemeKind::SingleBitProjection => Kind::SingleBitProjection(pb::Empty {}),
+        SchemeKind::AdaptiveSingleBit => Kind::AdaptiveSingleBit(pb::Empty {}),
+        SchemeKind::QuantizedDifferential { bits } => {
+            Kind::QuantizedDifferential(u32::try_from(bits).unwrap_or(u32::MAX))
+        }
+        SchemeKind::PartialDiffusion { coords } => {
+            Kind::PartialDiffusion(u32::try_from(coords).unwrap_or(u32::MAX))
+        }
+        SchemeKind::BatchedSingleBit { batch } => {
+            Kind::BatchedSingleBit(u32::try_from(batch).unwrap_or(u32::MAX))
+        }
     };
     pb::SchemeConfig { kind: Some(kind) }
 }

@@ -12,6 +12,7 @@
 
 mod config;
 
+use diffusion_estimator::frontier::{MAX_BATCH, MAX_QUANT_BITS, MIN_QUANT_BITS};
 use diffusion_estimator::scheme::Payload;
 use prost::Message;
 use thiserror::Error;
@@ -54,6 +55,8 @@ pub enum WireError {
     TooManyNodes { got: usize, max: usize },
     #[error("reduced-dim rank r = 0 (r is 1..=m)")]
     RankZero,
+    #[error("{what} {got} is out of range")]
+    Level { what: &'static str, got: u32 },
     #[error("configuration {what} has {got} values, expected {expected}")]
     Shape {
         what: &'static str,
@@ -127,6 +130,63 @@ impl TryFrom<pb::Update> for WireUpdate {
             }
             P::SingleBitSign(bit) => Payload::SignBit(bit),
             P::SingleBitProjection(bit) => Payload::ProjectionBit(bit),
+            P::AdaptiveSingleBit(bit) => Payload::AdaptiveBit(bit),
+            P::PartialDiffusion(v) => {
+                check_values(&v.values)?;
+                Payload::Partial(v.values)
+            }
+            P::QuantizedDifferential(q) => {
+                let bits = usize::try_from(q.bits).unwrap_or(usize::MAX);
+                if !(MIN_QUANT_BITS..=MAX_QUANT_BITS).contains(&bits) {
+                    return Err(WireError::Level {
+                        what: "quantized-differential bits",
+                        got: q.bits,
+                    });
+                }
+                if q.levels.len() > MAX_VALUES {
+                    return Err(WireError::TooManyValues {
+                        got: q.levels.len(),
+                        max: MAX_VALUES,
+                    });
+                }
+                let levels = q
+                    .levels
+                    .iter()
+                    .map(|&l| {
+                        u16::try_from(l)
+                            .ok()
+                            .filter(|&l| u32::from(l) >> bits == 0)
+                            .ok_or(WireError::Level {
+                                what: "quantization level",
+                                got: l,
+                            })
+                    })
+                    .collect::<Result<Vec<u16>, WireError>>()?;
+                Payload::Quantized {
+                    bits: bits as u8,
+                    levels,
+                }
+            }
+            P::BatchedSingleBit(b) => {
+                let count = usize::try_from(b.count).unwrap_or(usize::MAX);
+                if count > MAX_BATCH {
+                    return Err(WireError::TooManyValues {
+                        got: count,
+                        max: MAX_BATCH,
+                    });
+                }
+                if b.packed.len() != count.div_ceil(8) {
+                    return Err(WireError::Level {
+                        what: "packed bytes of a bit batch",
+                        got: u32::try_from(b.packed.len()).unwrap_or(u32::MAX),
+                    });
+                }
+                Payload::Batch(
+                    (0..count)
+                        .map(|i| (b.packed[i / 8] >> (i % 8)) & 1 == 1)
+                        .collect(),
+                )
+            }
         };
         let keyframe = match msg.keyframe {
             Some(v) => {
@@ -154,6 +214,22 @@ impl From<&WireUpdate> for pb::Update {
             Payload::Projected(v) => P::ReducedDim(pb::Values { values: v.clone() }),
             Payload::SignBit(bit) => P::SingleBitSign(*bit),
             Payload::ProjectionBit(bit) => P::SingleBitProjection(*bit),
+            Payload::AdaptiveBit(bit) => P::AdaptiveSingleBit(*bit),
+            Payload::Partial(v) => P::PartialDiffusion(pb::Values { values: v.clone() }),
+            Payload::Quantized { bits, levels } => P::QuantizedDifferential(pb::Quantized {
+                bits: u32::from(*bits),
+                levels: levels.iter().map(|&l| u32::from(l)).collect(),
+            }),
+            Payload::Batch(bits) => {
+                let mut packed = vec![0u8; bits.len().div_ceil(8)];
+                for (i, _) in bits.iter().enumerate().filter(|(_, b)| **b) {
+                    packed[i / 8] |= 1 << (i % 8);
+                }
+                P::BatchedSingleBit(pb::Bits {
+                    count: u32::try_from(bits.len()).unwrap_or(u32::MAX),
+                    packed,
+                })
+            }
         };
         Self {
             sender: u.sender,
@@ -302,6 +378,22 @@ mod tests {
             Payload::SignBit(false),
             Payload::ProjectionBit(true),
             Payload::ProjectionBit(false),
+            Payload::AdaptiveBit(true),
+            Payload::AdaptiveBit(false),
+            Payload::Partial(vec![0.5, -3.0]),
+            Payload::Quantized {
+                bits: 2,
+                levels: vec![0, 3, 1, 2, 2, 0],
+            },
+            Payload::Quantized {
+                bits: 16,
+                levels: vec![65_535, 0, 12_345],
+            },
+            Payload::Batch(vec![]),
+            Payload::Batch(vec![
+                true, false, false, true, true, true, false, true, true,
+            ]),
+            Payload::Batch(vec![true; 1024]),
         ] {
             let u = update(payload);
             assert_eq!(WireUpdate::decode(&u.encode_to_vec()), Ok(u.clone()));
@@ -312,7 +404,11 @@ mod tests {
     /// and iterations up to 2^28 (over 8 years at 1 Hz).
     #[test]
     fn single_bit_updates_fit_in_16_bytes() {
-        for payload in [Payload::SignBit(false), Payload::ProjectionBit(true)] {
+        for payload in [
+            Payload::SignBit(false),
+            Payload::ProjectionBit(true),
+            Payload::AdaptiveBit(true),
+        ] {
             let u = WireUpdate {
                 sender: 16_383,
                 seq: (1 << 28) - 1,
@@ -361,6 +457,46 @@ mod tests {
                 })))),
             Err(WireError::TooManyValues { .. })
         ));
+        let quantized = |bits, levels| {
+            Some(pb::update::Payload::QuantizedDifferential(pb::Quantized {
+                bits,
+                levels,
+            }))
+        };
+        for (bits, levels) in [
+            (1, vec![0]),
+            (17, vec![0]),
+            (2, vec![4]),
+            (16, vec![65_536]),
+        ] {
+            assert!(matches!(
+                bad(Box::new(
+                    move |m| m.payload = quantized(bits, levels.clone())
+                )),
+                Err(WireError::Level { .. })
+            ));
+        }
+        let batch = |count, packed| {
+            Some(pb::update::Payload::BatchedSingleBit(pb::Bits {
+                count,
+                packed,
+            }))
+        };
+        assert!(matches!(
+            bad(Box::new(move |m| m.payload = batch(9, vec![0]))),
+            Err(WireError::Level { .. })
+        ));
+        assert!(matches!(
+            bad(Box::new(move |m| m.payload = batch(2000, vec![0; 250]))),
+            Err(WireError::TooManyValues { .. })
+        ));
+        assert_eq!(
+            bad(Box::new(|m| m.payload =
+                Some(pb::update::Payload::PartialDiffusion(pb::Values {
+                    values: vec![f64::NAN]
+                })))),
+            Err(WireError::NotFinite)
+        );
         assert!(matches!(
             WireUpdate::decode(&vec![0u8; MAX_MESSAGE_BYTES + 1]),
             Err(WireError::Oversize { .. })

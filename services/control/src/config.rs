@@ -1,12 +1,12 @@
 //! The network configuration the control API holds, and the changes a client can ask for.
 //!
 //! A [`NetworkConfig`] is everything about a running network that may change at runtime: the
-//! exchange scheme (and its compression level `r`), every node's step sizes `mu_k` and
-//! `sigma_k`, the projection std and the combination rule or matrix. What may *not* change at
-//! runtime (the graph, the data model, `m`) stays in the [`Scenario`] the network was started
-//! from. A config is only ever distributed as a [`Versioned`] of a
-//! [`ValidConfig`](crate::ValidConfig): parsing here checks shapes, [`crate::validate`] checks
-//! meaning.
+//! exchange scheme (and its compression level: `r`, `bits`, `coords` or `batch`), every
+//! node's step sizes `mu_k` and `sigma_k`, the projection std and the combination rule or
+//! matrix. What may *not* change at runtime (the graph, the data model, `m`) stays in the
+//! [`Scenario`] the network was started from. A config is only ever distributed as a
+//! [`Versioned`] of a [`ValidConfig`](crate::ValidConfig): parsing here checks shapes,
+//! [`crate::validate`] checks meaning.
 //!
 //! The JSON forms follow the scenario TOML (`services/estimator/src/scenario.rs`): scheme names
 //! are [`SchemeKind::name`], the combination is tagged by `rule` with the same kebab-case rule
@@ -16,7 +16,7 @@
 use std::fmt;
 use std::marker::PhantomData;
 
-use diffusion_estimator::scheme::SchemeKind;
+use diffusion_estimator::scheme::{SchemeKind, SchemeLevel};
 use diffusion_estimator::topology::Topology;
 use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
 use diffusion_estimator::{ConfigError, Scenario};
@@ -43,15 +43,23 @@ pub enum SchemeName {
     ReducedDim,
     SingleBitSign,
     SingleBitProjection,
+    AdaptiveSingleBit,
+    QuantizedDifferential,
+    PartialDiffusion,
+    BatchedSingleBit,
 }
 
 impl SchemeName {
-    pub const ALL: [SchemeName; 5] = [
+    pub const ALL: [SchemeName; 9] = [
         Self::NoCooperation,
         Self::Full,
         Self::ReducedDim,
         Self::SingleBitSign,
         Self::SingleBitProjection,
+        Self::AdaptiveSingleBit,
+        Self::QuantizedDifferential,
+        Self::PartialDiffusion,
+        Self::BatchedSingleBit,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -61,6 +69,10 @@ impl SchemeName {
             Self::ReducedDim => "reduced-dim",
             Self::SingleBitSign => "single-bit-sign",
             Self::SingleBitProjection => "single-bit-projection",
+            Self::AdaptiveSingleBit => "adaptive-single-bit",
+            Self::QuantizedDifferential => "quantized-differential",
+            Self::PartialDiffusion => "partial-diffusion",
+            Self::BatchedSingleBit => "batched-single-bit",
         }
     }
 
@@ -71,6 +83,10 @@ impl SchemeName {
             SchemeKind::ReducedDim { .. } => Self::ReducedDim,
             SchemeKind::SingleBitSign => Self::SingleBitSign,
             SchemeKind::SingleBitProjection => Self::SingleBitProjection,
+            SchemeKind::AdaptiveSingleBit => Self::AdaptiveSingleBit,
+            SchemeKind::QuantizedDifferential { .. } => Self::QuantizedDifferential,
+            SchemeKind::PartialDiffusion { .. } => Self::PartialDiffusion,
+            SchemeKind::BatchedSingleBit { .. } => Self::BatchedSingleBit,
         }
     }
 }
@@ -81,7 +97,10 @@ impl fmt::Display for SchemeName {
     }
 }
 
-/// A scheme in JSON: `{"name": "reduced-dim", "r": 2}`; `r` only for `reduced-dim`.
+/// A scheme in JSON: `{"name": "reduced-dim", "r": 2}`. Each scheme with a compression
+/// level takes exactly its own parameter: `r` for `reduced-dim`, `bits` for
+/// `quantized-differential`, `coords` for `partial-diffusion`, `batch` for
+/// `batched-single-bit`; any other parameter is refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SchemeBody {
@@ -90,31 +109,55 @@ pub struct SchemeBody {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1)]
     pub r: Option<usize>,
+    /// Bits per coordinate, `2..=16`: required for `quantized-differential`, refused for the
+    /// others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 2, maximum = 16)]
+    pub bits: Option<usize>,
+    /// Coordinates sent per iteration, `1..=m`: required for `partial-diffusion`, refused for
+    /// the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
+    pub coords: Option<usize>,
+    /// Bits sent per message (one per iteration, sent every `batch` iterations), `1..=1024`:
+    /// required for `batched-single-bit`, refused for the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1, maximum = 1024)]
+    pub batch: Option<usize>,
 }
 
 impl SchemeBody {
     pub fn of(kind: SchemeKind) -> Self {
+        let SchemeLevel {
+            r,
+            bits,
+            coords,
+            batch,
+        } = SchemeLevel::of(kind);
         Self {
             name: SchemeName::of(kind),
-            r: match kind {
-                SchemeKind::ReducedDim { r } => Some(r),
-                _ => None,
-            },
+            r,
+            bits,
+            coords,
+            batch,
         }
     }
 
-    /// The estimator's scheme (parsed by [`SchemeKind::parse`], so the names agree). The
-    /// range of `r` needs `m` and is checked by [`crate::validate`].
-    pub fn kind(&self) -> Result<SchemeKind, ConfigError> {
-        let kind = SchemeKind::parse(self.name.as_str(), self.r)?;
-        if let (Some(r), false) = (self.r, matches!(kind, SchemeKind::ReducedDim { .. })) {
-            return Err(ConfigError::out_of_range(
-                format!("r of scheme {}", self.name),
-                "absent (only reduced-dim takes r)",
-                r,
-            ));
+    /// The level as the estimator takes it.
+    pub fn level(&self) -> SchemeLevel {
+        SchemeLevel {
+            r: self.r,
+            bits: self.bits,
+            coords: self.coords,
+            batch: self.batch,
         }
-        Ok(kind)
+    }
+
+    /// The estimator's scheme (parsed by [`SchemeKind::parse_level`], so the names agree): the
+    /// scheme's own parameter is required, any other refused. The range of the level needs
+    /// `m` and is checked by [`crate::validate`].
+    pub fn kind(&self) -> Result<SchemeKind, ConfigError> {
+        SchemeKind::parse_level(self.name.as_str(), self.level())
     }
 }
 
@@ -248,7 +291,8 @@ pub struct NetworkConfig {
     /// LMS step size `mu_k`, `N` values.
     pub mu: Vec<f64>,
     /// Reconstruction step size `sigma_k` of sender `k`, `N` values (used by `reduced-dim` and
-    /// `single-bit-sign`; kept for the others).
+    /// `single-bit-sign`; the initial step of the adaptive schemes `adaptive-single-bit`,
+    /// `quantized-differential` and `batched-single-bit`; kept for the others).
     pub sigma: Vec<f64>,
     /// Standard deviation of the entries of the projections `C(t)`, `c(t)`.
     pub projection_std: f64,
@@ -284,7 +328,7 @@ impl NetworkConfig {
     /// Changing the scheme *family* (its name) without giving `sigma` or `projection_std`
     /// resets them to the new scheme's defaults, the same ones a scenario file gets when it
     /// omits them (the reconstruction step of `reduced-dim` is not a good one for
-    /// `single-bit-sign`). Changing only `r` keeps them.
+    /// `single-bit-sign`). Changing only the level (`r`, `bits`, ...) keeps them.
     pub fn patched(&self, patch: &NetworkPatch) -> Result<Self, PatchError> {
         if patch.is_empty() {
             return Err(PatchError::Empty);
@@ -356,7 +400,14 @@ pub fn reconstruction_defaults(kind: SchemeKind) -> (f64, f64) {
     match kind {
         SchemeKind::ReducedDim { .. } => (0.5, 0.5),
         SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
-        SchemeKind::NoCooperation | SchemeKind::Full => (1.0, 1.0),
+        SchemeKind::NoCooperation | SchemeKind::Full | SchemeKind::PartialDiffusion { .. } => {
+            (1.0, 1.0)
+        }
+        // the adaptive schemes: sigma is the initial reconstruction step (the projection std
+        // is unused)
+        SchemeKind::AdaptiveSingleBit
+        | SchemeKind::QuantizedDifferential { .. }
+        | SchemeKind::BatchedSingleBit { .. } => (0.01, 1.0),
     }
 }
 
@@ -465,12 +516,117 @@ mod tests {
         for name in SchemeName::ALL {
             let json = serde_json::to_value(name).unwrap();
             assert_eq!(json, name.as_str());
-            let r = (name == SchemeName::ReducedDim).then_some(2);
-            let kind = SchemeKind::parse(name.as_str(), r).unwrap();
+            let level = SchemeLevel {
+                r: (name == SchemeName::ReducedDim).then_some(2),
+                bits: (name == SchemeName::QuantizedDifferential).then_some(4),
+                coords: (name == SchemeName::PartialDiffusion).then_some(3),
+                batch: (name == SchemeName::BatchedSingleBit).then_some(8),
+            };
+            let kind = SchemeKind::parse_level(name.as_str(), level).unwrap();
             assert_eq!(kind.name(), name.as_str());
             assert_eq!(SchemeName::of(kind), name);
             assert_eq!(SchemeBody::of(kind).kind().unwrap(), kind);
+            assert_eq!(SchemeBody::of(kind).level(), level);
         }
+        assert_eq!(
+            SchemeName::ALL.map(SchemeName::as_str),
+            SchemeKind::NAMES,
+            "every estimator scheme, in the same order"
+        );
+    }
+
+    #[test]
+    fn scheme_bodies_carry_their_own_level_only() {
+        for (json, kind) in [
+            (
+                r#"{"name": "quantized-differential", "bits": 2}"#,
+                SchemeKind::QuantizedDifferential { bits: 2 },
+            ),
+            (
+                r#"{"name": "partial-diffusion", "coords": 1}"#,
+                SchemeKind::PartialDiffusion { coords: 1 },
+            ),
+            (
+                r#"{"name": "batched-single-bit", "batch": 4}"#,
+                SchemeKind::BatchedSingleBit { batch: 4 },
+            ),
+            (
+                r#"{"name": "adaptive-single-bit"}"#,
+                SchemeKind::AdaptiveSingleBit,
+            ),
+        ] {
+            let body: SchemeBody = serde_json::from_str(json).unwrap();
+            assert_eq!(body.kind().unwrap(), kind, "{json}");
+            let back: serde_json::Value = serde_json::to_value(SchemeBody::of(kind)).unwrap();
+            assert_eq!(
+                back,
+                serde_json::from_str::<serde_json::Value>(json).unwrap()
+            );
+        }
+        for (json, says) in [
+            (
+                r#"{"name": "full", "bits": 2}"#,
+                "only quantized-differential takes bits",
+            ),
+            (
+                r#"{"name": "partial-diffusion", "coords": 1, "r": 1}"#,
+                "only reduced-dim takes r",
+            ),
+            (
+                r#"{"name": "reduced-dim", "r": 1, "batch": 2}"#,
+                "only batched-single-bit takes batch",
+            ),
+            (
+                r#"{"name": "adaptive-single-bit", "coords": 2}"#,
+                "only partial-diffusion takes coords",
+            ),
+            (
+                r#"{"name": "quantized-differential"}"#,
+                "quantized-differential bits",
+            ),
+            (
+                r#"{"name": "partial-diffusion"}"#,
+                "partial-diffusion coords",
+            ),
+            (
+                r#"{"name": "batched-single-bit"}"#,
+                "batched-single-bit batch",
+            ),
+        ] {
+            let body: SchemeBody = serde_json::from_str(json).unwrap();
+            let e = body.kind().unwrap_err().to_string();
+            assert!(e.contains(says), "{json}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_new_level_keeps_sigma_a_new_family_resets_it() {
+        let s = Scenario::paper_fig3();
+        let c = NetworkConfig::from_scenario(&s, 1).unwrap();
+        let patch = |json: &str| serde_json::from_str::<NetworkPatch>(json).unwrap();
+        let q2 = c
+            .patched(&patch(
+                r#"{"scheme": {"name": "quantized-differential", "bits": 2}}"#,
+            ))
+            .unwrap();
+        assert_eq!(q2.scheme, SchemeKind::QuantizedDifferential { bits: 2 });
+        assert_eq!((q2.sigma[0], q2.projection_std), (0.01, 1.0));
+        let q8 = q2
+            .patched(&patch(
+                r#"{"scheme": {"name": "quantized-differential", "bits": 8}, "sigma": 0.02}"#,
+            ))
+            .unwrap()
+            .patched(&patch(
+                r#"{"scheme": {"name": "quantized-differential", "bits": 3}}"#,
+            ))
+            .unwrap();
+        assert_eq!(q8.sigma, vec![0.02; 7], "only the level changed");
+        let p = q8
+            .patched(&patch(
+                r#"{"scheme": {"name": "partial-diffusion", "coords": 2}}"#,
+            ))
+            .unwrap();
+        assert_eq!((p.sigma[0], p.projection_std), (1.0, 1.0));
     }
 
     #[test]
@@ -481,6 +637,10 @@ mod tests {
             ("reduced-dim", "r = 2"),
             ("single-bit-sign", ""),
             ("single-bit-projection", ""),
+            ("adaptive-single-bit", ""),
+            ("quantized-differential", "bits = 4"),
+            ("partial-diffusion", "coords = 2"),
+            ("batched-single-bit", "batch = 8"),
         ] {
             let toml = format!(
                 "topology = {{ kind = \"paper\" }}\ncombination = {{ rule = \"uniform\" }}\n\

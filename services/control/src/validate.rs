@@ -1,10 +1,11 @@
 //! Validation: the only way to a [`ValidConfig`], the only kind of config that is distributed.
 //!
 //! Everything is checked before anything changes (the linfa `Valid*` pattern): lengths, `mu`
-//! and `sigma` positive and finite, `r` in `1..=m`, the combination matrix stochastic,
-//! non-negative and inside the graph (the estimator's own [`CombinationWeights`] checks), and
-//! finally mean stability by the same analysis `diffusion analyze` runs
-//! ([`analyze_scheme`]). A mean-unstable network would diverge on the live nodes, so it is
+//! and `sigma` positive and finite, the compression level in range ([`SchemeKind::check`]:
+//! `r` and `coords` in `1..=m`, `bits` in `2..=16`, `batch` in `1..=1024`), the combination
+//! matrix stochastic, non-negative and inside the graph (the estimator's own
+//! [`CombinationWeights`] checks), and finally mean stability by the same analysis
+//! `diffusion analyze` runs ([`analyze_scheme`]). A mean-unstable network would diverge on the live nodes, so it is
 //! refused with the spectral radius in the message. Mean stability is not enough, though:
 //! `mu` between the mean-square and the mean bounds keeps the mean estimate stable while its
 //! MSD grows without bound (a fuzzing run found `mu = 5` on one node of the paper network:
@@ -16,6 +17,12 @@
 //! meets that condition is accepted at once (the recursion is only run when some node exceeds
 //! it: a tiny `mu` would otherwise take millions of recursion steps to converge). The analysis is kept
 //! with the config, so `GET /v1/analysis` costs nothing.
+//!
+//! The compressed schemes are all checked alike, as `single-bit-sign` always was: the range
+//! of their level, then the estimator's mean-stability analysis as it stands for the scheme
+//! (for `adaptive-single-bit`, `quantized-differential`, `batched-single-bit` and
+//! `partial-diffusion` it covers the adaptation block only; its `note` says why), then the
+//! same mean-square check with the combination weights.
 
 use std::sync::Arc;
 
@@ -147,11 +154,7 @@ impl ValidConfig {
 pub fn validate(config: NetworkConfig, scenario: &Arc<Scenario>) -> Result<ValidConfig, Invalid> {
     let n = scenario.nodes();
     let m = scenario.dimension();
-    if let SchemeKind::ReducedDim { r } = config.scheme
-        && !(1..=m).contains(&r)
-    {
-        return Err(ConfigError::RankOutOfRange { r, m }.into());
-    }
+    config.scheme.check(m)?;
     ConfigError::check_per_node("mu", &config.mu, n)?;
     ConfigError::check_per_node("sigma", &config.sigma, n)?;
     let std = config.projection_std;
@@ -281,6 +284,31 @@ mod tests {
     }
 
     #[test]
+    fn the_new_schemes_at_their_extreme_levels_are_valid() {
+        let s = paper();
+        let good = initial(&s, 1).unwrap().config().clone();
+        for scheme in [
+            SchemeKind::AdaptiveSingleBit,
+            SchemeKind::QuantizedDifferential { bits: 2 },
+            SchemeKind::QuantizedDifferential { bits: 16 },
+            SchemeKind::PartialDiffusion { coords: 1 },
+            SchemeKind::PartialDiffusion { coords: 6 },
+            SchemeKind::BatchedSingleBit { batch: 1 },
+            SchemeKind::BatchedSingleBit { batch: 1024 },
+        ] {
+            let mut c = good.clone();
+            c.scheme = scheme;
+            (c.sigma, c.projection_std) = {
+                let (sigma, std) = crate::config::reconstruction_defaults(scheme);
+                (vec![sigma; 7], std)
+            };
+            let v = validate(c, &s).unwrap_or_else(|e| panic!("{scheme}: {e}"));
+            assert!(v.analysis().mean_stable, "{scheme}");
+            assert_eq!(v.scenario().schemes[0].kind, scheme);
+        }
+    }
+
+    #[test]
     fn every_paper_scheme_is_valid_and_initial_weights_are_exact() {
         let s = paper();
         for i in 0..s.schemes.len() {
@@ -308,6 +336,26 @@ mod tests {
         assert!(check(&|c| c.mu.pop().map(drop).unwrap_or(())).contains("7"));
         assert!(check(&|c| c.scheme = SchemeKind::ReducedDim { r: 7 }).contains("1..=6"));
         assert!(check(&|c| c.scheme = SchemeKind::ReducedDim { r: 0 }).contains("1..=6"));
+        for (scheme, says) in [
+            (
+                SchemeKind::PartialDiffusion { coords: 0 },
+                "partial-diffusion coords must be in 1..=m",
+            ),
+            (SchemeKind::PartialDiffusion { coords: 7 }, "got 7"),
+            (
+                SchemeKind::QuantizedDifferential { bits: 1 },
+                "quantized-differential bits must be in 2..=16",
+            ),
+            (SchemeKind::QuantizedDifferential { bits: 17 }, "got 17"),
+            (
+                SchemeKind::BatchedSingleBit { batch: 0 },
+                "batched-single-bit batch must be in 1..=1024",
+            ),
+            (SchemeKind::BatchedSingleBit { batch: 1025 }, "got 1025"),
+        ] {
+            let e = check(&|c| c.scheme = scheme);
+            assert!(e.contains(says), "{scheme}: {e}");
+        }
         assert!(check(&|c| c.projection_std = f64::INFINITY).contains("projection_std"));
         assert!(
             check(&|c| c.combination = Combination::ScaledMetropolis { alpha: 2.0 })
@@ -331,6 +379,10 @@ mod tests {
             SchemeKind::Full,
             SchemeKind::SingleBitProjection,
             SchemeKind::NoCooperation,
+            SchemeKind::AdaptiveSingleBit,
+            SchemeKind::QuantizedDifferential { bits: 2 },
+            SchemeKind::PartialDiffusion { coords: 1 },
+            SchemeKind::BatchedSingleBit { batch: 4 },
         ] {
             let mut c = good.clone();
             c.scheme = scheme;

@@ -680,6 +680,33 @@ mod tests {
             kind(SchemeKind::SingleBitProjection),
             Kind::SingleBitProjection(pb::Empty {})
         );
+        assert_eq!(
+            kind(SchemeKind::AdaptiveSingleBit),
+            Kind::AdaptiveSingleBit(pb::Empty {})
+        );
+        assert_eq!(
+            kind(SchemeKind::QuantizedDifferential { bits: 2 }),
+            Kind::QuantizedDifferential(2)
+        );
+        assert_eq!(
+            kind(SchemeKind::PartialDiffusion { coords: 1 }),
+            Kind::PartialDiffusion(1)
+        );
+        assert_eq!(
+            kind(SchemeKind::BatchedSingleBit { batch: 4 }),
+            Kind::BatchedSingleBit(4)
+        );
+        for k in [
+            SchemeKind::AdaptiveSingleBit,
+            SchemeKind::QuantizedDifferential { bits: 16 },
+            SchemeKind::PartialDiffusion { coords: 6 },
+            SchemeKind::BatchedSingleBit { batch: 1024 },
+        ] {
+            assert_eq!(
+                diffusion_proto::scheme_kind(&scheme_to_proto(k)).unwrap(),
+                k
+            );
+        }
     }
 
     #[test]

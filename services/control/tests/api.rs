@@ -101,6 +101,107 @@ async fn scheme_switches_are_versioned_and_reach_every_node() {
     }
 }
 
+/// The frontier schemes switch like `reduced-dim`: each with its own level, versioned, applied
+/// by every node, shown by GET with its level and its payload bits.
+#[tokio::test(flavor = "multi_thread")]
+async fn frontier_schemes_switch_with_their_levels() {
+    let (app, nodes, _) = app(FakeNodes::new(7), Some(TOKEN));
+    let steps = [
+        (
+            json!({"name": "adaptive-single-bit"}),
+            SchemeKind::AdaptiveSingleBit,
+            1,
+            (0.01, 1.0),
+        ),
+        (
+            json!({"name": "quantized-differential", "bits": 2}),
+            SchemeKind::QuantizedDifferential { bits: 2 },
+            12,
+            (0.01, 1.0),
+        ),
+        (
+            json!({"name": "quantized-differential", "bits": 16}),
+            SchemeKind::QuantizedDifferential { bits: 16 },
+            96,
+            (0.01, 1.0),
+        ),
+        (
+            json!({"name": "partial-diffusion", "coords": 1}),
+            SchemeKind::PartialDiffusion { coords: 1 },
+            64,
+            (1.0, 1.0),
+        ),
+        (
+            json!({"name": "partial-diffusion", "coords": 6}),
+            SchemeKind::PartialDiffusion { coords: 6 },
+            384,
+            (1.0, 1.0),
+        ),
+        (
+            json!({"name": "batched-single-bit", "batch": 4}),
+            SchemeKind::BatchedSingleBit { batch: 4 },
+            1,
+            (0.01, 1.0),
+        ),
+        (
+            json!({"name": "batched-single-bit", "batch": 1024}),
+            SchemeKind::BatchedSingleBit { batch: 1024 },
+            1,
+            (0.01, 1.0),
+        ),
+    ];
+    for (i, (scheme, kind, bits, (sigma, std))) in steps.iter().enumerate() {
+        let version = i as u64 + 1;
+        let body = json!({ "scheme": scheme }).to_string();
+        let reply = Call::patch("/v1/network", &body).send(&app).await;
+        assert_eq!(reply.status, StatusCode::OK, "{body}: {}", reply.text);
+        assert_eq!(reply.etag(), Some(format!("\"{version}\"").as_str()));
+        let change = reply.json();
+        assert_eq!(change["version"], version);
+        assert_eq!(change["outcome"]["applied"], json!([1, 2, 3, 4, 5, 6, 7]));
+        assert_eq!(change["outcome"]["pending"], json!([]));
+        assert_eq!(change["network"]["scheme"], *scheme);
+
+        let now = Call::get("/v1/network").send(&app).await.json();
+        assert_eq!(now["version"], version);
+        assert_eq!(now["scheme"], *scheme, "GET shows the level, nothing else");
+        assert_eq!(now["payload_bits_per_node_iteration"], *bits, "{kind}");
+        assert_eq!(
+            now["sigma"],
+            json!(vec![*sigma; 7]),
+            "{kind}'s default sigma"
+        );
+        assert_eq!(now["projection_std"], *std, "{kind}");
+        assert_eq!(now["mu"], json!(vec![0.3; 7]));
+
+        let analysis = Call::get("/v1/analysis").send(&app).await.json();
+        assert_eq!(analysis["version"], version);
+        assert_eq!(analysis["scheme"], *scheme);
+        assert_eq!(analysis["mean_stable"], true);
+        assert!(analysis["note"].is_string(), "{analysis}");
+
+        let node = Call::get("/v1/nodes/4").send(&app).await.json();
+        assert_eq!(node["scheme"], *scheme);
+        assert_eq!(node["live"]["config_version"], version);
+
+        let last = nodes.distributed().last().cloned().expect("distributed");
+        assert_eq!(last.version, version);
+        assert_eq!(last.config.scheme(), *kind);
+        for id in 1..=7 {
+            assert_eq!(nodes.version_of(id), Some(version));
+        }
+    }
+    // back to where it started
+    let reply = Call::patch("/v1/network", r#"{"scheme": {"name": "full"}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["scheme"], json!({"name": "full"}));
+    assert_eq!(now["payload_bits_per_node_iteration"], 384);
+    assert_eq!(now["sigma"], json!(vec![1.0; 7]));
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn step_sizes_and_weights_change_and_show() {
     let (app, nodes, state) = app(FakeNodes::new(7), Some(TOKEN));
@@ -389,6 +490,39 @@ async fn openapi_lists_every_path_and_schema() {
         "PerNode",
     ] {
         assert!(schemas.contains_key(schema), "schema {schema} missing");
+    }
+    // every scheme name, and each level with the range the API accepts (schemathesis fuzzes
+    // the API from this document)
+    let names: Vec<&str> = schemas["SchemeName"]["enum"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{}", schemas["SchemeName"]))
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert_eq!(names, diffusion_estimator::scheme::SchemeKind::NAMES);
+    let body = &schemas["SchemeBody"];
+    assert_eq!(body["required"], json!(["name"]), "{body}");
+    assert_eq!(body["additionalProperties"], false, "{body}");
+    for (level, min, max) in [
+        ("r", 1, None),
+        ("bits", 2, Some(16)),
+        ("coords", 1, None),
+        ("batch", 1, Some(1024)),
+    ] {
+        let p = &body["properties"][level];
+        assert_eq!(p["minimum"], min, "{level}: {body}");
+        assert_eq!(p["maximum"], json!(max), "{level}: {body}");
+        assert!(
+            p["description"]
+                .as_str()
+                .is_some_and(|d| d.contains("required for")),
+            "{level}: {body}"
+        );
+        let types = p["type"].to_string();
+        assert!(
+            types.contains("integer") && types.contains("null"),
+            "{level}: {body}"
+        );
     }
     assert_eq!(
         doc["components"]["securitySchemes"]["bearer"]["scheme"],

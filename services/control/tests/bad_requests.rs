@@ -76,12 +76,32 @@ fn cases() -> Vec<Case> {
         case("unknown combination rule", net(r#"{"combination": {"rule": "random"}}"#), 422, "invalid_body", "unknown variant `random`"),
         case("unknown field in a rule", net(r#"{"combination": {"rule": "uniform", "alpha": 0.5}}"#), 422, "invalid_body", "unknown field `alpha`"),
         case("negative r", net(r#"{"scheme": {"name": "reduced-dim", "r": -1}}"#), 422, "invalid_body", "r"),
+        case("negative bits", net(r#"{"scheme": {"name": "quantized-differential", "bits": -2}}"#), 422, "invalid_body", "bits"),
+        case("fractional coords", net(r#"{"scheme": {"name": "partial-diffusion", "coords": 1.5}}"#), 422, "invalid_body", "coords"),
+        case("batch as a string", net(r#"{"scheme": {"name": "batched-single-bit", "batch": "4"}}"#), 422, "invalid_body", "batch"),
         case("empty patch", net("{}"), 422, "empty_patch", "changes nothing"),
         // meaning
         case("reduced-dim without r", net(r#"{"scheme": {"name": "reduced-dim"}}"#), 422, "invalid_config", "reduced-dim r"),
         case("r on full", net(r#"{"scheme": {"name": "full", "r": 2}}"#), 422, "invalid_config", "only reduced-dim takes r"),
         case("r > m", net(r#"{"scheme": {"name": "reduced-dim", "r": 7}}"#), 422, "invalid_config", "must be in 1..=6"),
         case("r = 0", net(r#"{"scheme": {"name": "reduced-dim", "r": 0}}"#), 422, "invalid_config", "r = 0 must be in 1..=6"),
+        case("bits = 1", net(r#"{"scheme": {"name": "quantized-differential", "bits": 1}}"#), 422, "invalid_config", "quantized-differential bits must be in 2..=16, got 1"),
+        case("bits = 17", net(r#"{"scheme": {"name": "quantized-differential", "bits": 17}}"#), 422, "invalid_config", "quantized-differential bits must be in 2..=16, got 17"),
+        case("huge bits", net(r#"{"scheme": {"name": "quantized-differential", "bits": 18446744073709551615}}"#), 422, "invalid_config", "must be in 2..=16"),
+        case("coords = 0", net(r#"{"scheme": {"name": "partial-diffusion", "coords": 0}}"#), 422, "invalid_config", "partial-diffusion coords must be in 1..=m (the dimension), got 0"),
+        case("coords > m", net(r#"{"scheme": {"name": "partial-diffusion", "coords": 7}}"#), 422, "invalid_config", "partial-diffusion coords must be in 1..=m (the dimension), got 7"),
+        case("batch = 0", net(r#"{"scheme": {"name": "batched-single-bit", "batch": 0}}"#), 422, "invalid_config", "batched-single-bit batch must be in 1..=1024, got 0"),
+        case("batch = 2000", net(r#"{"scheme": {"name": "batched-single-bit", "batch": 2000}}"#), 422, "invalid_config", "batched-single-bit batch must be in 1..=1024, got 2000"),
+        case("bits on full", net(r#"{"scheme": {"name": "full", "bits": 2}}"#), 422, "invalid_config", "bits of scheme full must be absent (only quantized-differential takes bits)"),
+        case("coords on adaptive-single-bit", net(r#"{"scheme": {"name": "adaptive-single-bit", "coords": 1}}"#), 422, "invalid_config", "only partial-diffusion takes coords"),
+        case("batch on single-bit-sign", net(r#"{"scheme": {"name": "single-bit-sign", "batch": 4}}"#), 422, "invalid_config", "only batched-single-bit takes batch"),
+        case("r on partial-diffusion", net(r#"{"scheme": {"name": "partial-diffusion", "coords": 1, "r": 1}}"#), 422, "invalid_config", "r of scheme partial-diffusion must be absent (only reduced-dim takes r)"),
+        case("r instead of coords", net(r#"{"scheme": {"name": "partial-diffusion", "r": 1}}"#), 422, "invalid_config", "partial-diffusion coords must be given"),
+        case("bits on reduced-dim", net(r#"{"scheme": {"name": "reduced-dim", "r": 2, "bits": 2}}"#), 422, "invalid_config", "only quantized-differential takes bits"),
+        case("quantized-differential without bits", net(r#"{"scheme": {"name": "quantized-differential"}}"#), 422, "invalid_config", "quantized-differential bits must be given"),
+        case("partial-diffusion without coords", net(r#"{"scheme": {"name": "partial-diffusion"}}"#), 422, "invalid_config", "partial-diffusion coords must be given"),
+        case("batched-single-bit without batch", net(r#"{"scheme": {"name": "batched-single-bit"}}"#), 422, "invalid_config", "batched-single-bit batch must be given"),
+        case("a good level with an unstable mu", net(r#"{"scheme": {"name": "quantized-differential", "bits": 4}, "mu": 4}"#), 422, "mean_square_unstable", "quantized-differential-b4 would be unstable in the mean square"),
         case("negative mu", net(r#"{"mu": -0.1}"#), 422, "invalid_config", "mu of node 1 must be positive and finite"),
         case("zero sigma", net(r#"{"sigma": 0}"#), 422, "invalid_config", "sigma of node 1 must be positive"),
         case("negative sigma of one node", net(r#"{"sigma": [1, 1, 1, -2, 1, 1, 1]}"#), 422, "invalid_config", "sigma of node 4"),
@@ -104,6 +124,8 @@ fn cases() -> Vec<Case> {
         case("GET a negative node", Call::get("/v1/nodes/-1"), 400, "bad_node_id", "1..=7"),
         case("GET a huge node", Call::get("/v1/nodes/99999999999999999999999"), 400, "bad_node_id", "1..=7"),
         case("per-node scheme", Call::patch("/v1/nodes/2", r#"{"scheme": {"name": "single-bit-sign"}}"#), 422, "scheme_is_network_wide", "the scheme is network-wide"),
+        case("per-node new scheme", Call::patch("/v1/nodes/2", r#"{"scheme": {"name": "partial-diffusion", "coords": 2}}"#), 422, "scheme_is_network_wide", "node 2 cannot run partial-diffusion-c2"),
+        case("per-node bits on full", Call::patch("/v1/nodes/2", r#"{"scheme": {"name": "full", "bits": 3}}"#), 422, "invalid_config", "only quantized-differential takes bits"),
         case("unknown node field", Call::patch("/v1/nodes/2", r#"{"r": 2}"#), 422, "invalid_body", "unknown field `r`"),
         case("unstable mu on one node", Call::patch("/v1/nodes/1", r#"{"mu": 25}"#), 422, "mean_unstable", "spectral radius"),
         case("mu = 5 on one node (fuzzing found it: MSD +1200 dB)", Call::patch("/v1/nodes/1", r#"{"mu": 5}"#), 422, "mean_square_unstable", "node(s) 1 (mu 5)"),
@@ -183,4 +205,54 @@ async fn a_refusal_after_a_change_keeps_that_change() {
     assert_eq!(state.current().version, 1);
     let analysis = Call::get("/v1/analysis").send(&app).await.json();
     assert_eq!(analysis["scheme"], json!({"name": "reduced-dim", "r": 3}));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_bad_level_after_a_switch_keeps_the_switch() {
+    let (app, nodes, state) = app(FakeNodes::new(7), Some(TOKEN));
+    let ok = net(r#"{"scheme": {"name": "quantized-differential", "bits": 2}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(ok.status, StatusCode::OK, "{}", ok.text);
+    let before = Call::get("/v1/network").send(&app).await.text;
+    for (body, says) in [
+        (
+            r#"{"scheme": {"name": "quantized-differential", "bits": 17}}"#,
+            "quantized-differential bits must be in 2..=16, got 17",
+        ),
+        (
+            r#"{"scheme": {"name": "quantized-differential"}, "mu": 0.2}"#,
+            "quantized-differential bits must be given",
+        ),
+        (
+            r#"{"scheme": {"name": "quantized-differential", "bits": 3, "coords": 1}}"#,
+            "only partial-diffusion takes coords",
+        ),
+    ] {
+        let bad = net(body).send(&app).await;
+        assert_eq!(bad.status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+        let message = bad.json()["error"]["message"].as_str().unwrap().to_string();
+        assert!(message.contains(says), "{body}: {message}");
+        assert_eq!(Call::get("/v1/network").send(&app).await.text, before);
+        assert_eq!(state.current().version, 1);
+    }
+    // a node may restate the network's scheme with its level, not another level
+    let same = Call::patch(
+        "/v1/nodes/3",
+        r#"{"scheme": {"name": "quantized-differential", "bits": 2}, "mu": 0.25}"#,
+    )
+    .send(&app)
+    .await;
+    assert_eq!(same.status, StatusCode::OK, "{}", same.text);
+    let other = Call::patch(
+        "/v1/nodes/3",
+        r#"{"scheme": {"name": "quantized-differential", "bits": 4}}"#,
+    )
+    .send(&app)
+    .await;
+    assert_eq!(other.status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(other.json()["error"]["code"], "scheme_is_network_wide");
+    assert_eq!(state.current().version, 2);
+    let versions: Vec<u64> = nodes.distributed().iter().map(|v| v.version).collect();
+    assert_eq!(versions, vec![1, 2]);
 }

@@ -40,6 +40,9 @@ fn key() -> impl Strategy<Value = String> {
         Just("combination"),
         Just("name"),
         Just("r"),
+        Just("bits"),
+        Just("coords"),
+        Just("batch"),
         Just("rule"),
         Just("alpha"),
         Just("rows"),
@@ -55,6 +58,10 @@ fn word() -> impl Strategy<Value = Value> {
         Just("single-bit-sign"),
         Just("single-bit-projection"),
         Just("no-cooperation"),
+        Just("adaptive-single-bit"),
+        Just("quantized-differential"),
+        Just("partial-diffusion"),
+        Just("batched-single-bit"),
         Just("metropolis"),
         Just("scaled-metropolis"),
         Just("uniform"),
@@ -89,11 +96,13 @@ fn step() -> impl Strategy<Value = Value> {
 
 /// Bodies that are closer to valid: a patch object with typed-looking fields.
 fn patch() -> impl Strategy<Value = Value> {
-    let rank = prop_oneof![1 => number(), 3 => (1u64..=6).prop_map(|r| json!(r))];
-    let scheme = (word(), prop::option::of(rank)).prop_map(|(name, r)| match r {
-        Some(r) => json!({"name": name, "r": r}),
-        None => json!({"name": name}),
-    });
+    let rank = prop_oneof![1 => number(), 3 => (1u64..=6).prop_map(|r| json!(r)), 1 => (1u64..=2000).prop_map(|r| json!(r))];
+    let level_key = prop_oneof![Just("r"), Just("bits"), Just("coords"), Just("batch")];
+    let scheme =
+        (word(), prop::option::of((level_key, rank))).prop_map(|(name, level)| match level {
+            Some((key, value)) => json!({"name": name, key: value}),
+            None => json!({"name": name}),
+        });
     let per_node = prop_oneof![
         number(),
         prop::collection::vec(number(), 0..9).prop_map(Value::Array)

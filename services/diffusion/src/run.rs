@@ -28,7 +28,8 @@ const SETTLE_TIMEOUT: Duration = Duration::from_secs(3);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (paper-fig3, paper-fig4) or a scenario TOML file.
+    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg) or
+    /// a scenario TOML file.
     #[arg(long, default_value = "paper-fig3")]
     scenario: String,
     /// Scheme label within the scenario (default: its first cooperating scheme, `full` for

@@ -1,5 +1,8 @@
 //! `diffusion simulate`: Monte-Carlo runs of a scenario, with a progress bar, and the three
-//! output files of the contract (DESIGN §3): `msd.csv`, `summary.json`, `msd.png`.
+//! output files of the contract (DESIGN §3): `msd.csv`, `summary.json`, `msd.png`, plus
+//! `msd_vs_bits.png` (MSD against the payload bits a node sent: the frontier). When the
+//! scenario has a `full` scheme, every scheme's summary also says how many iterations and bits
+//! it needs to come within 1 dB of `full`'s steady state.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -7,14 +10,18 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use diffusion_estimator::analysis::{SchemeAnalysis, analyze_scheme};
-use diffusion_estimator::sim::{SimOutput, db, simulate, summarize};
+use diffusion_estimator::scheme::{SchemeKind, SchemeLevel};
+use diffusion_estimator::sim::{
+    SimOutput, cumulative_payload_bits, db, iterations_to_within_1db_of, simulate, summarize,
+};
 use diffusion_estimator::{ConfigError, Scenario};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Map, Value, json};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (paper-fig3, paper-fig4) or a scenario TOML file.
+    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg) or
+    /// a scenario TOML file.
     #[arg(long, default_value = "paper-fig3")]
     scenario: String,
     /// Iterations per trial (default: the scenario's).
@@ -107,11 +114,30 @@ pub fn run(args: Args) -> Result<()> {
     )
     .with_context(|| format!("cannot write {}", out.join("summary.json").display()))?;
     crate::plot::msd_png(&out.join("msd.png"), &scenario.name, &output)?;
+    let bits: Vec<Vec<f64>> = scenario
+        .schemes
+        .iter()
+        .map(|spec| {
+            (1..=output.iterations)
+                .map(|t| cumulative_payload_bits(spec.kind, scenario.dimension(), t) as f64)
+                .collect()
+        })
+        .collect();
+    crate::plot::msd_vs_bits_png(
+        &out.join("msd_vs_bits.png"),
+        &scenario.name,
+        &output,
+        &bits,
+        full_steady_state(&scenario, &output),
+    )?;
 
     let node_iterations = scenario.nodes() as f64 * total as f64 * scenario.schemes.len() as f64;
     if !args.quiet {
         print!("{}", table(&scenario, &summary));
-        println!("wrote {}/{{msd.csv,summary.json,msd.png}}", out.display());
+        println!(
+            "wrote {}/{{msd.csv,summary.json,msd.png,msd_vs_bits.png}}",
+            out.display()
+        );
     }
     eprintln!(
         "simulated {node_iterations:.0} node-iterations in {seconds:.2} s ({:.3e} node-iterations/s)",
@@ -139,13 +165,33 @@ fn write_csv(path: &Path, output: &SimOutput) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// The steady state (dB) of the scenario's first `full` scheme, the frontier's reference.
+fn full_steady_state(scenario: &Scenario, output: &SimOutput) -> Option<f64> {
+    scenario
+        .schemes
+        .iter()
+        .zip(&output.msd)
+        .find(|(spec, _)| spec.kind == SchemeKind::Full)
+        .map(|(_, curve)| summarize(curve).steady_state_msd_db)
+        .filter(|x| x.is_finite())
+}
+
 fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput) -> Value {
     let mut schemes = Map::new();
+    let m = scenario.dimension();
+    let full = full_steady_state(scenario, output);
+    let full_iterations = scenario
+        .schemes
+        .iter()
+        .zip(&output.msd)
+        .find(|(spec, _)| spec.kind == SchemeKind::Full)
+        .and_then(|(_, curve)| full.and_then(|level| iterations_to_within_1db_of(curve, level)));
     for ((spec, curve), a) in scenario.schemes.iter().zip(&output.msd).zip(analyses) {
         let s = summarize(curve);
         let mut entry = json!({
             "scheme": spec.kind.name(),
-            "payload_bits_per_node_iteration": spec.kind.payload_bits(scenario.dimension()),
+            "payload_bits_per_node_iteration": spec.kind.payload_bits(m),
+            "messages_per_node_iteration": spec.kind.messages_per_iteration(),
             "steady_state_msd_db": finite(s.steady_state_msd_db),
             "final_msd_db": finite(s.final_msd_db),
             "iterations_to_within_1db_of_steady_state": s.iterations_to_within_1db,
@@ -155,10 +201,32 @@ fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput)
             "sigma": spec.sigma,
             "projection_std": spec.projection_std,
         });
-        if let diffusion_estimator::scheme::SchemeKind::ReducedDim { r } = spec.kind {
-            entry["r"] = json!(r);
+        let level = SchemeLevel::of(spec.kind);
+        for (key, value) in [
+            ("r", level.r),
+            ("bits", level.bits),
+            ("coords", level.coords),
+            ("batch", level.batch),
+        ] {
+            if let Some(v) = value {
+                entry[key] = json!(v);
+            }
         }
-        if let Some(theory) = a.theory_steady_state_msd_db {
+        if let Some(level_db) = full {
+            let t = iterations_to_within_1db_of(curve, level_db);
+            entry["iterations_to_within_1db_of_full"] = json!(t);
+            entry["payload_bits_to_within_1db_of_full"] =
+                json!(t.map(|t| cumulative_payload_bits(spec.kind, m, t)));
+            entry["iterations_relative_to_full"] = json!(
+                t.zip(full_iterations)
+                    .map(|(t, f)| t as f64 / f.max(1) as f64)
+            );
+        }
+        // the theory is for a constant w_o: with a drifting one it does not apply
+        if let Some(theory) = a
+            .theory_steady_state_msd_db
+            .filter(|_| scenario.data.drift == 0.0)
+        {
             entry["theory_steady_state_msd_db"] = json!(theory);
         }
         schemes.insert(spec.label.clone(), entry);
@@ -171,6 +239,8 @@ fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput)
         "trials": output.trials,
         "seed": scenario.seed,
         "steady_state_window": "mean of the linear MSD over the last 10% of iterations",
+        "full_steady_state_msd_db": full,
+        "within_1db_of_full": "first iteration whose MSD is at most full's steady state + 1 dB; bits: payload bits one node sent by then",
         "schemes": schemes,
     })
 }
@@ -183,21 +253,30 @@ fn finite(x: f64) -> Value {
 /// The summary as a table, schemes in scenario order.
 fn table(scenario: &Scenario, summary: &Value) -> String {
     let mut s = format!(
-        "{:<24} {:>10} {:>12} {:>14} {:>10}\n",
-        "scheme", "bits/iter", "steady (dB)", "within 1 dB at", "theory"
+        "{:<28} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}\n",
+        "scheme",
+        "bits/iter",
+        "steady (dB)",
+        "within 1 dB at",
+        "theory",
+        "to full+1dB (it)",
+        "bits by then"
     );
     let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
     for label in scenario.labels() {
         let e = &summary["schemes"][&label];
         let within = e["iterations_to_within_1db_of_steady_state"].as_u64();
+        let count = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
         let _ = writeln!(
             s,
-            "{:<24} {:>10} {:>12} {:>14} {:>10}",
+            "{:<28} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}",
             label,
             e["payload_bits_per_node_iteration"].to_string(),
             num(&e["steady_state_msd_db"]),
             within.map_or("-".into(), |t| t.to_string()),
             num(&e["theory_steady_state_msd_db"]),
+            count(&e["iterations_to_within_1db_of_full"]),
+            count(&e["payload_bits_to_within_1db_of_full"]),
         );
     }
     s

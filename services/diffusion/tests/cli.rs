@@ -113,6 +113,66 @@ fn results_do_not_depend_on_threads_and_file_equals_builtin() {
     assert_eq!(csv(&a), csv(&c));
 }
 
+/// The frontier scenario: the schemes beyond the paper, the second plot, and the bits each
+/// scheme needs to come within 1 dB of `full`'s steady state (the 1-bit adaptive scheme within
+/// 2x full's iterations: issue 7's target, on 20 trials).
+#[test]
+fn frontier_reports_bits_to_full() {
+    let out = tmp("frontier");
+    let o = simulate(
+        &[
+            "--scenario",
+            "frontier",
+            "--iterations",
+            "1500",
+            "--trials",
+            "20",
+        ],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("msd.csv")).unwrap();
+    assert_eq!(
+        csv.lines().next().unwrap(),
+        "iteration,full,reduced-dim-r1,single-bit-sign,single-bit-projection,partial-diffusion-c1,quantized-differential-b2,adaptive-single-bit,batched-single-bit-x4,batched-single-bit-x16"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let schemes = &summary["schemes"];
+    let full_t = schemes["full"]["iterations_to_within_1db_of_full"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(
+        schemes["full"]["payload_bits_to_within_1db_of_full"],
+        full_t * 384
+    );
+    let adaptive = &schemes["adaptive-single-bit"];
+    assert_eq!(adaptive["payload_bits_per_node_iteration"], 1);
+    let t = adaptive["iterations_to_within_1db_of_full"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(adaptive["payload_bits_to_within_1db_of_full"], t);
+    assert!(t <= 2 * full_t, "adaptive-single-bit {t} vs full {full_t}");
+    let batched = &schemes["batched-single-bit-x16"];
+    assert_eq!(batched["batch"], 16);
+    assert_eq!(batched["messages_per_node_iteration"], 1.0 / 16.0);
+    assert_eq!(
+        schemes["quantized-differential-b2"]["payload_bits_per_node_iteration"],
+        12
+    );
+    assert_eq!(schemes["quantized-differential-b2"]["bits"], 2);
+    // the paper's single-bit-sign is far slower (or not there at all in 1500 iterations)
+    assert!(
+        schemes["single-bit-sign"]["iterations_to_within_1db_of_full"]
+            .as_u64()
+            .is_none_or(|s| s > 10 * full_t)
+    );
+    for name in ["msd.png", "msd_vs_bits.png"] {
+        let png = std::fs::read(out.join(name)).unwrap();
+        assert!(png.len() > 10_000 && png.starts_with(b"\x89PNG"), "{name}");
+    }
+}
+
 #[test]
 fn fig4_columns() {
     let out = tmp("fig4");

@@ -114,6 +114,20 @@ pub fn analyze_scheme(
                 "reconstruction outside the paper's linear analysis (unit-norm replicas, bounded)",
             ),
         ),
+        SchemeKind::PartialDiffusion { .. } => (
+            None,
+            None,
+            Some("reconstruction exact on every coordinate once per ceil(m / coords) iterations"),
+        ),
+        SchemeKind::AdaptiveSingleBit
+        | SchemeKind::QuantizedDifferential { .. }
+        | SchemeKind::BatchedSingleBit { .. } => (
+            None,
+            None,
+            Some(
+                "reconstruction adapts its own step (bounded), outside the linear analysis: adaptation part only",
+            ),
+        ),
     };
     let spectral = [Some(adaptation), reconstruction, step_factor]
         .into_iter()

@@ -42,6 +42,9 @@ pub struct DataSpec {
     pub noise_scale: f64,
     pub beta: NoiseSpec,
     pub target: TargetSpec,
+    /// Standard deviation of the random-walk step of every entry of `w_o` per iteration
+    /// (`0`: a constant `w_o`, as in the paper), see [`TargetWalk`].
+    pub drift: f64,
 }
 
 impl DataSpec {
@@ -53,7 +56,13 @@ impl DataSpec {
             noise_scale: 0.1,
             beta: NoiseSpec::Uniform,
             target: TargetSpec::Gaussian,
+            drift: 0.0,
         }
+    }
+
+    /// The unknown of a trial over time, starting from the trial's draw.
+    pub fn walk(&self, seed: u64, start: &[f64]) -> TargetWalk {
+        TargetWalk::new(seed, self.drift, start.to_vec())
     }
 
     /// Expected noise variance per node, averaged over the `beta` draw (`E[beta] = 1/2`).
@@ -102,6 +111,56 @@ pub struct TrialDraw {
     pub target: Vec<f64>,
     /// `sigma_v,i^2` per node.
     pub noise_variance: Vec<f64>,
+}
+
+/// A drifting unknown: `w_o(0)` is the trial's draw and `w_o(t) = w_o(t - 1) + drift z(t)`,
+/// with `z(t)` the `t`-th block of `m` standard normals of domain `Walk`, stream 0 (read in
+/// order, `rand_distr`'s ziggurat). Iteration `t` observes `w_o(t)`, and its MSD is measured
+/// against `w_o(t)`. With `drift = 0` it is constant and draws nothing.
+#[derive(Debug, Clone)]
+pub struct TargetWalk {
+    seed: u64,
+    drift: f64,
+    start: Vec<f64>,
+    current: Vec<f64>,
+    stream: Stream,
+    /// The iteration `current` belongs to.
+    t: u64,
+}
+
+impl TargetWalk {
+    pub fn new(seed: u64, drift: f64, start: Vec<f64>) -> Self {
+        Self {
+            seed,
+            drift,
+            current: start.clone(),
+            start,
+            stream: Stream::new(seed, Domain::Walk, 0),
+            t: 0,
+        }
+    }
+
+    /// Whether the unknown moves at all.
+    pub fn drifts(&self) -> bool {
+        self.drift > 0.0
+    }
+
+    /// `w_o(t)`; asking for an earlier iteration replays the walk from the start.
+    pub fn at(&mut self, t: u64) -> &[f64] {
+        if !self.drifts() {
+            return &self.current;
+        }
+        if t < self.t {
+            *self = Self::new(self.seed, self.drift, std::mem::take(&mut self.start));
+        }
+        while self.t < t {
+            for w in &mut self.current {
+                *w += self.drift * self.stream.ziggurat_normal();
+            }
+            self.t += 1;
+        }
+        &self.current
+    }
 }
 
 /// The observation stream of one node: `(u_k(t), d_k(t))` for any `t`.

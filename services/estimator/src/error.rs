@@ -50,7 +50,7 @@ pub enum ConfigError {
     #[error("a scenario needs at least one scheme")]
     NoSchemes,
     #[error(
-        "unknown scheme `{0}` (known: no-cooperation, full, reduced-dim, single-bit-sign, single-bit-projection)"
+        "unknown scheme `{0}` (known: no-cooperation, full, reduced-dim, single-bit-sign, single-bit-projection, adaptive-single-bit, quantized-differential, partial-diffusion, batched-single-bit)"
     )]
     UnknownScheme(String),
 }
@@ -105,4 +105,10 @@ pub enum DecodeError {
     WrongDimension { expected: usize, got: usize },
     #[error("payload holds a NaN or infinite value")]
     NotFinite,
+    #[error("payload is of compression level {got}, the decoder runs {expected}")]
+    WrongLevel { expected: usize, got: usize },
+    #[error("quantization level {level} does not fit in {bits} bits")]
+    LevelOutOfRange { level: u16, bits: usize },
+    #[error("replica state has a step outside its bounds or a last bit other than -1, 0, 1")]
+    BadState,
 }

@@ -25,6 +25,7 @@ pub trait Real:
     fn gt(self, other: Self) -> Self::Mask;
     fn all(mask: Self::Mask) -> bool;
     fn sqrt(self) -> Self;
+    fn floor(self) -> Self;
     /// `self >= 0` (the paper's `sign(0) = +1`).
     fn non_negative(self) -> Self::Mask;
     /// `self > threshold && self` is finite.
@@ -33,6 +34,7 @@ pub trait Real:
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
     fn mask_ne(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     fn any(mask: Self::Mask) -> bool;
 }
 
@@ -64,6 +66,10 @@ impl Real for f64 {
         f64::sqrt(self)
     }
     #[inline(always)]
+    fn floor(self) -> Self {
+        f64::floor(self)
+    }
+    #[inline(always)]
     fn non_negative(self) -> bool {
         self >= 0.0
     }
@@ -82,6 +88,10 @@ impl Real for f64 {
     #[inline(always)]
     fn mask_and(a: bool, b: bool) -> bool {
         a && b
+    }
+    #[inline(always)]
+    fn mask_or(a: bool, b: bool) -> bool {
+        a || b
     }
     #[inline(always)]
     fn any(mask: bool) -> bool {
@@ -154,6 +164,10 @@ impl Real for Lanes4 {
         Self(self.0.sqrt())
     }
     #[inline(always)]
+    fn floor(self) -> Self {
+        Self(self.0.floor())
+    }
+    #[inline(always)]
     fn non_negative(self) -> wide::f64x4 {
         self.0.simd_ge(wide::f64x4::ZERO)
     }
@@ -174,6 +188,10 @@ impl Real for Lanes4 {
         a & b
     }
     #[inline(always)]
+    fn mask_or(a: wide::f64x4, b: wide::f64x4) -> wide::f64x4 {
+        a | b
+    }
+    #[inline(always)]
     fn any(mask: wide::f64x4) -> bool {
         mask.any()
     }
@@ -183,6 +201,8 @@ impl Real for Lanes4 {
 /// gain `K = C^T (C C^T)^-1` column-major (`m x r`, empty unless reduced-dim), and `||c(t)||^2`.
 #[derive(Debug, Clone, Copy)]
 pub struct ProjectionView<'a, R> {
+    /// The iteration `t`.
+    pub t: u64,
     pub rows: &'a [R],
     pub gain: &'a [R],
     pub first_row_norm_sq: R,

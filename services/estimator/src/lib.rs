@@ -16,6 +16,7 @@
 //! | [`topology`] | connected graphs: edge lists, ring, grid, random geometric |
 //! | [`weights`] | combination rules and the checked combination matrix |
 //! | [`lanes`] | the kernels' number type: one trial (`f64`) or several in lockstep |
+//! | [`frontier`] | the kernels of the schemes beyond the paper: adaptive single bit, quantized differential, partial diffusion, batching |
 //! | [`scheme`] | the exchange schemes as encoder/decoder pairs, LMS adaptation and ATC combination |
 //! | [`network`] | one network under one scheme, stepped an iteration at a time |
 //! | [`node`] | one node of a deployed network as a sans-IO state machine (ordering, resync, liveness) |
@@ -38,6 +39,7 @@
 pub mod analysis;
 pub mod data;
 pub mod error;
+pub mod frontier;
 pub mod lanes;
 pub mod network;
 pub mod node;

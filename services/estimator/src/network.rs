@@ -9,6 +9,7 @@
 //! [`Encoder`](crate::scheme::Encoder)/[`Decoder`](crate::scheme::Decoder) pairs computes the
 //! same numbers (a test checks it bit for bit).
 
+use crate::frontier;
 use crate::lanes::{ProjectionView, Real};
 use crate::scheme::{SchemeKind, kernel};
 use crate::weights::CombinationWeights;
@@ -41,9 +42,16 @@ pub struct SchemeNetwork<R: Real = f64> {
     phi: Vec<R>,
     /// Receiver-side replicas `a_k` (identical at every neighbour of `k`).
     replicas: Vec<R>,
-    /// `single-bit-sign`: the senders' own replicas.
+    /// `single-bit-sign`, `batched-single-bit`: the senders' own replicas.
     sender_replicas: Vec<R>,
-    /// One payload `z` (reduced-dim) and the decoder's scratch.
+    /// The adaptive schemes: each replica's state besides `a` (node-major,
+    /// `state_len - m` per node: the steps, then the last bits).
+    aux: Vec<R>,
+    /// `batched-single-bit`: the senders' own states besides `a` (ahead of the receivers'
+    /// between batches).
+    sender_aux: Vec<R>,
+    /// One payload `z` (reduced-dim, partial diffusion, quantization levels) and the
+    /// decoder's scratch.
     z: Vec<R>,
     scratch: Vec<R>,
 }
@@ -56,12 +64,24 @@ impl<R: Real> SchemeNetwork<R> {
             .flat_map(|_| kind.initial_replica(m))
             .map(R::splat)
             .collect();
-        let sender_replicas = if kind == SchemeKind::SingleBitSign {
+        let batched = matches!(kind, SchemeKind::BatchedSingleBit { .. });
+        let sender_replicas = if kind == SchemeKind::SingleBitSign || batched {
             replicas.clone()
         } else {
             Vec::new()
         };
-        let r = kind.projection_rows();
+        let aux_len = kind.state_len(m) - m;
+        let aux: Vec<R> = (0..nodes)
+            .flat_map(|k| {
+                (0..aux_len).map(move |i| R::splat(if i < m { spec.sigma[k] } else { 0.0 }))
+            })
+            .collect();
+        let sender_aux = if batched { aux.clone() } else { Vec::new() };
+        let r = kind.projection_rows().max(match kind {
+            SchemeKind::PartialDiffusion { coords } => coords,
+            SchemeKind::QuantizedDifferential { .. } => m,
+            _ => 0,
+        });
         Self {
             kind,
             m,
@@ -71,6 +91,8 @@ impl<R: Real> SchemeNetwork<R> {
             phi: vec![R::splat(0.0); nodes * m],
             replicas,
             sender_replicas,
+            aux,
+            sender_aux,
             z: vec![R::splat(0.0); r],
             scratch: vec![R::splat(0.0); r],
         }
@@ -140,10 +162,13 @@ impl<R: Real> SchemeNetwork<R> {
             phi,
             replicas,
             sender_replicas,
+            aux,
+            sender_aux,
             z,
             scratch,
             ..
         } = self;
+        let t = projection.t;
         // Adapt, then encode and apply the payload to the replica. The match is outside the
         // node loop so each scheme runs a tight loop of its own kernel.
         let nodes = w
@@ -179,6 +204,46 @@ impl<R: Real> SchemeNetwork<R> {
                     kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
                     let bit = kernel::projection_encode::<M, R>(projection, phik);
                     kernel::projection_decode::<M, R>(projection, bit, ak);
+                }
+            }
+            SchemeKind::PartialDiffusion { .. } => {
+                for (k, (((wk, phik), (uk, &dk)), ak)) in nodes {
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    frontier::partial_encode::<R>(t, phik, z);
+                    frontier::partial_apply::<R>(t, z, ak);
+                }
+            }
+            // the sender's state is the receivers' (both run the same steps on the same bits)
+            SchemeKind::AdaptiveSingleBit => {
+                for ((k, (((wk, phik), (uk, &dk)), ak)), auxk) in
+                    nodes.zip(aux.chunks_exact_mut(2 * m))
+                {
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    let (step, last) = auxk.split_at_mut(m);
+                    frontier::adm_encode::<R>(t, phik, ak, step, last);
+                }
+            }
+            SchemeKind::QuantizedDifferential { bits } => {
+                for ((k, (((wk, phik), (uk, &dk)), ak)), step) in nodes.zip(aux.chunks_exact_mut(m))
+                {
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    frontier::quant_encode::<R>(t, bits, phik, ak, step, z);
+                }
+            }
+            // senders run ahead; the receivers hold the state of the last batch
+            SchemeKind::BatchedSingleBit { batch } => {
+                for ((k, (((wk, phik), (uk, &dk)), _)), (sk, auxk)) in nodes.zip(
+                    sender_replicas
+                        .chunks_exact_mut(m)
+                        .zip(sender_aux.chunks_exact_mut(2 * m)),
+                ) {
+                    kernel::adapt::<M, R>(wk, uk, dk, mu[k], phik);
+                    let (step, last) = auxk.split_at_mut(m);
+                    frontier::adm_encode::<R>(t, phik, sk, step, last);
+                }
+                if t.is_multiple_of(batch as u64) {
+                    replicas.copy_from_slice(sender_replicas);
+                    aux.copy_from_slice(sender_aux);
                 }
             }
         }
@@ -296,6 +361,23 @@ mod tests {
     fn simulator_network_equals_linked_encoders_and_decoders() {
         let mut scenario = Scenario::paper_fig4();
         scenario.schemes.extend(Scenario::paper_fig3().schemes);
+        let template = scenario.schemes[0].clone();
+        for kind in [
+            SchemeKind::AdaptiveSingleBit,
+            SchemeKind::QuantizedDifferential { bits: 2 },
+            SchemeKind::QuantizedDifferential { bits: 5 },
+            SchemeKind::PartialDiffusion { coords: 1 },
+            SchemeKind::PartialDiffusion { coords: 4 },
+            SchemeKind::BatchedSingleBit { batch: 1 },
+            SchemeKind::BatchedSingleBit { batch: 7 },
+        ] {
+            scenario.schemes.push(SchemeSpec {
+                label: kind.to_string(),
+                kind,
+                sigma: vec![0.02; template.mu.len()],
+                ..template.clone()
+            });
+        }
         let (n, m) = (scenario.nodes(), scenario.dimension());
         let seed = 3;
         let draw = scenario.data.draw_trial(n, seed);
@@ -313,6 +395,7 @@ mod tests {
                 for (k, src) in sources.iter_mut().enumerate() {
                     d[k] = src.sample(t, &draw.target, &mut u[k * m..(k + 1) * m]);
                 }
+                p.set_iteration(t);
                 if rows > 0 {
                     source.fill_standard(t, rows, m, &mut g);
                     p.refill(
@@ -322,6 +405,7 @@ mod tests {
                         spec.projection_std,
                         matches!(spec.kind, SchemeKind::ReducedDim { .. }),
                     );
+                    p.set_iteration(t);
                 }
                 fast.step(&scenario.weights, &u, &d, &p.view(), &draw.target);
                 linked.step(spec, &scenario.weights, &u, &d, &p);

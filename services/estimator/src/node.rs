@@ -70,7 +70,7 @@
 
 use thiserror::Error;
 
-use crate::data::{NodeSource, TrialDraw};
+use crate::data::{NodeSource, TargetWalk, TrialDraw};
 use crate::error::ConfigError;
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
@@ -264,11 +264,7 @@ impl Version {
                 });
             }
         }
-        if let SchemeKind::ReducedDim { r } = kind
-            && !(1..=m).contains(&r)
-        {
-            return Err(ConfigError::RankOutOfRange { r, m });
-        }
+        kind.check(m)?;
         if let Some(&(k, value)) = weights
             .neighbour_weights(index)
             .iter()
@@ -408,6 +404,7 @@ impl ProjectionCache {
     fn get(&mut self, t: u64, kind: SchemeKind, std: f64, m: usize) -> &Projection {
         let rows = kind.projection_rows();
         if rows == 0 {
+            self.none.set_iteration(t);
             return &self.none;
         }
         let key = Some(ProjectionKey {
@@ -427,6 +424,7 @@ impl ProjectionCache {
             self.slots[victim]
                 .1
                 .refill(&self.g, rows, m, std, with_gain);
+            self.slots[victim].1.set_iteration(t);
             self.slots[victim].0 = key;
             victim
         };
@@ -466,6 +464,8 @@ pub struct NodeCore {
     source: NodeSource,
     /// `w_o` when the node knows it (the synthetic source does; external data may not).
     target: Option<Vec<f64>>,
+    /// `w_o(t)` of the synthetic source when it drifts.
+    walk: TargetWalk,
     projections: ProjectionCache,
     t: u64,
     last_error_sq: f64,
@@ -522,6 +522,7 @@ impl NodeCore {
             u: vec![0.0; m],
             neighbours,
             source: NodeSource::new(seed, index, &scenario.data, draw.noise_variance[index]),
+            walk: scenario.data.walk(seed, &draw.target),
             target: Some(draw.target),
             projections: ProjectionCache::new(seed),
             t: 0,
@@ -596,11 +597,17 @@ impl NodeCore {
         self.neighbour(from).map(|n| n.applied)
     }
 
-    /// What this node holds of neighbour `from`'s `phi` (its replica), for inspection: after
-    /// update [`applied`](Self::applied) it must equal the sender's
-    /// [`snapshot`](Self::snapshot) at that seq, unless [`is_behind`](Self::is_behind).
+    /// What this node holds of neighbour `from`'s `phi` (its replica `a_k`).
     pub fn replica(&self, from: usize) -> Option<&[f64]> {
         self.neighbour(from).map(|n| n.replica.estimate())
+    }
+
+    /// The whole state of the replica of neighbour `from` (`a_k`, and the adaptive schemes'
+    /// steps and last bits), for inspection: after update [`applied`](Self::applied) it must
+    /// equal the sender's [`snapshot`](Self::snapshot) at that seq, unless
+    /// [`is_behind`](Self::is_behind).
+    pub fn replica_state(&self, from: usize) -> Option<Vec<f64>> {
+        self.neighbour(from).map(|n| n.replica.state())
     }
 
     /// The configuration version of neighbour `from`'s replica (of the last update or snapshot
@@ -754,6 +761,11 @@ impl NodeCore {
     /// `(seq, payload)` to send (of version [`config_version`](Self::config_version)).
     pub fn adapt_and_encode(&mut self) -> (u64, Payload) {
         let t = self.t + 1;
+        if self.walk.drifts()
+            && let Some(target) = &mut self.target
+        {
+            target.copy_from_slice(self.walk.at(t));
+        }
         let target = self.target.as_deref().unwrap_or(&self.phi);
         let d = self.source.sample(t, target, &mut self.u);
         self.encode_next(d)
@@ -912,20 +924,17 @@ impl NodeCore {
         }
     }
 
-    /// `(seq, replica)`: what every neighbour holds of this node after its last update.
+    /// `(seq, replica)`: what every neighbour holds of this node after its last update (the
+    /// replica's whole [`state`](Decoder::state): for the adaptive schemes `a` and the steps).
     pub fn snapshot(&self) -> (u64, Vec<f64>) {
-        (self.t, self.own_replica.estimate().to_vec())
+        (self.t, self.own_replica.state())
     }
 
     /// `(seq, version, replica)`: [`snapshot`](Self::snapshot) with the configuration version
     /// the replica is in (after a switch at this boundary: the new one, and the replica is the
     /// continuity rule's start).
     pub fn snapshot_versioned(&self) -> (u64, u64, Vec<f64>) {
-        (
-            self.t,
-            self.current.version,
-            self.own_replica.estimate().to_vec(),
-        )
+        (self.t, self.current.version, self.own_replica.state())
     }
 
     /// Replaces the replica of neighbour `from` by its snapshot `(seq, replica)`, as of the
@@ -954,29 +963,22 @@ impl NodeCore {
         replica: &[f64],
     ) -> Result<(), ReceiveError> {
         let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
-        let refused = if replica.len() != self.m {
-            Some(crate::error::DecodeError::WrongDimension {
-                expected: self.m,
-                got: replica.len(),
-            })
-        } else if replica.iter().any(|x| !x.is_finite()) {
-            Some(crate::error::DecodeError::NotFinite)
-        } else {
-            None
-        };
-        if let Some(reason) = refused {
-            return Err(ReceiveError::Rejected { from, reason });
-        }
         let target = self.target(pos, seq, version)?;
         let m = self.m;
         let n = &mut self.neighbours[pos];
-        match target {
-            Some(target) => {
-                n.replica = decoder_at(target, m, replica);
-                n.version = version;
-                n.projection_std = target.projection_std;
-            }
-            None => n.replica.set_estimate(replica),
+        // the snapshot is a whole state of the snapshot's version: checked into a new decoder,
+        // so a refused one changes nothing
+        let mut next = match target {
+            Some(target) => Decoder::new(target.kind, m, target.sigma),
+            None => n.replica.clone(),
+        };
+        if let Err(reason) = next.set_state(replica) {
+            return Err(ReceiveError::Rejected { from, reason });
+        }
+        n.replica = next;
+        if let Some(target) = target {
+            n.version = version;
+            n.projection_std = target.projection_std;
         }
         n.applied = seq;
         n.any_version = false;
@@ -1002,9 +1004,8 @@ impl NodeCore {
     /// next snapshot, whatever its `seq`), of any known configuration version: a restarted
     /// node may come back in another one (module docs, "Starting at a version").
     pub fn rejoin(&mut self, from: usize) {
-        let m = self.m;
         if let Some(n) = self.neighbours.iter_mut().find(|n| n.index == from) {
-            n.replica.set_estimate(&n.replica.kind().initial_replica(m));
+            n.replica.reset();
             n.applied = 0;
             n.needs_resync = false;
             n.any_version = true;
@@ -1113,6 +1114,10 @@ mod tests {
         scenario
             .schemes
             .extend(Scenario::paper_fig4().schemes.into_iter().skip(2));
+        scenario
+            .schemes
+            .extend(Scenario::frontier().schemes.into_iter().skip(4));
+        scenario.data.drift = 0.01;
         let seed = 21;
         let iterations = 200;
         let mut trial = Trial::new(&scenario, seed);
@@ -1137,8 +1142,11 @@ mod tests {
     /// Lost updates mark the replica for resync; after the resync it equals the sender's.
     #[test]
     fn lost_updates_resync_to_the_exact_replica() {
-        let scenario = Scenario::paper_fig3();
-        for s in [2, 3, 4] {
+        let mut scenario = Scenario::paper_fig3();
+        scenario
+            .schemes
+            .extend(Scenario::frontier().schemes.into_iter().skip(4));
+        for s in [2, 3, 4, 5, 6, 7, 8, 9] {
             let mut dropped = 0;
             let nodes = lockstep(&scenario, s, 5, 300, |t, from, to| {
                 let lose = (t * 31 + from as u64 * 7 + to as u64 * 3).is_multiple_of(10);
@@ -1152,7 +1160,7 @@ mod tests {
                 for &k in scenario.topology.neighbours(node.index()) {
                     let theirs = nodes[k].snapshot().1;
                     let n = node.neighbours.iter().find(|n| n.index == k).unwrap();
-                    assert_eq!(n.replica.estimate(), &theirs[..]);
+                    assert_eq!(n.replica.state(), theirs);
                 }
                 assert!(node.msd().is_some_and(f64::is_finite));
             }

@@ -46,6 +46,9 @@ impl ProjectionSource {
 /// for several trials in lockstep (`R = Lanes4`, each lane that trial's own `C(t)`).
 #[derive(Debug, Clone)]
 pub struct Projection<R: Real = f64> {
+    /// The iteration `t` this is the projection of (the schemes beyond the paper read it:
+    /// rotating coordinates, dither, batch boundaries).
+    t: u64,
     /// Rows `r` and columns `m` of `C(t)` (for the single-bit schemes `r = 1`).
     rows: usize,
     m: usize,
@@ -166,6 +169,7 @@ impl<R: Real> Projection<R> {
     /// An empty projection for schemes that use none.
     pub fn none() -> Self {
         Self {
+            t: 0,
             rows: 0,
             m: 0,
             rows_major: Vec::new(),
@@ -260,10 +264,23 @@ impl<R: Real> Projection<R> {
         self.gain = gain;
     }
 
+    /// Sets the iteration this projection belongs to.
+    #[inline(always)]
+    pub fn set_iteration(&mut self, t: u64) {
+        self.t = t;
+    }
+
+    /// The iteration this projection belongs to.
+    #[inline(always)]
+    pub fn iteration(&self) -> u64 {
+        self.t
+    }
+
     /// What the kernels read of this projection.
     #[inline(always)]
     pub fn view(&self) -> ProjectionView<'_, R> {
         ProjectionView {
+            t: self.t,
             rows: &self.rows_major,
             gain: &self.gain,
             first_row_norm_sq: self.first_row_norm_sq,

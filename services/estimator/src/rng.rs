@@ -38,6 +38,8 @@ pub enum Domain {
     Projection = 3,
     /// Node positions of random geometric graphs. Stream 0, under the topology's own seed.
     Topology = 4,
+    /// The random-walk increments of a drifting `w_o`. Stream 0, `m` normals per iteration.
+    Walk = 5,
 }
 
 /// 2^-53: converts the top 53 bits of a `u64` into a double in `[0, 1)`.

@@ -13,12 +13,18 @@ use serde::Deserialize;
 use crate::data::{DataSpec, NoiseSpec, TargetSpec};
 use crate::error::ConfigError;
 use crate::network::SchemeSpec;
-use crate::scheme::SchemeKind;
+use crate::scheme::{SchemeKind, SchemeLevel};
 use crate::topology::Topology;
 use crate::weights::{CombinationRule, CombinationWeights};
 
 /// Names of the built-in scenarios.
-pub const BUILT_IN: [&str; 2] = ["paper-fig3", "paper-fig4"];
+pub const BUILT_IN: [&str; 5] = [
+    "paper-fig3",
+    "paper-fig4",
+    "frontier",
+    "frontier-tracking",
+    "frontier-rgg",
+];
 
 /// A checked scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +46,9 @@ impl Scenario {
         match name_or_path {
             "paper-fig3" => Ok(Self::paper_fig3()),
             "paper-fig4" => Ok(Self::paper_fig4()),
+            "frontier" => Ok(Self::frontier()),
+            "frontier-tracking" => Ok(Self::frontier_tracking()),
+            "frontier-rgg" => Ok(Self::frontier_rgg()),
             other if other.ends_with(".toml") || Path::new(other).exists() => {
                 let text = std::fs::read_to_string(other).map_err(|e| ConfigError::Io {
                     path: other.to_string(),
@@ -84,6 +93,55 @@ impl Scenario {
         paper("paper-fig4", PAPER_FIG4_ITERATIONS, schemes)
     }
 
+    /// The bits/quality frontier on the paper's network and data: `full` and the paper's
+    /// compressed schemes against the schemes beyond the paper, all with the paper's `mu`.
+    pub fn frontier() -> Self {
+        frontier(
+            "frontier",
+            FRONTIER_ITERATIONS,
+            DEFAULT_TRIALS,
+            RawTopology::Paper {},
+            RawCombination::ScaledMetropolis { alpha: 0.1 },
+            RawData::default(),
+        )
+    }
+
+    /// [`frontier`](Self::frontier) tracking a random-walk `w_o` (drift 0.002 per entry and
+    /// iteration): a steady state set by how fast each scheme follows.
+    pub fn frontier_tracking() -> Self {
+        frontier(
+            "frontier-tracking",
+            FRONTIER_ITERATIONS,
+            DEFAULT_TRIALS,
+            RawTopology::Paper {},
+            RawCombination::ScaledMetropolis { alpha: 0.1 },
+            RawData {
+                drift: FRONTIER_DRIFT,
+                ..RawData::default()
+            },
+        )
+    }
+
+    /// The frontier on a 100-node random geometric network (radius 0.2 in the unit square)
+    /// with `m = 10` and the paper's weights (`0.1 / max(n_i, n_k)`).
+    pub fn frontier_rgg() -> Self {
+        frontier(
+            "frontier-rgg",
+            FRONTIER_RGG_ITERATIONS,
+            FRONTIER_RGG_TRIALS,
+            RawTopology::RandomGeometric {
+                nodes: 100,
+                radius: 0.2,
+                seed: 0,
+            },
+            RawCombination::ScaledMetropolis { alpha: 0.1 },
+            RawData {
+                dimension: 10,
+                ..RawData::default()
+            },
+        )
+    }
+
     pub fn nodes(&self) -> usize {
         self.topology.len()
     }
@@ -112,6 +170,79 @@ fn paper(name: &str, iterations: u64, schemes: Vec<RawScheme>) -> Scenario {
     .validate(name)
     .expect("the paper scenarios are valid")
 }
+
+fn frontier(
+    name: &str,
+    iterations: u64,
+    trials: u64,
+    topology: RawTopology,
+    combination: RawCombination,
+    data: RawData,
+) -> Scenario {
+    let scheme = |name: &str, level: SchemeLevel| RawScheme {
+        r: level.r,
+        bits: level.bits,
+        coords: level.coords,
+        batch: level.batch,
+        ..RawScheme::paper(name, None)
+    };
+    let none = SchemeLevel::default();
+    RawScenario {
+        name: Some(name.to_string()),
+        iterations: Some(iterations),
+        trials: Some(trials),
+        seed: Some(DEFAULT_SEED),
+        topology,
+        combination,
+        data,
+        scheme: vec![
+            scheme("full", none),
+            scheme("reduced-dim", SchemeLevel { r: Some(1), ..none }),
+            scheme("single-bit-sign", none),
+            scheme("single-bit-projection", none),
+            scheme(
+                "partial-diffusion",
+                SchemeLevel {
+                    coords: Some(1),
+                    ..none
+                },
+            ),
+            scheme(
+                "quantized-differential",
+                SchemeLevel {
+                    bits: Some(2),
+                    ..none
+                },
+            ),
+            scheme("adaptive-single-bit", none),
+            scheme(
+                "batched-single-bit",
+                SchemeLevel {
+                    batch: Some(4),
+                    ..none
+                },
+            ),
+            scheme(
+                "batched-single-bit",
+                SchemeLevel {
+                    batch: Some(16),
+                    ..none
+                },
+            ),
+        ],
+    }
+    .validate(name)
+    .expect("the frontier scenarios are valid")
+}
+
+/// Iterations of the frontier scenarios on the paper network (the paper's single-bit schemes
+/// settle within them).
+pub const FRONTIER_ITERATIONS: u64 = 10_000;
+/// Random-walk drift of `frontier-tracking`.
+pub const FRONTIER_DRIFT: f64 = 0.002;
+/// Iterations and trials of `frontier-rgg` (100 nodes: fewer trials, the network averages).
+pub const FRONTIER_RGG_ITERATIONS: u64 = 3000;
+pub const FRONTIER_RGG_TRIALS: u64 = 20;
 
 /// Iterations of `paper-fig3`: enough for the slowest scheme (single-bit-sign) to settle.
 pub const PAPER_FIG3_ITERATIONS: u64 = 10_000;
@@ -231,6 +362,7 @@ struct RawData {
     noise_scale: f64,
     beta: RawDraw,
     target: RawDraw,
+    drift: f64,
 }
 
 impl Default for RawData {
@@ -241,6 +373,7 @@ impl Default for RawData {
             noise_scale: 0.1,
             beta: RawDraw::Named("uniform".into()),
             target: RawDraw::Named("gaussian".into()),
+            drift: 0.0,
         }
     }
 }
@@ -287,6 +420,9 @@ struct RawScheme {
     name: String,
     label: Option<String>,
     r: Option<usize>,
+    bits: Option<usize>,
+    coords: Option<usize>,
+    batch: Option<usize>,
     mu: PerNode,
     sigma: Option<PerNode>,
     projection_std: Option<f64>,
@@ -299,6 +435,9 @@ impl RawScheme {
             name: name.to_string(),
             label: None,
             r,
+            bits: None,
+            coords: None,
+            batch: None,
             mu: PerNode::All(if name == "no-cooperation" { 0.03 } else { 0.3 }),
             sigma: None,
             projection_std: None,
@@ -311,7 +450,13 @@ fn paper_reconstruction(kind: SchemeKind) -> (f64, f64) {
     match kind {
         SchemeKind::ReducedDim { .. } => (0.5, 0.5),
         SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
-        SchemeKind::NoCooperation | SchemeKind::Full => (1.0, 1.0),
+        SchemeKind::NoCooperation | SchemeKind::Full | SchemeKind::PartialDiffusion { .. } => {
+            (1.0, 1.0)
+        }
+        // the adaptive schemes: sigma is the initial step (it adapts within a few iterations)
+        SchemeKind::AdaptiveSingleBit
+        | SchemeKind::QuantizedDifferential { .. }
+        | SchemeKind::BatchedSingleBit { .. } => (0.01, 1.0),
     }
 }
 
@@ -346,19 +491,16 @@ impl RawScenario {
         }
         let mut schemes: Vec<SchemeSpec> = Vec::new();
         for raw in self.scheme {
-            let kind = SchemeKind::parse(&raw.name, raw.r)?;
-            if let SchemeKind::ReducedDim { r } = kind
-                && !(1..=m).contains(&r)
-            {
-                return Err(ConfigError::RankOutOfRange { r, m });
-            }
-            if raw.r.is_some() && !matches!(kind, SchemeKind::ReducedDim { .. }) {
-                return Err(ConfigError::out_of_range(
-                    format!("r of scheme {}", raw.name),
-                    "absent (only reduced-dim takes r)",
-                    raw.r.unwrap_or_default(),
-                ));
-            }
+            let kind = SchemeKind::parse_level(
+                &raw.name,
+                SchemeLevel {
+                    r: raw.r,
+                    bits: raw.bits,
+                    coords: raw.coords,
+                    batch: raw.batch,
+                },
+            )?;
+            kind.check(m)?;
             let (paper_sigma, paper_std) = paper_reconstruction(kind);
             let label = raw.label.unwrap_or_else(|| kind.to_string());
             let mu = raw.mu.expand(&format!("mu of {label}"), n)?;
@@ -446,12 +588,20 @@ impl RawData {
             None => TargetSpec::Gaussian,
             Some(v) => TargetSpec::Fixed(v),
         };
+        if !(self.drift.is_finite() && self.drift >= 0.0) {
+            return Err(ConfigError::out_of_range(
+                "data.drift",
+                "non-negative and finite",
+                self.drift,
+            ));
+        }
         Ok(DataSpec {
             dimension: m,
             regressor_variance: self.regressor_variance,
             noise_scale: self.noise_scale,
             beta,
             target,
+            drift: self.drift,
         })
     }
 }

@@ -19,6 +19,7 @@
 use std::fmt;
 
 use crate::error::{ConfigError, DecodeError};
+use crate::frontier;
 use crate::projection::Projection;
 
 /// Bits of one transmitted real number (`f64`).
@@ -29,9 +30,51 @@ pub const BITS_PER_REAL: u64 = 64;
 pub enum SchemeKind {
     NoCooperation,
     Full,
-    ReducedDim { r: usize },
+    ReducedDim {
+        r: usize,
+    },
     SingleBitSign,
     SingleBitProjection,
+    /// Adaptive delta modulation of one coordinate per iteration ([`crate::frontier`]).
+    AdaptiveSingleBit,
+    /// `bits` per coordinate, dithered, of `phi_k - a_k`.
+    QuantizedDifferential {
+        bits: usize,
+    },
+    /// `coords` of the `m` coordinates of `phi_k` per iteration, rotating.
+    PartialDiffusion {
+        coords: usize,
+    },
+    /// `adaptive-single-bit`, its bits sent `batch` at a time.
+    BatchedSingleBit {
+        batch: usize,
+    },
+}
+
+/// The compression level of a scheme, by the name of its parameter (scenario files, the
+/// control API): `r` of `reduced-dim`, `bits` of `quantized-differential`, `coords` of
+/// `partial-diffusion`, `batch` of `batched-single-bit`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SchemeLevel {
+    pub r: Option<usize>,
+    pub bits: Option<usize>,
+    pub coords: Option<usize>,
+    pub batch: Option<usize>,
+}
+
+impl SchemeLevel {
+    /// The level of `kind` (the one parameter it takes, if any).
+    pub fn of(kind: SchemeKind) -> Self {
+        let mut level = Self::default();
+        match kind {
+            SchemeKind::ReducedDim { r } => level.r = Some(r),
+            SchemeKind::QuantizedDifferential { bits } => level.bits = Some(bits),
+            SchemeKind::PartialDiffusion { coords } => level.coords = Some(coords),
+            SchemeKind::BatchedSingleBit { batch } => level.batch = Some(batch),
+            _ => {}
+        }
+        level
+    }
 }
 
 impl SchemeKind {
@@ -43,39 +86,183 @@ impl SchemeKind {
             Self::ReducedDim { .. } => "reduced-dim",
             Self::SingleBitSign => "single-bit-sign",
             Self::SingleBitProjection => "single-bit-projection",
+            Self::AdaptiveSingleBit => "adaptive-single-bit",
+            Self::QuantizedDifferential { .. } => "quantized-differential",
+            Self::PartialDiffusion { .. } => "partial-diffusion",
+            Self::BatchedSingleBit { .. } => "batched-single-bit",
         }
     }
 
+    /// Every scheme name.
+    pub const NAMES: [&'static str; 9] = [
+        "no-cooperation",
+        "full",
+        "reduced-dim",
+        "single-bit-sign",
+        "single-bit-projection",
+        "adaptive-single-bit",
+        "quantized-differential",
+        "partial-diffusion",
+        "batched-single-bit",
+    ];
+
     /// Parses a scheme name; `r` is required for (and only used by) `reduced-dim`.
     pub fn parse(name: &str, r: Option<usize>) -> Result<Self, ConfigError> {
-        Ok(match name {
+        Self::parse_level(
+            name,
+            SchemeLevel {
+                r,
+                ..SchemeLevel::default()
+            },
+        )
+    }
+
+    /// Parses a scheme name with its level: the scheme's own parameter is required, any other
+    /// is an error (a `bits` given to `reduced-dim` is a mistake, not something to ignore).
+    pub fn parse_level(name: &str, level: SchemeLevel) -> Result<Self, ConfigError> {
+        let need = |value: Option<usize>, key: &str| {
+            value.ok_or_else(|| {
+                ConfigError::out_of_range(format!("{name} {key}"), "given", "nothing")
+            })
+        };
+        let kind = match name {
             "no-cooperation" => Self::NoCooperation,
             "full" => Self::Full,
             "reduced-dim" => Self::ReducedDim {
-                r: r.ok_or_else(|| ConfigError::out_of_range("reduced-dim r", "given", "nothing"))?,
+                r: need(level.r, "r")?,
             },
             "single-bit-sign" => Self::SingleBitSign,
             "single-bit-projection" => Self::SingleBitProjection,
+            "adaptive-single-bit" => Self::AdaptiveSingleBit,
+            "quantized-differential" => Self::QuantizedDifferential {
+                bits: need(level.bits, "bits")?,
+            },
+            "partial-diffusion" => Self::PartialDiffusion {
+                coords: need(level.coords, "coords")?,
+            },
+            "batched-single-bit" => Self::BatchedSingleBit {
+                batch: need(level.batch, "batch")?,
+            },
             other => return Err(ConfigError::UnknownScheme(other.to_string())),
-        })
+        };
+        let own = SchemeLevel::of(kind);
+        for (key, given, wanted, expected) in [
+            ("r", level.r, own.r, "absent (only reduced-dim takes r)"),
+            (
+                "bits",
+                level.bits,
+                own.bits,
+                "absent (only quantized-differential takes bits)",
+            ),
+            (
+                "coords",
+                level.coords,
+                own.coords,
+                "absent (only partial-diffusion takes coords)",
+            ),
+            (
+                "batch",
+                level.batch,
+                own.batch,
+                "absent (only batched-single-bit takes batch)",
+            ),
+        ] {
+            if let (Some(v), None) = (given, wanted) {
+                return Err(ConfigError::out_of_range(
+                    format!("{key} of scheme {name}"),
+                    expected,
+                    v,
+                ));
+            }
+        }
+        Ok(kind)
     }
 
-    /// Information bits a node sends per iteration (payload, not wire framing).
+    /// Checks the level against the dimension `m`: `r` and `coords` in `1..=m`, `bits` in
+    /// `2..=16`, `batch` in `1..=1024`.
+    pub fn check(self, m: usize) -> Result<(), ConfigError> {
+        use crate::frontier::{MAX_BATCH, MAX_QUANT_BITS, MIN_QUANT_BITS};
+        const _: () = assert!(MIN_QUANT_BITS == 2 && MAX_QUANT_BITS == 16 && MAX_BATCH == 1024);
+        match self {
+            Self::ReducedDim { r } if !(1..=m).contains(&r) => {
+                Err(ConfigError::RankOutOfRange { r, m })
+            }
+            Self::PartialDiffusion { coords } if !(1..=m).contains(&coords) => {
+                Err(ConfigError::out_of_range(
+                    "partial-diffusion coords",
+                    "in 1..=m (the dimension)",
+                    coords,
+                ))
+            }
+            Self::QuantizedDifferential { bits }
+                if !(MIN_QUANT_BITS..=MAX_QUANT_BITS).contains(&bits) =>
+            {
+                Err(ConfigError::out_of_range(
+                    "quantized-differential bits",
+                    "in 2..=16",
+                    bits,
+                ))
+            }
+            Self::BatchedSingleBit { batch } if !(1..=MAX_BATCH).contains(&batch) => Err(
+                ConfigError::out_of_range("batched-single-bit batch", "in 1..=1024", batch),
+            ),
+            _ => Ok(()),
+        }
+    }
+
+    /// Numbers in a replica's state ([`Decoder::state`]): `a` (`m`), plus a step per
+    /// coordinate for the adaptive schemes, plus the last bit per coordinate for the
+    /// delta-modulation ones.
+    pub fn state_len(self, m: usize) -> usize {
+        match self {
+            Self::AdaptiveSingleBit | Self::BatchedSingleBit { .. } => 3 * m,
+            Self::QuantizedDifferential { .. } => 2 * m,
+            _ => m,
+        }
+    }
+
+    /// Whether the sender keeps its own copy of the receivers' state (its encoder depends on it).
+    pub fn sender_keeps_replica(self) -> bool {
+        matches!(
+            self,
+            Self::SingleBitSign
+                | Self::AdaptiveSingleBit
+                | Self::QuantizedDifferential { .. }
+                | Self::BatchedSingleBit { .. }
+        )
+    }
+
+    /// Information bits a node sends per iteration (payload, not wire framing; for
+    /// `batched-single-bit` the average: `B` bits every `B` iterations).
     pub fn payload_bits(self, m: usize) -> u64 {
         match self {
             Self::NoCooperation => 0,
             Self::Full => m as u64 * BITS_PER_REAL,
             Self::ReducedDim { r } => r as u64 * BITS_PER_REAL,
-            Self::SingleBitSign | Self::SingleBitProjection => 1,
+            Self::PartialDiffusion { coords } => coords as u64 * BITS_PER_REAL,
+            Self::QuantizedDifferential { bits } => (m * bits) as u64,
+            Self::SingleBitSign
+            | Self::SingleBitProjection
+            | Self::AdaptiveSingleBit
+            | Self::BatchedSingleBit { .. } => 1,
+        }
+    }
+
+    /// Messages a node sends per iteration carrying a payload (`1/B` when batched).
+    pub fn messages_per_iteration(self) -> f64 {
+        match self {
+            Self::NoCooperation => 0.0,
+            Self::BatchedSingleBit { batch } => 1.0 / batch as f64,
+            _ => 1.0,
         }
     }
 
     /// Rows of the projection the scheme needs each iteration (0: none).
     pub fn projection_rows(self) -> usize {
         match self {
-            Self::NoCooperation | Self::Full => 0,
             Self::ReducedDim { r } => r,
             Self::SingleBitSign | Self::SingleBitProjection => 1,
+            _ => 0,
         }
     }
 
@@ -100,6 +287,9 @@ impl fmt::Display for SchemeKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::ReducedDim { r } => write!(f, "reduced-dim-r{r}"),
+            Self::QuantizedDifferential { bits } => write!(f, "quantized-differential-b{bits}"),
+            Self::PartialDiffusion { coords } => write!(f, "partial-diffusion-c{coords}"),
+            Self::BatchedSingleBit { batch } => write!(f, "batched-single-bit-x{batch}"),
             other => f.write_str(other.name()),
         }
     }
@@ -118,6 +308,15 @@ pub enum Payload {
     SignBit(bool),
     /// `single-bit-projection`: `sign(c^T phi_k) >= 0`.
     ProjectionBit(bool),
+    /// `adaptive-single-bit`: `phi_k[j] >= a_k[j]` for this iteration's coordinate `j`.
+    AdaptiveBit(bool),
+    /// `quantized-differential`: one level in `0..2^bits` per coordinate.
+    Quantized { bits: u8, levels: Vec<u16> },
+    /// `partial-diffusion`: this iteration's coordinates of `phi_k`.
+    Partial(Vec<f64>),
+    /// `batched-single-bit`: the adaptive bits of the iterations ending with this one since the
+    /// last batch (empty between batches).
+    Batch(Vec<bool>),
 }
 
 impl Payload {
@@ -129,6 +328,10 @@ impl Payload {
             Self::Projected(_) => "reduced-dim",
             Self::SignBit(_) => "single-bit-sign",
             Self::ProjectionBit(_) => "single-bit-projection",
+            Self::AdaptiveBit(_) => "adaptive-single-bit",
+            Self::Quantized { .. } => "quantized-differential",
+            Self::Partial(_) => "partial-diffusion",
+            Self::Batch(_) => "batched-single-bit",
         }
     }
 
@@ -136,15 +339,19 @@ impl Payload {
     pub fn bits(&self) -> u64 {
         match self {
             Self::Nothing => 0,
-            Self::Estimate(v) | Self::Projected(v) => v.len() as u64 * BITS_PER_REAL,
-            Self::SignBit(_) | Self::ProjectionBit(_) => 1,
+            Self::Estimate(v) | Self::Projected(v) | Self::Partial(v) => {
+                v.len() as u64 * BITS_PER_REAL
+            }
+            Self::SignBit(_) | Self::ProjectionBit(_) | Self::AdaptiveBit(_) => 1,
+            Self::Quantized { bits, levels } => levels.len() as u64 * u64::from(*bits),
+            Self::Batch(b) => b.len() as u64,
         }
     }
 
     /// A reusable buffer for a vector payload, reusing this payload's allocation if it has one.
     fn take_buffer(&mut self) -> Vec<f64> {
         match std::mem::replace(self, Self::Nothing) {
-            Self::Estimate(v) | Self::Projected(v) => v,
+            Self::Estimate(v) | Self::Projected(v) | Self::Partial(v) => v,
             _ => Vec::new(),
         }
     }
@@ -402,21 +609,31 @@ pub struct Encoder {
     sigma: f64,
     /// `single-bit-sign` only: the sender's copy of the replica its neighbours hold.
     replica: Vec<f64>,
+    /// The adaptive schemes: the sender's copy of the receivers' whole state (for
+    /// `batched-single-bit`, the state as of this iteration, ahead of the receivers by the
+    /// bits not sent yet).
+    mirror: Option<Decoder>,
+    /// `batched-single-bit`: the bits coded since the last batch.
+    pending: Vec<bool>,
 }
 
 impl Encoder {
     /// An encoder for a node whose reconstruction step size is `sigma` (the `sigma_k` its
-    /// neighbours use for it).
+    /// neighbours use for it; the initial step of the adaptive schemes).
     pub fn new(kind: SchemeKind, m: usize, sigma: f64) -> Self {
         let replica = if kind == SchemeKind::SingleBitSign {
             kind.initial_replica(m)
         } else {
             Vec::new()
         };
+        let mirror = (kind.sender_keeps_replica() && kind != SchemeKind::SingleBitSign)
+            .then(|| Decoder::new(kind, m, sigma));
         Self {
             kind,
             sigma,
             replica,
+            mirror,
+            pending: Vec::new(),
         }
     }
 
@@ -426,6 +643,7 @@ impl Encoder {
 
     /// Encodes `phi` with the projection of this iteration into `out` (reusing its buffer).
     pub fn encode(&mut self, phi: &[f64], projection: &Projection, out: &mut Payload) {
+        let t = projection.iteration();
         *out = match self.kind {
             SchemeKind::NoCooperation => Payload::Nothing,
             SchemeKind::Full => {
@@ -450,20 +668,76 @@ impl Encoder {
             SchemeKind::SingleBitProjection => {
                 Payload::ProjectionBit(kernel::projection_encode::<0, f64>(&projection.view(), phi))
             }
+            SchemeKind::PartialDiffusion { coords } => {
+                let mut v = out.take_buffer();
+                v.clear();
+                v.resize(coords, 0.0);
+                frontier::partial_encode::<f64>(t, phi, &mut v);
+                Payload::Partial(v)
+            }
+            SchemeKind::AdaptiveSingleBit => {
+                let d = self
+                    .mirror
+                    .as_mut()
+                    .expect("adaptive schemes keep a mirror");
+                let (a, step, last) = d.adm_parts();
+                Payload::AdaptiveBit(frontier::adm_encode::<f64>(t, phi, a, step, last))
+            }
+            SchemeKind::BatchedSingleBit { batch } => {
+                let d = self
+                    .mirror
+                    .as_mut()
+                    .expect("adaptive schemes keep a mirror");
+                let (a, step, last) = d.adm_parts();
+                self.pending
+                    .push(frontier::adm_encode::<f64>(t, phi, a, step, last));
+                if t.is_multiple_of(batch as u64) {
+                    Payload::Batch(std::mem::take(&mut self.pending))
+                } else {
+                    Payload::Batch(Vec::new())
+                }
+            }
+            SchemeKind::QuantizedDifferential { bits } => {
+                let d = self
+                    .mirror
+                    .as_mut()
+                    .expect("adaptive schemes keep a mirror");
+                let mut levels = out.take_buffer();
+                levels.clear();
+                levels.resize(phi.len(), 0.0);
+                let m = phi.len();
+                let (a, step) = d.a_and_aux();
+                frontier::quant_encode::<f64>(t, bits, phi, a, &mut step[..m], &mut levels);
+                Payload::Quantized {
+                    bits: bits as u8,
+                    levels: levels.iter().map(|&l| l as u16).collect(),
+                }
+            }
         };
     }
 
-    /// The sender-side replica (`single-bit-sign`), equal to every neighbour's replica.
+    /// The sender-side replica (`single-bit-sign` and the adaptive schemes), equal to every
+    /// neighbour's replica (`batched-single-bit`: equal to it after each batch, ahead between).
     pub fn replica(&self) -> Option<&[f64]> {
-        (self.kind == SchemeKind::SingleBitSign).then_some(self.replica.as_slice())
+        match (&self.mirror, self.kind) {
+            (Some(d), _) => Some(d.estimate()),
+            (None, SchemeKind::SingleBitSign) => Some(self.replica.as_slice()),
+            _ => None,
+        }
     }
 
-    /// Replaces the sender-side replica (resync, restart); ignored by stateless schemes.
+    /// Replaces the sender-side replica (switch, resync, restart; adaptive steps restart from
+    /// `sigma`, as at the receivers); ignored by stateless schemes.
     pub fn set_replica(&mut self, replica: &[f64]) {
         if self.kind == SchemeKind::SingleBitSign {
             self.replica.clear();
             self.replica.extend_from_slice(replica);
         }
+        if let Some(d) = &mut self.mirror {
+            *d = Decoder::new(self.kind, replica.len(), self.sigma);
+            d.set_estimate(replica);
+        }
+        self.pending.clear();
     }
 }
 
@@ -473,16 +747,25 @@ pub struct Decoder {
     kind: SchemeKind,
     sigma: f64,
     a: Vec<f64>,
+    /// The adaptive schemes' state besides `a` ([`SchemeKind::state_len`]): the steps, then
+    /// (delta modulation) the last bit per coordinate (`+1`, `-1`, `0`: none yet).
+    aux: Vec<f64>,
     scratch: Vec<f64>,
 }
 
 impl Decoder {
     /// A replica of a node whose reconstruction step size is `sigma`, in its initial state.
     pub fn new(kind: SchemeKind, m: usize, sigma: f64) -> Self {
+        let step = sigma.clamp(frontier::MIN_STEP, frontier::MAX_STEP);
+        let mut aux = vec![step; kind.state_len(m) - m];
+        if aux.len() == 2 * m {
+            aux[m..].fill(0.0);
+        }
         Self {
             kind,
             sigma,
             a: kind.initial_replica(m),
+            aux,
             scratch: Vec::with_capacity(kind.projection_rows()),
         }
     }
@@ -496,15 +779,59 @@ impl Decoder {
         &self.a
     }
 
-    /// Replaces the replica (resync from the sender's state).
+    /// Replaces the replica (resync from the sender's state); the adaptive state is kept.
     pub fn set_estimate(&mut self, a: &[f64]) {
         self.a.clear();
         self.a.extend_from_slice(a);
     }
 
+    /// Back to the initial state (a restarted sender).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.kind, self.a.len(), self.sigma);
+    }
+
+    /// The whole state: `a`, then the adaptive steps and last bits
+    /// ([`SchemeKind::state_len`] numbers): what a resync snapshot carries.
+    pub fn state(&self) -> Vec<f64> {
+        let mut s = self.a.clone();
+        s.extend_from_slice(&self.aux);
+        s
+    }
+
+    /// Replaces the whole state by a [`state`](Self::state) of the same scheme. Refuses a wrong
+    /// length, a value that is not finite, a step outside the bounds or a last bit that is not
+    /// `-1`, `0` or `1`, and changes nothing then.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<(), DecodeError> {
+        let m = self.a.len();
+        check_values(state, self.kind.state_len(m))?;
+        let (a, aux) = state.split_at(m);
+        let steps_ok = aux[..aux.len().min(m)]
+            .iter()
+            .all(|s| (frontier::MIN_STEP..=frontier::MAX_STEP).contains(s));
+        let bits_ok = aux.len() <= m || aux[m..].iter().all(|b| [-1.0, 0.0, 1.0].contains(b));
+        if !(steps_ok && bits_ok) {
+            return Err(DecodeError::BadState);
+        }
+        self.a.copy_from_slice(a);
+        self.aux.copy_from_slice(aux);
+        Ok(())
+    }
+
+    fn a_and_aux(&mut self) -> (&mut [f64], &mut [f64]) {
+        (&mut self.a, &mut self.aux)
+    }
+
+    /// `a`, the steps and the last bits of a delta-modulation state.
+    fn adm_parts(&mut self) -> (&mut [f64], &mut [f64], &mut [f64]) {
+        let m = self.a.len();
+        let (step, last) = self.aux.split_at_mut(m);
+        (&mut self.a, step, last)
+    }
+
     /// Applies one update. On error the replica is unchanged.
     pub fn apply(&mut self, payload: &Payload, projection: &Projection) -> Result<(), DecodeError> {
         let m = self.a.len();
+        let t = projection.iteration();
         let wrong = || DecodeError::WrongScheme {
             expected: self.kind.name(),
             got: payload.scheme_name(),
@@ -535,6 +862,58 @@ impl Decoder {
             }
             (SchemeKind::SingleBitProjection, Payload::ProjectionBit(bit)) => {
                 kernel::projection_decode::<0, f64>(&projection.view(), *bit, &mut self.a);
+                Ok(())
+            }
+            (SchemeKind::PartialDiffusion { coords }, Payload::Partial(values)) => {
+                check_values(values, coords)?;
+                frontier::partial_apply::<f64>(t, values, &mut self.a);
+                Ok(())
+            }
+            (SchemeKind::AdaptiveSingleBit, Payload::AdaptiveBit(bit)) => {
+                let (a, step, last) = self.adm_parts();
+                frontier::adm_apply::<f64>(frontier::coordinate(t, m), *bit, a, step, last);
+                Ok(())
+            }
+            (SchemeKind::BatchedSingleBit { batch }, Payload::Batch(bits)) => {
+                let n = bits.len();
+                if n > batch || n as u64 > t {
+                    return Err(DecodeError::WrongDimension {
+                        expected: batch.min(t as usize),
+                        got: n,
+                    });
+                }
+                let (a, step, last) = self.adm_parts();
+                for (i, &bit) in bits.iter().enumerate() {
+                    let tau = t + 1 + i as u64 - n as u64;
+                    frontier::adm_apply::<f64>(frontier::coordinate(tau, m), bit, a, step, last);
+                }
+                Ok(())
+            }
+            (
+                SchemeKind::QuantizedDifferential { bits },
+                Payload::Quantized { bits: b, levels },
+            ) => {
+                if usize::from(*b) != bits {
+                    return Err(DecodeError::WrongLevel {
+                        expected: bits,
+                        got: usize::from(*b),
+                    });
+                }
+                if levels.len() != m {
+                    return Err(DecodeError::WrongDimension {
+                        expected: m,
+                        got: levels.len(),
+                    });
+                }
+                if let Some(&l) = levels.iter().find(|&&l| u64::from(l) >> bits != 0) {
+                    return Err(DecodeError::LevelOutOfRange { level: l, bits });
+                }
+                self.scratch.clear();
+                self.scratch.extend(levels.iter().map(|&l| f64::from(l)));
+                let levels = std::mem::take(&mut self.scratch);
+                let (a, step) = self.a_and_aux();
+                frontier::quant_apply::<f64>(t, bits, &levels, a, &mut step[..m]);
+                self.scratch = levels;
                 Ok(())
             }
             _ => Err(wrong()),
@@ -586,7 +965,9 @@ mod tests {
     fn projection(t: u64, rows: usize, m: usize, std: f64, gain: bool) -> Projection {
         let mut g = Vec::new();
         ProjectionSource::new(17).fill_standard(t, rows, m, &mut g);
-        Projection::from_standard(&g, rows, m, std, gain)
+        let mut p = Projection::from_standard(&g, rows, m, std, gain);
+        p.set_iteration(t);
+        p
     }
 
     #[test]
@@ -642,6 +1023,124 @@ mod tests {
             Err(DecodeError::WrongScheme { .. })
         ));
         assert_eq!(dec, before);
+    }
+
+    #[test]
+    fn new_schemes_parse_check_and_refuse_bad_payloads() {
+        let level = |bits, coords, batch| SchemeLevel {
+            bits,
+            coords,
+            batch,
+            ..SchemeLevel::default()
+        };
+        assert_eq!(
+            SchemeKind::parse_level("quantized-differential", level(Some(3), None, None)).unwrap(),
+            SchemeKind::QuantizedDifferential { bits: 3 }
+        );
+        assert!(
+            SchemeKind::parse_level("quantized-differential", level(None, None, None)).is_err()
+        );
+        assert!(SchemeKind::parse_level("full", level(Some(3), None, None)).is_err());
+        assert!(SchemeKind::parse("partial-diffusion", Some(2)).is_err());
+        assert!(
+            SchemeKind::QuantizedDifferential { bits: 1 }
+                .check(6)
+                .is_err()
+        );
+        assert!(
+            SchemeKind::QuantizedDifferential { bits: 17 }
+                .check(6)
+                .is_err()
+        );
+        assert!(SchemeKind::PartialDiffusion { coords: 7 }.check(6).is_err());
+        assert!(SchemeKind::PartialDiffusion { coords: 0 }.check(6).is_err());
+        assert!(SchemeKind::BatchedSingleBit { batch: 0 }.check(6).is_err());
+        assert!(SchemeKind::BatchedSingleBit { batch: 16 }.check(6).is_ok());
+        for name in SchemeKind::NAMES {
+            let kind = SchemeKind::parse_level(
+                name,
+                SchemeLevel {
+                    r: (name == "reduced-dim").then_some(2),
+                    bits: (name == "quantized-differential").then_some(2),
+                    coords: (name == "partial-diffusion").then_some(1),
+                    batch: (name == "batched-single-bit").then_some(4),
+                },
+            )
+            .unwrap();
+            assert_eq!(kind.name(), name);
+            assert_eq!(
+                SchemeLevel::of(kind).bits.is_some(),
+                name == "quantized-differential"
+            );
+        }
+        assert_eq!(
+            SchemeKind::QuantizedDifferential { bits: 2 }.payload_bits(6),
+            12
+        );
+        assert_eq!(
+            SchemeKind::PartialDiffusion { coords: 1 }.payload_bits(6),
+            64
+        );
+        assert_eq!(
+            SchemeKind::BatchedSingleBit { batch: 8 }.messages_per_iteration(),
+            0.125
+        );
+
+        let p = projection(3, 1, 4, 0.1, false);
+        let kind = SchemeKind::QuantizedDifferential { bits: 2 };
+        let mut dec = Decoder::new(kind, 4, 0.1);
+        let before = dec.clone();
+        let q = |bits: u8, levels: Vec<u16>| Payload::Quantized { bits, levels };
+        assert!(matches!(
+            dec.apply(&q(3, vec![0; 4]), &p),
+            Err(DecodeError::WrongLevel { .. })
+        ));
+        assert!(matches!(
+            dec.apply(&q(2, vec![0; 3]), &p),
+            Err(DecodeError::WrongDimension { .. })
+        ));
+        assert!(matches!(
+            dec.apply(&q(2, vec![0, 4, 0, 0]), &p),
+            Err(DecodeError::LevelOutOfRange { level: 4, bits: 2 })
+        ));
+        assert!(dec.set_state(&[0.0; 7]).is_err());
+        assert_eq!(
+            dec.set_state(&[0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.1, 0.1]),
+            Err(DecodeError::BadState)
+        );
+        assert_eq!(dec, before);
+        let mut batched = Decoder::new(SchemeKind::BatchedSingleBit { batch: 4 }, 4, 0.1);
+        assert!(
+            batched
+                .apply(
+                    &Payload::Batch(vec![true; 5]),
+                    &projection(8, 1, 4, 0.1, false)
+                )
+                .is_err()
+        );
+        assert!(
+            batched
+                .apply(
+                    &Payload::Batch(vec![true; 4]),
+                    &projection(3, 1, 4, 0.1, false)
+                )
+                .is_err()
+        );
+        assert!(
+            batched
+                .apply(
+                    &Payload::Batch(vec![true; 4]),
+                    &projection(8, 1, 4, 0.1, false)
+                )
+                .is_ok()
+        );
+        let mut partial = Decoder::new(SchemeKind::PartialDiffusion { coords: 2 }, 4, 1.0);
+        assert!(
+            partial
+                .apply(&Payload::Partial(vec![1.0, f64::NAN]), &p)
+                .is_err()
+        );
+        assert!(partial.apply(&Payload::Partial(vec![1.0]), &p).is_err());
     }
 
     #[test]
@@ -738,6 +1237,96 @@ mod tests {
             for (x, y) in ca.iter().zip(z) {
                 prop_assert!((x - y).abs() < 1e-8 * (1.0 + y.abs()));
             }
+        }
+
+        /// The adaptive schemes: the sender's state equals every receiver's whatever it sends
+        /// (a, steps and last bits: the whole state a resync carries), and a receiver built
+        /// from that state by `set_state` is the same decoder.
+        #[test]
+        fn adaptive_senders_and_receivers_agree(
+            phis in prop::collection::vec(vector(5), 1..60),
+            sigma in 0.001f64..1.0,
+            bits in 2usize..=8,
+            t0 in 0u64..10_000,
+        ) {
+            for kind in [SchemeKind::AdaptiveSingleBit, SchemeKind::QuantizedDifferential { bits }] {
+                let mut enc = Encoder::new(kind, 5, sigma);
+                let mut receivers = vec![Decoder::new(kind, 5, sigma); 3];
+                let mut msg = Payload::Nothing;
+                for (i, phi) in phis.iter().enumerate() {
+                    let p = projection(t0 + i as u64, 1, 5, 0.1, false);
+                    enc.encode(phi, &p, &mut msg);
+                    prop_assert_eq!(msg.bits(), kind.payload_bits(5));
+                    for r in &mut receivers {
+                        r.apply(&msg, &p).unwrap();
+                    }
+                }
+                let mirror = enc.mirror.as_ref().unwrap();
+                for r in &receivers {
+                    prop_assert_eq!(r.state(), mirror.state());
+                }
+                let mut copy = Decoder::new(kind, 5, sigma);
+                copy.set_state(&receivers[0].state()).unwrap();
+                prop_assert_eq!(copy.state(), receivers[0].state());
+                // and it decodes the next update to the same state
+                let p = projection(t0 + phis.len() as u64, 1, 5, 0.1, false);
+                enc.encode(&phis[0], &p, &mut msg);
+                copy.apply(&msg, &p).unwrap();
+                receivers[0].apply(&msg, &p).unwrap();
+                prop_assert_eq!(copy.state(), receivers[0].state());
+            }
+        }
+
+        /// batched-single-bit: after every batch the receivers hold exactly the sender's
+        /// state, and that is the state `adaptive-single-bit` reaches on the same phis; a
+        /// batch carries the bits of the iterations since the last one.
+        #[test]
+        fn batches_deliver_the_adaptive_bits(
+            phis in prop::collection::vec(vector(4), 1..60),
+            batch in 1usize..=9,
+            sigma in 0.001f64..1.0,
+        ) {
+            let kind = SchemeKind::BatchedSingleBit { batch };
+            let mut enc = Encoder::new(kind, 4, sigma);
+            let mut adaptive = Encoder::new(SchemeKind::AdaptiveSingleBit, 4, sigma);
+            let mut dec = Decoder::new(kind, 4, sigma);
+            let (mut msg, mut other) = (Payload::Nothing, Payload::Nothing);
+            let mut sent = 0;
+            for (i, phi) in phis.iter().enumerate() {
+                let t = i as u64 + 1;
+                let p = projection(t, 1, 4, 0.1, false);
+                enc.encode(phi, &p, &mut msg);
+                adaptive.encode(phi, &p, &mut other);
+                dec.apply(&msg, &p).unwrap();
+                sent += msg.bits();
+                if t.is_multiple_of(batch as u64) {
+                    prop_assert_eq!(sent, t);
+                    prop_assert_eq!(dec.estimate(), enc.replica().unwrap());
+                    prop_assert_eq!(dec.estimate(), adaptive.replica().unwrap());
+                } else {
+                    prop_assert_eq!(msg.bits(), 0);
+                }
+            }
+        }
+
+        /// partial-diffusion: with every coordinate sent it is lossless; with fewer, the
+        /// replica equals phi after m / gcd rotations of a constant phi.
+        #[test]
+        fn partial_diffusion_round_trips(phi in vector(6), coords in 1usize..=6, t in 0u64..1000) {
+            let kind = SchemeKind::PartialDiffusion { coords };
+            let mut enc = Encoder::new(kind, 6, 1.0);
+            let mut dec = Decoder::new(kind, 6, 1.0);
+            let mut msg = Payload::Nothing;
+            for i in 0..6 {
+                let p = projection(t + i, 1, 6, 0.1, false);
+                enc.encode(&phi, &p, &mut msg);
+                dec.apply(&msg, &p).unwrap();
+                prop_assert_eq!(msg.bits(), 64 * coords as u64);
+                if i == 0 && coords == 6 {
+                    prop_assert_eq!(dec.estimate(), &phi[..]);
+                }
+            }
+            prop_assert_eq!(dec.estimate(), &phi[..]);
         }
 
         /// Full reconstruction is lossless.

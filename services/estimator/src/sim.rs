@@ -8,7 +8,7 @@
 
 use rayon::prelude::*;
 
-use crate::data::{NodeSource, TrialDraw};
+use crate::data::{NodeSource, TargetWalk, TrialDraw};
 use crate::lanes::{Lanes4, Real};
 use crate::network::SchemeNetwork;
 use crate::projection::{Projection, ProjectionSource};
@@ -123,6 +123,8 @@ pub struct Trial<'a> {
     g: Vec<f64>,
     /// Rows of `G(t)` the schemes need (0: no projection at all).
     g_rows: usize,
+    /// `w_o(t)` (`draw.target` holds the current one).
+    walk: TargetWalk,
     t: u64,
 }
 
@@ -138,9 +140,11 @@ impl<'a> Trial<'a> {
         let networks = networks(scenario);
         let plan = ProjectionPlan::new(scenario);
         let g_rows = plan.g_rows;
+        let walk = scenario.data.walk(seed, &draw.target);
         Self {
             scenario,
             draw,
+            walk,
             sources,
             projections: ProjectionSource::new(seed),
             networks,
@@ -155,7 +159,7 @@ impl<'a> Trial<'a> {
         }
     }
 
-    /// The unknown `w_o` of this trial.
+    /// The unknown `w_o` of this trial (at the last iteration run, when it drifts).
     pub fn target(&self) -> &[f64] {
         &self.draw.target
     }
@@ -175,6 +179,10 @@ impl<'a> Trial<'a> {
         self.t += 1;
         let t = self.t;
         let m = self.scenario.dimension();
+        if self.walk.drifts() {
+            let w = self.walk.at(t);
+            self.draw.target.copy_from_slice(w);
+        }
         let target = &self.draw.target;
         for (k, src) in self.sources.iter_mut().enumerate() {
             self.d[k] = src.sample(t, target, &mut self.u[k * m..(k + 1) * m]);
@@ -188,6 +196,9 @@ impl<'a> Trial<'a> {
                 &mut self.master_projections,
                 &mut self.scheme_projections,
             );
+        }
+        for p in &mut self.scheme_projections {
+            p.set_iteration(t);
         }
         for ((network, projection), msd_s) in self
             .networks
@@ -233,6 +244,7 @@ pub struct Batch<'a> {
     g: [Vec<f64>; B],
     g_lanes: Vec<Lanes4>,
     g_rows: usize,
+    walks: [TargetWalk; B],
     t: u64,
 }
 
@@ -255,9 +267,11 @@ impl<'a> Batch<'a> {
         let networks = networks(scenario);
         let plan = ProjectionPlan::new(scenario);
         let g_rows = plan.g_rows;
+        let walks = std::array::from_fn(|b| scenario.data.walk(seeds[b], &draws[b].target));
         Self {
             scenario,
             sources,
+            walks,
             projections: seeds.map(ProjectionSource::new),
             networks,
             scheme_projections: vec![Projection::none(); scenario.schemes.len()],
@@ -281,6 +295,14 @@ impl<'a> Batch<'a> {
         self.t += 1;
         let t = self.t;
         let m = self.scenario.dimension();
+        if self.walks[0].drifts() {
+            for (b, walk) in self.walks.iter_mut().enumerate() {
+                self.lane_targets[b].copy_from_slice(walk.at(t));
+            }
+            for (j, w) in self.target.iter_mut().enumerate() {
+                *w = Lanes4::from_array(std::array::from_fn(|b| self.lane_targets[b][j]));
+            }
+        }
         let u_lanes = &mut self.u_lanes;
         for (k, lanes) in self.sources.iter_mut().enumerate() {
             let mut d = [0.0; B];
@@ -310,6 +332,9 @@ impl<'a> Batch<'a> {
                 &mut self.master_projections,
                 &mut self.scheme_projections,
             );
+        }
+        for p in &mut self.scheme_projections {
+            p.set_iteration(t);
         }
         for (s, projection) in self.scheme_projections.iter().enumerate() {
             let view = projection.view();
@@ -431,6 +456,24 @@ pub struct CurveSummary {
     pub iterations_to_within_1db: Option<u64>,
 }
 
+/// The first iteration (1-based) whose MSD is within 1 dB above `level_db` (`curve` linear,
+/// `curve[t - 1]` after iteration `t`): for the frontier, `level_db` is `full`'s steady state.
+pub fn iterations_to_within_1db_of(curve: &[f64], level_db: f64) -> Option<u64> {
+    curve
+        .iter()
+        .position(|&x| db(x) <= level_db + 1.0)
+        .map(|i| i as u64 + 1)
+}
+
+/// Payload bits one node has sent after `t` iterations of `kind` (`batched-single-bit`: the
+/// bits of the batches sent so far).
+pub fn cumulative_payload_bits(kind: crate::scheme::SchemeKind, m: usize, t: u64) -> u64 {
+    match kind {
+        crate::scheme::SchemeKind::BatchedSingleBit { batch } => t / batch as u64 * batch as u64,
+        other => t * other.payload_bits(m),
+    }
+}
+
 /// Summarizes a linear MSD curve (`curve[t - 1]` after iteration `t`).
 pub fn summarize(curve: &[f64]) -> CurveSummary {
     let tail = (curve.len() / 10).max(1);
@@ -506,7 +549,11 @@ mod tests {
         for m in [6, 7, 17] {
             let mut s = Scenario::paper_fig4();
             s.schemes.extend(Scenario::paper_fig3().schemes);
+            s.schemes
+                .extend(Scenario::frontier().schemes.into_iter().skip(4));
             s.data.dimension = m;
+            // and a drifting w_o
+            s.data.drift = if m == 7 { 0.01 } else { 0.0 };
             for spec in &mut s.schemes {
                 if let crate::scheme::SchemeKind::ReducedDim { r } = &mut spec.kind {
                     *r = (*r).min(m);
@@ -544,6 +591,23 @@ mod tests {
                 curve[299]
             );
         }
+    }
+
+    #[test]
+    fn frontier_measures() {
+        let curve: Vec<f64> = (0..100).map(|t| if t < 30 { 1.0 } else { 0.01 }).collect();
+        assert_eq!(iterations_to_within_1db_of(&curve, -20.5), Some(31));
+        assert_eq!(iterations_to_within_1db_of(&curve, -30.0), None);
+        use crate::scheme::SchemeKind;
+        assert_eq!(cumulative_payload_bits(SchemeKind::Full, 6, 10), 3840);
+        assert_eq!(
+            cumulative_payload_bits(SchemeKind::BatchedSingleBit { batch: 4 }, 6, 11),
+            8
+        );
+        assert_eq!(
+            cumulative_payload_bits(SchemeKind::AdaptiveSingleBit, 6, 11),
+            11
+        );
     }
 
     #[test]

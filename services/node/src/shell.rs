@@ -112,11 +112,7 @@ impl Shell {
                     applied: self.core.applied(k).unwrap_or(0),
                     behind: self.core.is_behind(k),
                     live: self.core.is_live(k),
-                    replica: self
-                        .core
-                        .replica(k)
-                        .map(<[f64]>::to_vec)
-                        .unwrap_or_default(),
+                    replica: self.core.replica_state(k).unwrap_or_default(),
                 })
                 .collect(),
         });
