@@ -222,11 +222,7 @@ fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput)
                     .map(|(t, f)| t as f64 / f.max(1) as f64)
             );
         }
-        // the theory is for a constant w_o: with a drifting one it does not apply
-        if let Some(theory) = a
-            .theory_steady_state_msd_db
-            .filter(|_| scenario.data.drift == 0.0)
-        {
+        if let Some(theory) = a.theory_steady_state_msd_db {
             entry["theory_steady_state_msd_db"] = json!(theory);
         }
         schemes.insert(spec.label.clone(), entry);

@@ -134,7 +134,10 @@ pub fn analyze_scheme(
         .flatten()
         .fold(0.0, f64::max);
     let theory = |fourth: bool| {
-        (matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation) && n <= THEORY_MAX_NODES)
+        // the theory is for a constant w_o: a random walk adds a tracking term it leaves out
+        (matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation)
+            && n <= THEORY_MAX_NODES
+            && data.drift == 0.0)
             .then(|| steady_state_msd(&lambda, data, &spec.mu, fourth))
             .flatten()
             .map(db)

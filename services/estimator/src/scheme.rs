@@ -1109,31 +1109,19 @@ mod tests {
             Err(DecodeError::BadState)
         );
         assert_eq!(dec, before);
+        // a batch holds at most `batch` bits, and no more than the iterations so far
         let mut batched = Decoder::new(SchemeKind::BatchedSingleBit { batch: 4 }, 4, 0.1);
-        assert!(
+        let mut batch = |bits: usize, t: u64| {
             batched
                 .apply(
-                    &Payload::Batch(vec![true; 5]),
-                    &projection(8, 1, 4, 0.1, false)
-                )
-                .is_err()
-        );
-        assert!(
-            batched
-                .apply(
-                    &Payload::Batch(vec![true; 4]),
-                    &projection(3, 1, 4, 0.1, false)
-                )
-                .is_err()
-        );
-        assert!(
-            batched
-                .apply(
-                    &Payload::Batch(vec![true; 4]),
-                    &projection(8, 1, 4, 0.1, false)
+                    &Payload::Batch(vec![true; bits]),
+                    &projection(t, 1, 4, 0.1, false),
                 )
                 .is_ok()
-        );
+        };
+        assert!(!batch(5, 8));
+        assert!(!batch(4, 3));
+        assert!(batch(4, 8));
         let mut partial = Decoder::new(SchemeKind::PartialDiffusion { coords: 2 }, 4, 1.0);
         assert!(
             partial
