@@ -25,7 +25,6 @@ use diffusion_harness::{
     ApiOptions, Harness, HarnessConfig, Method, StatusCode, db, one_at_a_time, scheme_index,
 };
 use diffusion_node::Mode;
-use diffusion_proto::Snapshot;
 use serde_json::{Value, json};
 
 /// Nodes iterate at 1000 Hz.
@@ -86,76 +85,6 @@ async fn wait_past(h: &Harness, seq: u64) {
 
 fn max_iteration(h: &Harness) -> u64 {
     (0..h.nodes()).map(|k| h.iteration(k)).max().unwrap_or(0)
-}
-
-/// One replica compared with its sender's snapshot at the seq it applied last.
-#[derive(Debug)]
-struct Compared {
-    node: usize,
-    neighbour: usize,
-    seq: u64,
-    /// What the receiver's inspection shows of the replica.
-    held: Vec<f64>,
-    /// The sender's snapshot (its `state` queryable, `?seq=`), the state a resync installs.
-    snapshot: Vec<f64>,
-}
-
-/// Every replica of every node with its sender's snapshot at the same seq: like
-/// [`Harness::check_replicas`], but keeping both sides, to check that both are the whole
-/// replica state (for the adaptive schemes `a`, the steps and the last bits), not only `a`.
-/// Retried until every replica could be compared (a snapshot is kept for 64 updates).
-async fn compare_replicas(h: &Harness) -> Vec<Compared> {
-    let observer = h.observer().expect("the observer runs");
-    let mut compared = Vec::new();
-    for _ in 0..50 {
-        compared.clear();
-        let mut missing = false;
-        for k in 0..h.nodes() {
-            let inspection = h
-                .inspect(k, Duration::from_secs(2))
-                .await
-                .expect("the node answers");
-            for r in inspection.replicas {
-                if !r.live || r.behind || r.applied == 0 {
-                    missing = true;
-                    continue;
-                }
-                let selector = format!("{}?seq={}", h.keys().state(r.neighbour + 1), r.applied);
-                let mut found = None;
-                if let Ok(replies) = observer
-                    .get(&selector)
-                    .timeout(Duration::from_secs(2))
-                    .await
-                {
-                    while let Ok(reply) = replies.recv_async().await {
-                        if let Ok(sample) = reply.into_result()
-                            && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
-                            && s.sender as usize == r.neighbour + 1
-                            && s.seq == r.applied
-                        {
-                            found = Some(s);
-                            break;
-                        }
-                    }
-                }
-                match found {
-                    Some(s) => compared.push(Compared {
-                        node: k,
-                        neighbour: r.neighbour,
-                        seq: r.applied,
-                        held: r.replica,
-                        snapshot: s.replica,
-                    }),
-                    None => missing = true,
-                }
-            }
-        }
-        if !missing {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    compared
 }
 
 struct Phase {
@@ -320,32 +249,24 @@ async fn frontier_schemes_switch_on_a_live_network() {
         {
             eprintln!("{name}: (rejected, dropped, resyncs) per node: {trouble:?}");
         }
-        // every replica equals its sender's snapshot at the same seq
-        let m = h.config().scenario.dimension();
-        let compared = compare_replicas(&h).await;
-        let state_len = phase.kind.state_len(m);
-        let topology = &h.config().scenario.topology;
-        let replicas: usize = nodes.iter().map(|&k| topology.neighbours(k).len()).sum();
-        assert_eq!(
-            compared.len(),
-            replicas,
-            "{name}: every replica compared: {compared:?}"
-        );
-        for c in &compared {
-            assert_eq!(
-                c.snapshot.len(),
-                state_len,
-                "{name}: the snapshot is the whole state: {c:?}"
-            );
-            assert_eq!(
-                c.held,
-                c.snapshot,
-                "{name}: node {} holds of node {} at seq {} what the sender had",
-                c.node + 1,
-                c.neighbour + 1,
-                c.seq
-            );
+        // every replica is the whole state (a, and the adaptive steps and last bits) ...
+        let state_len = phase.kind.state_len(h.config().scenario.dimension());
+        for &k in &nodes {
+            let inspection = h
+                .inspect(k, Duration::from_secs(2))
+                .await
+                .expect("the node answers");
+            for r in &inspection.replicas {
+                assert_eq!(
+                    r.replica.len(),
+                    state_len,
+                    "{name}: node {}'s replica of node {} is the whole state",
+                    k + 1,
+                    r.neighbour + 1
+                );
+            }
         }
+        // ... and equals its sender's snapshot at the same seq
         let checks = h
             .wait_replicas_agree(&nodes, Duration::from_secs(10))
             .await
