@@ -613,6 +613,8 @@ pub struct Encoder {
     /// `batched-single-bit`, the state as of this iteration, ahead of the receivers by the
     /// bits not sent yet).
     mirror: Option<Decoder>,
+    /// `quantized-differential`: the levels as numbers, before they go into the payload.
+    levels: Vec<f64>,
     /// `batched-single-bit`: the bits coded since the last batch.
     pending: Vec<bool>,
 }
@@ -634,6 +636,7 @@ impl Encoder {
             replica,
             mirror,
             pending: Vec::new(),
+            levels: Vec::new(),
         }
     }
 
@@ -702,15 +705,21 @@ impl Encoder {
                     .mirror
                     .as_mut()
                     .expect("adaptive schemes keep a mirror");
-                let mut levels = out.take_buffer();
-                levels.clear();
-                levels.resize(phi.len(), 0.0);
+                // both buffers reused from one iteration to the next
+                let mut sent = match std::mem::replace(out, Payload::Nothing) {
+                    Payload::Quantized { levels, .. } => levels,
+                    _ => Vec::new(),
+                };
                 let m = phi.len();
+                self.levels.clear();
+                self.levels.resize(m, 0.0);
                 let (a, step) = d.a_and_aux();
-                frontier::quant_encode::<f64>(t, bits, phi, a, &mut step[..m], &mut levels);
+                frontier::quant_encode::<f64>(t, bits, phi, a, &mut step[..m], &mut self.levels);
+                sent.clear();
+                sent.extend(self.levels.iter().map(|&l| l as u16));
                 Payload::Quantized {
                     bits: bits as u8,
-                    levels: levels.iter().map(|&l| l as u16).collect(),
+                    levels: sent,
                 }
             }
         };
