@@ -182,6 +182,7 @@ fn telemetry(k: u32, t: u64) -> pb::Telemetry {
         updates_dropped: if k == 3 { t / 100 } else { 0 },
         updates_rejected: 0,
         resyncs: if k == 5 { t / 250 } else { 0 },
+        updates_sent: t,
     }
 }
 

@@ -6,7 +6,8 @@
 //! - every node acknowledged the version and its updates carry it;
 //! - the payload bits per node-iteration are the scheme's: 1, `m * bits` = 12, one double = 64,
 //!   and for the batched scheme 4 bits every 4th iteration (exactly `4 * (#multiples of 4)` in
-//!   a window, so 1 on average);
+//!   a window, so 1 on average), and the update messages one per iteration, or one per batch
+//!   (nothing is published between batches);
 //! - the network MSD stays finite and bounded: below -5 dB in every window of each phase,
 //!   below -12 dB in its second half (it stays near the level `full` reached; see the
 //!   constants);
@@ -57,11 +58,11 @@ async fn start(network: &str) -> Harness {
     Harness::start(config).await.expect("harness starts")
 }
 
-/// Per node: `(seq, payload_bits_sent)` of its latest telemetry.
-fn bits(h: &Harness) -> Vec<(u64, u64)> {
+/// Per node: `(seq, payload_bits_sent, updates_sent)` of its latest telemetry.
+fn bits(h: &Harness) -> Vec<(u64, u64, u64)> {
     h.latest()
         .into_iter()
-        .map(|t| t.map_or((0, 0), |t| (t.seq, t.payload_bits_sent)))
+        .map(|t| t.map_or((0, 0, 0), |t| (t.seq, t.payload_bits_sent, t.updates_sent)))
         .collect()
 }
 
@@ -183,6 +184,18 @@ async fn frontier_schemes_switch_on_a_live_network() {
             .zip(&b)
             .map(|(a, b)| (b.1 - a.1) as f64 / (b.0 - a.0) as f64)
             .collect();
+        // update messages: one per iteration, one per batch for the batched scheme
+        for (k, (a, b)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(
+                b.2 - a.2,
+                phase.kind.sends_in(a.0 + 1, b.0),
+                "{name}: node {} published {} updates over iterations {}..={}",
+                k + 1,
+                b.2 - a.2,
+                a.0 + 1,
+                b.0
+            );
+        }
         match phase.batch {
             None => assert!(
                 per_iteration.iter().all(|&x| x == phase.bits as f64),

@@ -30,7 +30,7 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
     );
     sample(&mut out, "diffusion_nodes", None, nodes as f64);
     type Field = fn(&NodeLive) -> Option<f64>;
-    let per_node: [(&str, &str, &str, Field); 11] = [
+    let per_node: [(&str, &str, &str, Field); 12] = [
         ("diffusion_node_up", "gauge", "1 if the node is up.", |n| {
             Some(if n.alive { 1.0 } else { 0.0 })
         }),
@@ -63,6 +63,12 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
             "counter",
             "Encoded wire bytes sent.",
             |n| Some(n.encoded_bytes_sent as f64),
+        ),
+        (
+            "diffusion_node_updates_sent_total",
+            "counter",
+            "Update messages published.",
+            |n| Some(n.updates_sent as f64),
         ),
         (
             "diffusion_node_updates_received_total",

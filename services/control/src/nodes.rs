@@ -72,6 +72,8 @@ pub struct NodeLive {
     /// Totals since the node started.
     pub payload_bits_sent: u64,
     pub encoded_bytes_sent: u64,
+    /// Update messages published (fewer than `seq` when the scheme batches its bits).
+    pub updates_sent: u64,
     pub updates_received: u64,
     pub updates_dropped: u64,
     pub updates_rejected: u64,
@@ -92,6 +94,7 @@ impl NodeLive {
             msd: None,
             payload_bits_sent: 0,
             encoded_bytes_sent: 0,
+            updates_sent: 0,
             updates_received: 0,
             updates_dropped: 0,
             updates_rejected: 0,

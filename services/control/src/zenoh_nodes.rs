@@ -593,6 +593,7 @@ impl Nodes for ZenohNodes {
                     live.updates_dropped = t.updates_dropped;
                     live.updates_rejected = t.updates_rejected;
                     live.resyncs = t.resyncs;
+                    live.updates_sent = t.updates_sent;
                 }
                 live
             })

@@ -461,6 +461,7 @@ async fn live_reflects_telemetry_and_liveliness_and_ignores_garbage() {
         updates_dropped: 3,
         updates_rejected: 1,
         resyncs: 2,
+        updates_sent: 42,
     };
     // garbage, a sender that disagrees with its key, an id out of range: all ignored
     session
@@ -513,6 +514,7 @@ async fn live_reflects_telemetry_and_liveliness_and_ignores_garbage() {
     assert_eq!(l.msd, Some(0.125));
     assert_eq!(l.payload_bits_sent, 42 * 64);
     assert_eq!(l.encoded_bytes_sent, 42 * 80);
+    assert_eq!(l.updates_sent, 42);
     assert_eq!(
         (
             l.updates_received,

@@ -97,6 +97,7 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "msd": r.msd,
         "payload_bits_sent": r.counters.payload_bits_sent,
         "encoded_bytes_sent": r.encoded_bytes_sent,
+        "updates_sent": r.counters.updates_sent,
         "updates_received": r.counters.updates_received,
         "updates_dropped": r.counters.updates_dropped,
         "updates_rejected": r.counters.updates_rejected + r.malformed,

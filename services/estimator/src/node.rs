@@ -12,6 +12,19 @@
 //! marked down; the combination then renormalizes its weights over the live neighbours, and
 //! uses the exact weights again once all are back.
 //!
+//! **Held updates.** A `batched-single-bit` node sends only at the ends of its batches (its
+//! iterations `t` with `B | t`, [`SchemeKind::sends_at`]); in between its payload is
+//! [held](Payload::is_held), nothing goes on the wire and its replica (own and neighbours')
+//! does not move. A batch carries the bits of the iterations since the last one, so a receiver
+//! takes an update as the next one when the iterations it skipped are ones its sender's scheme
+//! sends nothing at ([`SchemeKind::sends_in`] is zero); a lost batch is a gap like any other.
+//! A lockstep round waits only for the neighbours whose update is due
+//! ([`NodeCore::expects_update`]). Snapshots are taken at every iteration (the replica as of
+//! the last batch), so a resync at any round is exact. Across a version change a receiver
+//! cannot tell where in the skipped iterations its sender switched, so there a skipped
+//! iteration is a gap (switching out of a batched scheme mid-batch costs one resync per
+//! neighbour; the held bits are dropped, at the sender too).
+//!
 //! The neighbours are always the topology's neighbours, whatever the scheme: under
 //! `no-cooperation` they send [`Payload::Nothing`] (which their replicas accept and ignore) and
 //! the node combines with weight 1 on itself (`w_i = phi_i`).
@@ -362,6 +375,9 @@ struct Neighbour {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct NodeCounters {
     pub payload_bits_sent: u64,
+    /// Updates that go on the wire: one per iteration, except that `batched-single-bit` holds
+    /// its bits between batches ([`Payload::is_held`]).
+    pub updates_sent: u64,
     pub updates_received: u64,
     pub updates_dropped: u64,
     pub updates_rejected: u64,
@@ -805,6 +821,9 @@ impl NodeCore {
         // our own copy of what every neighbour now holds of us
         let _ = self.own_replica.apply(&payload, projection);
         self.counters.payload_bits_sent += payload.bits();
+        if !payload.is_held() {
+            self.counters.updates_sent += 1;
+        }
         (t, payload)
     }
 
@@ -868,11 +887,23 @@ impl NodeCore {
             });
         }
         let target = self.target(pos, seq, version)?;
-        if seq > expected || self.neighbours[pos].needs_resync {
+        // The iterations between the last one applied and those this update carries: fine if
+        // the sender sent nothing at any of them (a batched sender between batches), else
+        // updates were lost. Across a version change the receiver cannot tell where the
+        // sender switched, so there any skipped iteration counts as a gap (a resync).
+        let skipped_to = seq.saturating_sub(payload.iterations());
+        let lost = match target {
+            None => self.neighbours[pos]
+                .replica
+                .kind()
+                .sends_in(expected, skipped_to),
+            Some(_) => skipped_to.saturating_add(1).saturating_sub(expected),
+        };
+        if lost > 0 || self.neighbours[pos].needs_resync {
             let n = &mut self.neighbours[pos];
             if !n.needs_resync {
                 n.needs_resync = true;
-                self.counters.updates_dropped += seq - expected;
+                self.counters.updates_dropped += lost;
             }
             return Err(ReceiveError::Gap {
                 from,
@@ -994,6 +1025,20 @@ impl NodeCore {
         }
     }
 
+    /// Whether an update of neighbour `from` is due at its iteration `t`, as far as this node
+    /// knows (the scheme of its replica: a batched neighbour sends only at its batch ends).
+    /// A lockstep round waits for the ones that are due.
+    pub fn expects_update(&self, from: usize, t: u64) -> bool {
+        self.neighbour(from)
+            .is_some_and(|n| n.replica.kind().sends_at(t))
+    }
+
+    /// The scheme of this node's replica of neighbour `from` (the scheme of the last update or
+    /// snapshot applied to it).
+    pub fn replica_kind(&self, from: usize) -> Option<SchemeKind> {
+        self.neighbour(from).map(|n| n.replica.kind())
+    }
+
     /// Whether neighbour `from` is counted as live.
     pub fn is_live(&self, from: usize) -> bool {
         self.neighbour(from).is_some_and(|n| n.live)
@@ -1088,8 +1133,9 @@ mod tests {
                 nodes.iter_mut().map(NodeCore::adapt_and_encode).collect();
             for to in 0..n {
                 for from in scenario.topology.neighbours(to).to_vec() {
-                    if deliver(t, from, to) {
-                        let (seq, payload) = &sent[from];
+                    let (seq, payload) = &sent[from];
+                    // a held payload does not go on the wire
+                    if !payload.is_held() && deliver(t, from, to) {
                         let _ = nodes[to].receive(from, *seq, payload);
                     }
                 }
@@ -1165,6 +1211,70 @@ mod tests {
                 assert!(node.msd().is_some_and(f64::is_finite));
             }
         }
+    }
+
+    /// A batched sender puts an update on the wire only at its batch ends. A receiver takes
+    /// each batch as the next update (the held iterations are no gap), a lost batch as a gap,
+    /// and an update of a new version after held iterations as a gap too; every resync is
+    /// exact.
+    #[test]
+    fn batched_updates_skip_the_held_iterations() {
+        let scenario = Scenario::frontier();
+        let batched = 7;
+        assert_eq!(
+            scenario.schemes[batched].kind,
+            SchemeKind::BatchedSingleBit { batch: 4 }
+        );
+        let mut a = NodeCore::new(&scenario, batched, 0, 3);
+        let mut b = NodeCore::new(&scenario, batched, 1, 3);
+        let run_to = |b: &mut NodeCore, t: u64| {
+            let mut sent = Vec::new();
+            while b.iteration() < t {
+                let (seq, payload) = b.adapt_and_encode();
+                assert_eq!(payload.is_held(), !b.kind().sends_at(seq), "{seq}");
+                if !payload.is_held() {
+                    sent.push((seq, payload));
+                }
+                b.combine();
+            }
+            sent
+        };
+        let sent = run_to(&mut b, 12);
+        assert_eq!(sent.iter().map(|s| s.0).collect::<Vec<_>>(), [4, 8, 12]);
+        assert_eq!(b.counters().updates_sent, 3);
+        assert!(a.expects_update(1, 4) && !a.expects_update(1, 5));
+        a.receive(1, 4, &sent[0].1).unwrap();
+        // batch 8 lost
+        assert!(matches!(
+            a.receive(1, 12, &sent[2].1),
+            Err(ReceiveError::Gap {
+                expected: 5,
+                got: 12,
+                ..
+            })
+        ));
+        assert_eq!(a.counters().updates_dropped, 1);
+        let (seq, state) = b.snapshot();
+        a.apply_snapshot(1, seq, &state).unwrap();
+        let sent = run_to(&mut b, 16);
+        a.receive(1, 16, &sent[0].1).unwrap();
+        assert_eq!(a.replica_state(1).unwrap(), b.snapshot().1);
+        // b switches to full mid-batch (after iteration 18): its next update is a gap here
+        assert!(run_to(&mut b, 18).is_empty());
+        b.add_config(&NodeParams::from_scenario(&scenario, 0, 1))
+            .unwrap();
+        b.switch_to(1).unwrap();
+        a.add_config(&NodeParams::from_scenario(&scenario, 0, 1))
+            .unwrap();
+        let sent = run_to(&mut b, 20);
+        assert!(matches!(
+            a.receive_at(1, 19, 1, &sent[0].1),
+            Err(ReceiveError::Gap { .. })
+        ));
+        let (seq, version, state) = b.snapshot_versioned();
+        a.apply_snapshot_at(1, seq, version, &state).unwrap();
+        assert_eq!(a.replica_state(1).unwrap(), b.snapshot().1);
+        assert_eq!(a.counters().resyncs, 2);
     }
 
     #[test]

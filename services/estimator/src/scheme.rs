@@ -257,6 +257,39 @@ impl SchemeKind {
         }
     }
 
+    /// Whether a node of this scheme sends an update at its iteration `t`:
+    /// `batched-single-bit` only at the multiples of `B` (it holds its bits in between, and
+    /// nothing goes on the wire), every other scheme at every iteration (`no-cooperation` a
+    /// heartbeat).
+    pub fn sends_at(self, t: u64) -> bool {
+        match self {
+            Self::BatchedSingleBit { batch } => t.is_multiple_of(batch.max(1) as u64),
+            _ => true,
+        }
+    }
+
+    /// Whether a node of this scheme skips iterations on the wire (`batched-single-bit` with
+    /// `B > 1`): its neighbours cannot take silence for absence.
+    pub fn holds_updates(self) -> bool {
+        matches!(self, Self::BatchedSingleBit { batch } if batch > 1)
+    }
+
+    /// How many of the iterations `from..=to` a node of this scheme sends an update at
+    /// ([`sends_at`](Self::sends_at)); 0 for an empty range. A receiver that skipped those
+    /// iterations lost that many updates.
+    pub fn sends_in(self, from: u64, to: u64) -> u64 {
+        if to < from {
+            return 0;
+        }
+        match self {
+            Self::BatchedSingleBit { batch } => {
+                let b = batch.max(1) as u64;
+                to / b - from.saturating_sub(1) / b
+            }
+            _ => to - from + 1,
+        }
+    }
+
     /// Rows of the projection the scheme needs each iteration (0: none).
     pub fn projection_rows(self) -> usize {
         match self {
@@ -332,6 +365,20 @@ impl Payload {
             Self::Quantized { .. } => "quantized-differential",
             Self::Partial(_) => "partial-diffusion",
             Self::Batch(_) => "batched-single-bit",
+        }
+    }
+
+    /// `batched-single-bit` between batches: its bits are held, nothing is sent.
+    pub fn is_held(&self) -> bool {
+        matches!(self, Self::Batch(bits) if bits.is_empty())
+    }
+
+    /// The sender's iterations this payload carries, ending with its own: the batch's bits for
+    /// `batched-single-bit`, one for every other payload.
+    pub fn iterations(&self) -> u64 {
+        match self {
+            Self::Batch(bits) => bits.len() as u64,
+            _ => 1,
         }
     }
 
@@ -1170,6 +1217,34 @@ mod tests {
     }
 
     proptest! {
+        /// `sends_in` counts exactly the iterations `sends_at` names, and a batched sender's
+        /// held payloads are exactly the iterations it does not send at.
+        #[test]
+        fn send_schedule_counts_what_is_sent(
+            from in 1u64..200,
+            len in 0u64..100,
+            batch in 1usize..20,
+        ) {
+            let to = from + len;
+            for kind in [SchemeKind::BatchedSingleBit { batch }, SchemeKind::AdaptiveSingleBit] {
+                let counted = (from..=to).filter(|&t| kind.sends_at(t)).count() as u64;
+                prop_assert_eq!(kind.sends_in(from, to), counted);
+                prop_assert_eq!(kind.sends_in(to + 1, to), 0);
+            }
+            let kind = SchemeKind::BatchedSingleBit { batch };
+            let mut enc = Encoder::new(kind, 4, 0.1);
+            let mut msg = Payload::Nothing;
+            for t in 1..=to {
+                let mut p = Projection::none();
+                p.set_iteration(t);
+                enc.encode(&[t as f64, 1.0, -1.0, 0.5], &p, &mut msg);
+                prop_assert_eq!(msg.is_held(), !kind.sends_at(t));
+                if !msg.is_held() {
+                    prop_assert_eq!(msg.iterations(), batch as u64);
+                }
+            }
+        }
+
         /// The sender's replica of single-bit-sign equals every receiver's, whatever it sends.
         #[test]
         fn sign_sender_and_receivers_agree(
@@ -1294,7 +1369,10 @@ mod tests {
                 let p = projection(t, 1, 4, 0.1, false);
                 enc.encode(phi, &p, &mut msg);
                 adaptive.encode(phi, &p, &mut other);
-                dec.apply(&msg, &p).unwrap();
+                // a held payload does not go on the wire
+                if !msg.is_held() {
+                    dec.apply(&msg, &p).unwrap();
+                }
                 sent += msg.bits();
                 if t.is_multiple_of(batch as u64) {
                     prop_assert_eq!(sent, t);

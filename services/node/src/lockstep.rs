@@ -1,8 +1,9 @@
 //! Lockstep mode: deterministic rounds. Round `t`: adapt and send update `t`, collect every
-//! live neighbour's update `t` (a short grace), fetch whatever is still missing or out of order
-//! from the neighbours' `state` queryables (`?seq=t`, which answers once that neighbour has
-//! done round `t`), combine. A lost update and a slow neighbour end the same way, exactly, so
-//! the run equals the simulator's trial.
+//! live neighbour's update `t` that is due (a batched neighbour sends only at its batch ends;
+//! a short grace), fetch whatever is still missing or out of order from the neighbours'
+//! `state` queryables (`?seq=t`, which answers once that neighbour has done round `t`),
+//! combine. A lost update and a slow neighbour end the same way, exactly, so the run equals
+//! the simulator's trial.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
@@ -23,6 +24,30 @@ const RESYNC_GRACE: Duration = Duration::from_millis(20);
 
 /// Updates held per neighbour that arrived ahead of their round.
 const EARLY: usize = 64;
+
+/// An update of neighbour slot `slot` received during round `t`: applied now if it is of this
+/// round (no longer missing) or late (applied in order, or refused as stale when a resync
+/// already covered it), held if it is ahead.
+fn take(
+    shell: &mut Shell,
+    early: &mut [BTreeMap<u64, WireUpdate>],
+    missing: &mut Vec<usize>,
+    t: u64,
+    slot: usize,
+    update: WireUpdate,
+) {
+    if update.seq > t {
+        let held = &mut early[slot];
+        if held.len() < EARLY {
+            held.insert(update.seq, update);
+        }
+        return;
+    }
+    if update.seq == t {
+        missing.retain(|&x| x != slot);
+    }
+    shell.deliver(slot, update);
+}
 
 pub(crate) async fn run(
     session: &Session,
@@ -89,8 +114,12 @@ pub(crate) async fn run(
         shell.refresh_presence(None);
         shell.send(t, payload).await?;
 
-        // Collect the live neighbours' updates of round t.
-        let mut missing: Vec<usize> = (0..slots).filter(|&s| shell.links.alive(s)).collect();
+        // Collect the live neighbours' updates of round t that are due.
+        let mut missing: Vec<usize> = (0..slots)
+            .filter(|&s| {
+                shell.links.alive(s) && shell.core.expects_update(shell.links.neighbours[s], t)
+            })
+            .collect();
         for (slot, held) in early.iter_mut().enumerate() {
             while let Some((&s, _)) = held.first_key_value()
                 && s < t
@@ -102,6 +131,13 @@ pub(crate) async fn run(
                 missing.retain(|&x| x != slot);
             }
         }
+        // what arrived already, due or not (a neighbour that switched out of a batched scheme
+        // sends before this node knows it will)
+        while let Ok(bytes) = queues.updates.try_recv() {
+            if let Some((slot, update)) = shell.accept(&bytes) {
+                take(&mut shell, &mut early, &mut missing, t, slot, update);
+            }
+        }
         let start = tokio::time::Instant::now();
         let deadline = start + spec.round_timeout;
         let grace = start + RESYNC_GRACE.min(spec.round_timeout);
@@ -111,21 +147,8 @@ pub(crate) async fn run(
                 _ = tokio::time::sleep_until(grace) => break,
                 s = queues.updates.recv() => match s { Some(s) => s, None => break },
             };
-            let Some((slot, update)) = shell.accept(&bytes) else {
-                continue;
-            };
-            match update.seq.cmp(&t) {
-                std::cmp::Ordering::Equal => {
-                    shell.deliver(slot, update);
-                    missing.retain(|&x| x != slot);
-                }
-                std::cmp::Ordering::Greater => {
-                    let held = &mut early[slot];
-                    if held.len() < EARLY {
-                        held.insert(update.seq, update);
-                    }
-                }
-                std::cmp::Ordering::Less => {}
+            if let Some((slot, update)) = shell.accept(&bytes) {
+                take(&mut shell, &mut early, &mut missing, t, slot, update);
             }
         }
         // Whoever is live and missing or behind gets its replica from its state queryable.

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use diffusion_estimator::node::{NodeCore, ReceiveError};
-use diffusion_estimator::scheme::Payload;
+use diffusion_estimator::scheme::{Payload, SchemeKind};
 use diffusion_estimator::topology::Topology;
 use diffusion_proto::{WireConfig, WireUpdate, pb};
 use tokio::time::Instant;
@@ -44,8 +44,14 @@ pub(crate) struct Shell {
     pub bad_samples: u64,
     /// Per neighbour slot: arrivals of its liveliness token seen so far.
     seen_arrivals: Vec<u64>,
-    /// Per neighbour slot: when we last heard from it.
+    /// Per neighbour slot: when we last heard from it (an update; for a batched neighbour,
+    /// which publishes updates only at its batch ends, its telemetry too).
     pub last_heard: Vec<Instant>,
+    /// Per neighbour slot: the iteration its telemetry had reported when last looked at.
+    seen_reported: Vec<u64>,
+    /// Our last published update (a keyframe goes with the first one published after each
+    /// multiple of `keyframe_every`).
+    last_published: u64,
     /// Per neighbour slot: updates held while its replica is behind.
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
     /// Answers in-process inspection requests between steps.
@@ -76,6 +82,8 @@ impl Shell {
             bad_samples: 0,
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
+            seen_reported: vec![0; n],
+            last_published: 0,
             pending: vec![BTreeMap::new(); n],
             inspector: None,
             unknown_warned: std::collections::HashSet::new(),
@@ -139,6 +147,20 @@ impl Shell {
                 }
                 self.seen_arrivals[slot] = arrivals;
                 self.last_heard[slot] = now;
+            }
+            // a neighbour that batches its updates is heard of through its telemetry too (unless
+            // fault injection cuts the link: a partition cuts everything)
+            let reported = self.links.reported[slot].load(Ordering::Relaxed);
+            if reported != self.seen_reported[slot] {
+                self.seen_reported[slot] = reported;
+                if self
+                    .core
+                    .replica_kind(k)
+                    .is_some_and(SchemeKind::holds_updates)
+                    && !self.faults.is_cut(self.core.index(), k)
+                {
+                    self.last_heard[slot] = now;
+                }
             }
             let fresh = stale_after.is_none_or(|d| now.duration_since(self.last_heard[slot]) < d);
             let live = self.links.alive(slot) && fresh;
@@ -365,16 +387,23 @@ impl Shell {
         }
     }
 
-    /// Records the snapshot after our update `seq` and publishes the update (with a keyframe
-    /// every `keyframe_every` updates of a stateful scheme).
+    /// Records the snapshot after our update `seq` and publishes the update, unless it is
+    /// held (`batched-single-bit` between batches: nothing goes on the wire). A stateful
+    /// scheme's update carries a keyframe when a multiple of `keyframe_every` passed since the
+    /// last one published.
     pub async fn send(&mut self, seq: u64, payload: Payload) -> Result<(), crate::NodeError> {
         let (s, replica) = self.core.snapshot();
         debug_assert_eq!(s, seq);
-        let keyframe = (self.keyframe_every > 0
-            && self.core.stateful()
-            && seq.is_multiple_of(self.keyframe_every))
-        .then(|| replica.clone());
         let config_version = self.core.config_version();
+        if payload.is_held() {
+            self.links.record(seq, config_version, replica);
+            return Ok(());
+        }
+        let every = self.keyframe_every;
+        let keyframe =
+            (every > 0 && self.core.stateful() && seq / every > self.last_published / every)
+                .then(|| replica.clone());
+        self.last_published = seq;
         self.links.record(seq, config_version, replica);
         // no-cooperation sends an empty payload: a heartbeat that keeps lockstep rounds and
         // runtime scheme switches uniform
@@ -406,6 +435,7 @@ impl Shell {
                 + self.links.updates_overflow.load(Ordering::Relaxed),
             updates_rejected: c.updates_rejected + self.malformed,
             resyncs: c.resyncs,
+            updates_sent: c.updates_sent,
         }
     }
 

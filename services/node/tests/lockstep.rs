@@ -115,3 +115,61 @@ async fn lost_updates_are_resynced_exactly() {
         let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
     }
 }
+
+/// `batched-single-bit` (B = 4) publishes an update only at its batch ends: each node sends
+/// `iterations / 4` messages, a round waits only for the neighbours whose batch is due, and the
+/// run still equals the simulator exactly, without a resync; with 10% of the batches lost,
+/// every loss is a gap that the round's resync repairs exactly.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batched_updates_are_published_once_per_batch() {
+    let scenario = Arc::new(Scenario::frontier());
+    let batched = scenario
+        .schemes
+        .iter()
+        .position(|s| s.label == "batched-single-bit-x4")
+        .expect("frontier has batched-single-bit-x4");
+    let (seed, iterations) = (8, 60);
+    let sessions = sessions(scenario.nodes()).await;
+    let trial = simulated(&scenario, seed, iterations);
+    for drop_fraction in [0.0, 0.1] {
+        let reports = run_network(
+            &sessions,
+            &scenario,
+            batched,
+            seed,
+            iterations,
+            drop_fraction,
+        )
+        .await;
+        let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
+        for r in &reports {
+            assert_eq!(
+                r.counters.updates_sent,
+                iterations / 4,
+                "node {}",
+                r.index + 1
+            );
+            assert_eq!(r.counters.payload_bits_sent, iterations);
+            assert_eq!(
+                &r.estimate[..],
+                trial.network(batched).estimate(r.index),
+                "loss {drop_fraction}: node {}",
+                r.index + 1
+            );
+        }
+        if drop_fraction == 0.0 {
+            assert_eq!(resyncs, 0);
+            let received: u64 = reports.iter().map(|r| r.counters.updates_received).sum();
+            // one update per batch per directed link: 2 * 10 links of the paper graph
+            let links: u64 = (0..scenario.nodes())
+                .map(|k| scenario.topology.neighbours(k).len() as u64)
+                .sum();
+            assert_eq!(received, links * iterations / 4);
+        } else {
+            assert!(resyncs > 0, "no resync at {drop_fraction}");
+        }
+    }
+    for s in sessions {
+        let _ = tokio::time::timeout(Duration::from_secs(5), s.close()).await;
+    }
+}
