@@ -654,10 +654,9 @@ pub mod kernel {
 pub struct Encoder {
     kind: SchemeKind,
     sigma: f64,
-    /// `single-bit-sign` only: the sender's copy of the replica its neighbours hold.
-    replica: Vec<f64>,
-    /// The adaptive schemes: the sender's copy of the receivers' whole state (for
-    /// `batched-single-bit`, the state as of this iteration, ahead of the receivers by the
+    /// The schemes whose encoding depends on the receivers' state (`single-bit-sign` and the
+    /// adaptive ones, [`SchemeKind::sender_keeps_replica`]): the sender's copy of that whole
+    /// state (for `batched-single-bit`, as of this iteration, ahead of the receivers by the
     /// bits not sent yet).
     mirror: Option<Decoder>,
     /// `quantized-differential`: the levels as numbers, before they go into the payload.
@@ -670,17 +669,12 @@ impl Encoder {
     /// An encoder for a node whose reconstruction step size is `sigma` (the `sigma_k` its
     /// neighbours use for it; the initial step of the adaptive schemes).
     pub fn new(kind: SchemeKind, m: usize, sigma: f64) -> Self {
-        let replica = if kind == SchemeKind::SingleBitSign {
-            kind.initial_replica(m)
-        } else {
-            Vec::new()
-        };
-        let mirror = (kind.sender_keeps_replica() && kind != SchemeKind::SingleBitSign)
+        let mirror = kind
+            .sender_keeps_replica()
             .then(|| Decoder::new(kind, m, sigma));
         Self {
             kind,
             sigma,
-            replica,
             mirror,
             pending: Vec::new(),
             levels: Vec::new(),
@@ -709,12 +703,15 @@ impl Encoder {
                 kernel::reduced_encode::<0, f64>(&projection.view(), phi, &mut v);
                 Payload::Projected(v)
             }
-            SchemeKind::SingleBitSign => Payload::SignBit(kernel::sign_encode::<0, f64>(
-                &projection.view(),
-                self.sigma,
-                phi,
-                &mut self.replica,
-            )),
+            SchemeKind::SingleBitSign => {
+                let d = self.mirror.as_mut().expect("single-bit-sign keeps a mirror");
+                Payload::SignBit(kernel::sign_encode::<0, f64>(
+                    &projection.view(),
+                    self.sigma,
+                    phi,
+                    &mut d.a,
+                ))
+            }
             SchemeKind::SingleBitProjection => {
                 Payload::ProjectionBit(kernel::projection_encode::<0, f64>(&projection.view(), phi))
             }
@@ -775,20 +772,12 @@ impl Encoder {
     /// The sender-side replica (`single-bit-sign` and the adaptive schemes), equal to every
     /// neighbour's replica (`batched-single-bit`: equal to it after each batch, ahead between).
     pub fn replica(&self) -> Option<&[f64]> {
-        match (&self.mirror, self.kind) {
-            (Some(d), _) => Some(d.estimate()),
-            (None, SchemeKind::SingleBitSign) => Some(self.replica.as_slice()),
-            _ => None,
-        }
+        self.mirror.as_ref().map(Decoder::estimate)
     }
 
     /// Replaces the sender-side replica (switch, resync, restart; adaptive steps restart from
     /// `sigma`, as at the receivers); ignored by stateless schemes.
     pub fn set_replica(&mut self, replica: &[f64]) {
-        if self.kind == SchemeKind::SingleBitSign {
-            self.replica.clear();
-            self.replica.extend_from_slice(replica);
-        }
         if let Some(d) = &mut self.mirror {
             *d = Decoder::new(self.kind, replica.len(), self.sigma);
             d.set_estimate(replica);
