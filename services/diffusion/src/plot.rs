@@ -1,4 +1,5 @@
-//! The MSD plot (`msd.png`): MSD in dB against iteration, one line per scheme.
+//! The MSD plots: `msd.png` (MSD in dB against iteration, one line per scheme) and, for the
+//! frontier scenarios, `msd_vs_bits.png` (against the payload bits a node has sent).
 //!
 //! Text is drawn with DejaVu Sans embedded in the binary (crate `dejavu`, plotters' `ab_glyph`
 //! backend), so plotting needs no system fonts or fontconfig.
@@ -8,6 +9,7 @@ use std::sync::Once;
 
 use anyhow::{Result, anyhow};
 use diffusion_estimator::sim::{SimOutput, db};
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -56,33 +58,16 @@ pub fn msd_png(path: &Path, title: &str, output: &SimOutput) -> Result<()> {
         .y_label_area_size(70)
         .build_cartesian_2d(1.0..iterations, lo..hi)
         .map_err(draw)?;
-    chart
-        .configure_mesh()
-        .x_desc("iteration")
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_label_formatter(&|y| format!("{y:.0}"))
-        .y_desc("MSD (dB)")
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()
-        .map_err(draw)?;
-    // Long runs are thinned to at most ~4000 points per line (the curve shape is unchanged).
-    let stride = (curves.first().map_or(1, Vec::len) / 4000).max(1);
+    mesh(&mut chart, "iteration", &|x| format!("{x:.0}")).map_err(draw)?;
+    let stride = stride(&curves);
     for (i, (label, curve)) in output.labels.iter().zip(&curves).enumerate() {
-        let color = COLORS[i % COLORS.len()];
         let points = curve
             .iter()
             .enumerate()
             .step_by(stride)
             .filter(|(_, y)| y.is_finite())
             .map(|(t, &y)| ((t + 1) as f64, y.clamp(lo, hi)));
-        chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
-            .map_err(draw)?
-            .label(label.as_str())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
-            });
+        line(&mut chart, i, label, points).map_err(draw)?;
     }
     legend(&mut chart).map_err(draw)?;
     root.present().map_err(draw)?;
@@ -121,35 +106,22 @@ pub fn msd_vs_bits_png(
         .y_label_area_size(70)
         .build_cartesian_2d((1.0..max_bits).log_scale(), lo..hi)
         .map_err(draw)?;
-    chart
-        .configure_mesh()
-        .x_desc("payload bits sent per node (log scale)")
-        .x_label_formatter(&|x| format!("{x:.0e}"))
-        .y_label_formatter(&|y| format!("{y:.0}"))
-        .y_desc("MSD (dB)")
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .draw()
-        .map_err(draw)?;
-    let stride = (curves.first().map_or(1, Vec::len) / 4000).max(1);
+    mesh(&mut chart, "payload bits sent per node (log scale)", &|x| {
+        format!("{x:.0e}")
+    })
+    .map_err(draw)?;
+    let stride = stride(&curves);
     for (i, ((label, curve), b)) in output.labels.iter().zip(&curves).zip(bits).enumerate() {
         if b.last().is_none_or(|&x| x <= 0.0) {
             continue;
         }
-        let color = COLORS[i % COLORS.len()];
         let points = curve
             .iter()
             .zip(b)
             .step_by(stride)
             .filter(|(y, x)| y.is_finite() && **x >= 1.0)
             .map(|(&y, &x)| (x, y.clamp(lo, hi)));
-        chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
-            .map_err(draw)?
-            .label(label.as_str())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
-            });
+        line(&mut chart, i, label, points).map_err(draw)?;
     }
     if let Some(level) = full_steady_state_db {
         let y = level + 1.0;
@@ -185,6 +157,53 @@ fn db_curves(output: &SimOutput) -> (Vec<Vec<f64>>, f64, f64) {
     } else {
         (curves, -40.0, 10.0)
     }
+}
+
+/// Long runs are thinned to at most ~4000 points per line (the curve shape is unchanged).
+fn stride(curves: &[Vec<f64>]) -> usize {
+    (curves.first().map_or(1, Vec::len) / 4000).max(1)
+}
+
+/// The axes and grid, the y axis in dB; `x_desc` and `x_label` name and format the x axis.
+fn mesh<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    x_desc: &str,
+    x_label: &dyn Fn(&f64) -> String,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .x_label_formatter(x_label)
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .y_desc("MSD (dB)")
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .draw()
+}
+
+/// Scheme `i`'s line, in its colour, with its legend entry.
+fn line<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    i: usize,
+    label: &str,
+    points: impl Iterator<Item = (f64, f64)>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let color = COLORS[i % COLORS.len()];
+    chart
+        .draw_series(LineSeries::new(points, color.stroke_width(2)))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3)));
+    Ok(())
 }
 
 /// The legend, upper right, on a translucent white box.

@@ -704,7 +704,10 @@ impl Encoder {
                 Payload::Projected(v)
             }
             SchemeKind::SingleBitSign => {
-                let d = self.mirror.as_mut().expect("single-bit-sign keeps a mirror");
+                let d = self
+                    .mirror
+                    .as_mut()
+                    .expect("single-bit-sign keeps a mirror");
                 Payload::SignBit(kernel::sign_encode::<0, f64>(
                     &projection.view(),
                     self.sigma,
