@@ -892,14 +892,14 @@ impl NodeCore {
         // updates were lost. Across a version change the receiver cannot tell where the
         // sender switched, so there any skipped iteration counts as a gap (a resync).
         let skipped_to = seq.saturating_sub(payload.iterations());
-        let lost = match target {
-            None => self.neighbours[pos]
-                .replica
-                .kind()
-                .sends_in(expected, skipped_to),
-            Some(_) => skipped_to.saturating_add(1).saturating_sub(expected),
-        };
-        if lost > 0 || self.neighbours[pos].needs_resync {
+        // the updates lost: those the skipped iterations should have brought, as far as the
+        // replica's scheme says (a lower bound across a version change)
+        let lost = self.neighbours[pos]
+            .replica
+            .kind()
+            .sends_in(expected, skipped_to);
+        let gap = lost > 0 || (target.is_some() && skipped_to >= expected);
+        if gap || self.neighbours[pos].needs_resync {
             let n = &mut self.neighbours[pos];
             if !n.needs_resync {
                 n.needs_resync = true;
@@ -1031,6 +1031,11 @@ impl NodeCore {
     pub fn expects_update(&self, from: usize, t: u64) -> bool {
         self.neighbour(from)
             .is_some_and(|n| n.replica.kind().sends_at(t))
+    }
+
+    /// The scheme of configuration `version`, if this node knows it.
+    pub fn version_kind(&self, version: u64) -> Option<SchemeKind> {
+        self.version(version).map(|v| v.kind)
     }
 
     /// The scheme of this node's replica of neighbour `from` (the scheme of the last update or
@@ -1275,6 +1280,11 @@ mod tests {
         a.apply_snapshot_at(1, seq, version, &state).unwrap();
         assert_eq!(a.replica_state(1).unwrap(), b.snapshot().1);
         assert_eq!(a.counters().resyncs, 2);
+        assert_eq!(
+            a.counters().updates_dropped,
+            1,
+            "held iterations are no lost updates"
+        );
     }
 
     #[test]

@@ -24,8 +24,59 @@ use zenoh::sample::SampleKind;
 use crate::keys::Keys;
 use crate::{NodeError, zenoh_err};
 
-/// Snapshots a node keeps for resync queries (the last updates).
+/// Distinct snapshots a node keeps for resync queries (the last states; the iterations a
+/// batched node holds its bits share the state of its last batch, so one entry covers them).
 pub(crate) const SNAPSHOT_HISTORY: usize = 64;
+
+/// One state of the replica, from iteration `snapshot.seq` to `last` (the same state and
+/// version throughout).
+#[derive(Debug, Clone)]
+struct Recorded {
+    snapshot: Snapshot,
+    last: u64,
+}
+
+impl Recorded {
+    /// The snapshot as of iteration `seq` (within `snapshot.seq..=last`).
+    fn at(&self, seq: u64) -> Snapshot {
+        Snapshot {
+            seq,
+            ..self.snapshot.clone()
+        }
+    }
+}
+
+/// Adds the snapshot of the next iteration to `history`: it extends the last entry when the
+/// state and version are unchanged, else it is a new entry (the oldest goes beyond
+/// [`SNAPSHOT_HISTORY`]).
+fn record(history: &mut VecDeque<Recorded>, snapshot: Snapshot) {
+    if let Some(last) = history.back_mut()
+        && last.last + 1 == snapshot.seq
+        && last.snapshot.config_version == snapshot.config_version
+        && last.snapshot.replica == snapshot.replica
+    {
+        last.last = snapshot.seq;
+        return;
+    }
+    if history.len() == SNAPSHOT_HISTORY {
+        history.pop_front();
+    }
+    history.push_back(Recorded {
+        last: snapshot.seq,
+        snapshot,
+    });
+}
+
+/// The snapshot as of iteration `seq` if `history` still has it, or the latest (`None`).
+fn recorded(history: &VecDeque<Recorded>, seq: Option<u64>) -> Option<Snapshot> {
+    match seq {
+        Some(seq) => history
+            .iter()
+            .find(|r| (r.snapshot.seq..=r.last).contains(&seq))
+            .map(|r| r.at(seq)),
+        None => history.back().map(|r| r.at(r.last)),
+    }
+}
 
 /// Messages buffered between zenoh's callbacks and the node loop (updates, samples).
 pub(crate) const QUEUE: usize = 1024;
@@ -37,6 +88,15 @@ pub(crate) struct Presence {
     pub alive: AtomicBool,
     /// How many times its token appeared: more than once means it restarted.
     pub arrivals: AtomicU64,
+}
+
+/// What a neighbour's telemetry tells besides its iteration.
+#[derive(Debug, Default)]
+pub(crate) struct Heard {
+    /// Telemetry messages received from it.
+    pub reports: AtomicU64,
+    /// The configuration version its latest telemetry names.
+    pub version: AtomicU64,
 }
 
 /// A bounded queue fed by a zenoh callback; `overflow` counts what did not fit.
@@ -71,6 +131,9 @@ pub(crate) struct Links {
     pub samples_overflow: Arc<AtomicU64>,
     /// Per neighbour slot: the last iteration its telemetry reported.
     pub reported: Arc<Vec<AtomicU64>>,
+    /// Per neighbour slot: what its telemetry says besides (a batched neighbour is heard of
+    /// through it between its batches).
+    pub heard: Arc<Vec<Heard>>,
     /// Per neighbour slot.
     pub presence: Arc<Vec<Presence>>,
     /// Configuration messages that did not fit in the queue.
@@ -78,7 +141,7 @@ pub(crate) struct Links {
     publisher: Publisher<'static>,
     telemetry: Publisher<'static>,
     acks: Publisher<'static>,
-    history: Arc<Mutex<VecDeque<Snapshot>>>,
+    history: Arc<Mutex<VecDeque<Recorded>>>,
     serve: JoinHandle<()>,
     _token: LivelinessToken,
     _subscribers: Vec<Subscriber<()>>,
@@ -130,6 +193,8 @@ impl Links {
         let overflow = Arc::new(AtomicU64::new(0));
         let reported: Arc<Vec<AtomicU64>> =
             Arc::new(neighbours.iter().map(|_| AtomicU64::new(0)).collect());
+        let heard: Arc<Vec<Heard>> =
+            Arc::new(neighbours.iter().map(|_| Heard::default()).collect());
         for (slot, &k) in neighbours.iter().enumerate() {
             let (tx, overflow) = (tx.clone(), overflow.clone());
             subscribers.push(
@@ -146,13 +211,17 @@ impl Links {
                     .await
                     .map_err(zenoh_err)?,
             );
-            let reported = reported.clone();
+            let (reported, heard) = (reported.clone(), heard.clone());
             subscribers.push(
                 session
                     .declare_subscriber(keys.telemetry(k + 1))
                     .callback(move |sample| {
                         if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes()) {
                             reported[slot].fetch_max(t.seq, Ordering::Relaxed);
+                            heard[slot]
+                                .version
+                                .store(t.config_version, Ordering::Relaxed);
+                            heard[slot].reports.fetch_add(1, Ordering::Relaxed);
                         }
                     })
                     .await
@@ -224,12 +293,9 @@ impl Links {
                     let wanted: Option<u64> =
                         query.parameters().get("seq").and_then(|s| s.parse().ok());
                     let snapshot = {
-                        let h: std::sync::MutexGuard<'_, VecDeque<Snapshot>> =
+                        let h: std::sync::MutexGuard<'_, VecDeque<Recorded>> =
                             history.lock().unwrap_or_else(|e| e.into_inner());
-                        match wanted {
-                            Some(seq) => h.iter().find(|s| s.seq == seq).cloned(),
-                            None => h.back().cloned(),
-                        }
+                        recorded(&h, wanted)
                     };
                     if let Some(s) = snapshot
                         && let Err(e) = query.reply(key.as_str(), s.encode_to_vec()).await
@@ -251,6 +317,7 @@ impl Links {
             updates_overflow: overflow,
             samples_overflow,
             reported,
+            heard,
             presence,
             configs_overflow: configs.overflow,
             publisher,
@@ -271,18 +338,19 @@ impl Links {
         ))
     }
 
-    /// Remembers the replica after our update `seq`, for resync queries.
+    /// Remembers the replica after our iteration `seq`, for resync queries (an unchanged
+    /// state extends the last entry).
     pub fn record(&self, seq: u64, config_version: u64, replica: Vec<f64>) {
         let mut h = self.history.lock().unwrap_or_else(|e| e.into_inner());
-        if h.len() == SNAPSHOT_HISTORY {
-            h.pop_front();
-        }
-        h.push_back(Snapshot {
-            sender: self.id as u32,
-            seq,
-            config_version,
-            replica,
-        });
+        record(
+            &mut h,
+            Snapshot {
+                sender: self.id as u32,
+                seq,
+                config_version,
+                replica,
+            },
+        );
     }
 
     pub async fn publish_update(&self, bytes: Vec<u8>) -> Result<(), NodeError> {
@@ -386,4 +454,48 @@ pub(crate) async fn fetch_config(
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snapshot(seq: u64, version: u64, x: f64) -> Snapshot {
+        Snapshot {
+            sender: 1,
+            seq,
+            config_version: version,
+            replica: vec![x, -x],
+        }
+    }
+
+    /// A batched node's held iterations share its last batch's state: one entry covers them,
+    /// so a resync query for any of them is answered long after 64 iterations, and a changed
+    /// state or version starts a new entry.
+    #[test]
+    fn unchanged_states_share_one_entry() {
+        let mut h = VecDeque::new();
+        for t in 1..=1000 {
+            // a new state every 100 iterations
+            record(&mut h, snapshot(t, 0, (t / 100) as f64));
+        }
+        assert_eq!(h.len(), 11);
+        let s = recorded(&h, Some(150)).expect("still there");
+        assert_eq!((s.seq, s.replica[0]), (150, 1.0));
+        let s = recorded(&h, None).expect("latest");
+        assert_eq!((s.seq, s.replica[0]), (1000, 10.0));
+        assert!(recorded(&h, Some(1001)).is_none());
+        // same state, new version: a new entry
+        record(&mut h, snapshot(1001, 1, 10.0));
+        assert_eq!(h.len(), 12);
+        assert_eq!(recorded(&h, Some(1001)).map(|s| s.config_version), Some(1));
+        assert_eq!(recorded(&h, Some(1000)).map(|s| s.config_version), Some(0));
+        // a changing state: one entry per iteration, the oldest evicted beyond the bound
+        for t in 1002..1002 + SNAPSHOT_HISTORY as u64 {
+            record(&mut h, snapshot(t, 1, t as f64));
+        }
+        assert_eq!(h.len(), SNAPSHOT_HISTORY);
+        assert!(recorded(&h, Some(1001)).is_none());
+        assert!(recorded(&h, Some(1002)).is_some());
+    }
 }

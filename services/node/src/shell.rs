@@ -47,8 +47,8 @@ pub(crate) struct Shell {
     /// Per neighbour slot: when we last heard from it (an update; for a batched neighbour,
     /// which publishes updates only at its batch ends, its telemetry too).
     pub last_heard: Vec<Instant>,
-    /// Per neighbour slot: the iteration its telemetry had reported when last looked at.
-    seen_reported: Vec<u64>,
+    /// Per neighbour slot: the telemetry messages of it seen so far.
+    seen_reports: Vec<u64>,
     /// Our last published update (a keyframe goes with the first one published after each
     /// multiple of `keyframe_every`).
     last_published: u64,
@@ -82,7 +82,7 @@ impl Shell {
             bad_samples: 0,
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
-            seen_reported: vec![0; n],
+            seen_reports: vec![0; n],
             last_published: 0,
             pending: vec![BTreeMap::new(); n],
             inspector: None,
@@ -148,17 +148,23 @@ impl Shell {
                 self.seen_arrivals[slot] = arrivals;
                 self.last_heard[slot] = now;
             }
-            // a neighbour that batches its updates is heard of through its telemetry too (unless
-            // fault injection cuts the link: a partition cuts everything)
-            let reported = self.links.reported[slot].load(Ordering::Relaxed);
-            if reported != self.seen_reported[slot] {
-                self.seen_reported[slot] = reported;
-                if self
+            // a neighbour that batches its updates (by its replica, or by the version its
+            // telemetry names: it may just have switched) is heard of through its telemetry
+            // too, unless fault injection cuts the link (a partition cuts everything)
+            let heard = &self.links.heard[slot];
+            let reports = heard.reports.load(Ordering::Relaxed);
+            if reports != self.seen_reports[slot] {
+                self.seen_reports[slot] = reports;
+                let version = heard.version.load(Ordering::Relaxed);
+                let batched = self
                     .core
                     .replica_kind(k)
                     .is_some_and(SchemeKind::holds_updates)
-                    && !self.faults.is_cut(self.core.index(), k)
-                {
+                    || self
+                        .core
+                        .version_kind(version)
+                        .is_some_and(SchemeKind::holds_updates);
+                if batched && !self.faults.is_cut(self.core.index(), k) {
                     self.last_heard[slot] = now;
                 }
             }

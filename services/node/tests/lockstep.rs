@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use diffusion_estimator::Scenario;
+use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::sim::Trial;
 use diffusion_node::{Faults, Mode, NodeReport, NodeSpec, run_node};
 use tokio_util::sync::CancellationToken;
@@ -26,7 +27,7 @@ async fn run_network(
     let mut tasks = Vec::new();
     for (index, session) in sessions.iter().enumerate() {
         let mut spec = NodeSpec::new(
-            format!("lockstep-test-{scheme}-{drop_fraction}"),
+            format!("lockstep-test-{scheme}-{drop_fraction}-{iterations}"),
             scenario.clone(),
             scheme,
             index,
@@ -116,57 +117,61 @@ async fn lost_updates_are_resynced_exactly() {
     }
 }
 
-/// `batched-single-bit` (B = 4) publishes an update only at its batch ends: each node sends
-/// `iterations / 4` messages, a round waits only for the neighbours whose batch is due, and the
-/// run still equals the simulator exactly, without a resync; with 10% of the batches lost,
-/// every loss is a gap that the round's resync repairs exactly.
+/// `batched-single-bit` publishes an update only at its batch ends: each node sends
+/// `iterations / B` messages, a round waits only for the neighbours whose batch is due, and the
+/// run still equals the simulator exactly, without a resync. With batches lost, every loss is
+/// a gap that the round's resync repairs exactly, also with B = 100 (more rounds between two
+/// batches than a node keeps states: the held iterations share one).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn batched_updates_are_published_once_per_batch() {
-    let scenario = Arc::new(Scenario::frontier());
-    let batched = scenario
+    let frontier = Scenario::frontier();
+    let batched = frontier
         .schemes
         .iter()
         .position(|s| s.label == "batched-single-bit-x4")
         .expect("frontier has batched-single-bit-x4");
-    let (seed, iterations) = (8, 60);
-    let sessions = sessions(scenario.nodes()).await;
-    let trial = simulated(&scenario, seed, iterations);
-    for drop_fraction in [0.0, 0.1] {
-        let reports = run_network(
-            &sessions,
-            &scenario,
-            batched,
-            seed,
-            iterations,
-            drop_fraction,
-        )
-        .await;
-        let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
-        for r in &reports {
-            assert_eq!(
-                r.counters.updates_sent,
-                iterations / 4,
-                "node {}",
-                r.index + 1
-            );
-            assert_eq!(r.counters.payload_bits_sent, iterations);
-            assert_eq!(
-                &r.estimate[..],
-                trial.network(batched).estimate(r.index),
-                "loss {drop_fraction}: node {}",
-                r.index + 1
-            );
-        }
-        if drop_fraction == 0.0 {
-            assert_eq!(resyncs, 0);
-            let received: u64 = reports.iter().map(|r| r.counters.updates_received).sum();
-            // one update per batch per directed link: 2 * 10 links of the paper graph
-            let links: u64 = (0..scenario.nodes())
-                .map(|k| scenario.topology.neighbours(k).len() as u64)
-                .sum();
-            assert_eq!(received, links * iterations / 4);
-        } else {
-            assert!(resyncs > 0, "no resync at {drop_fraction}");
+    let sessions = sessions(frontier.nodes()).await;
+    let links: u64 = (0..frontier.nodes())
+        .map(|k| frontier.topology.neighbours(k).len() as u64)
+        .sum();
+    for (batch, iterations, losses) in [(4u64, 60, [0.0, 0.1]), (100, 300, [0.0, 0.3])] {
+        let mut scenario = frontier.clone();
+        scenario.schemes[batched].kind = SchemeKind::BatchedSingleBit {
+            batch: batch as usize,
+        };
+        let scenario = Arc::new(scenario);
+        let seed = 8;
+        let trial = simulated(&scenario, seed, iterations);
+        for drop_fraction in losses {
+            let reports = run_network(
+                &sessions,
+                &scenario,
+                batched,
+                seed,
+                iterations,
+                drop_fraction,
+            )
+            .await;
+            let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
+            let what = format!("B = {batch}, loss {drop_fraction}");
+            for r in &reports {
+                assert_eq!(r.counters.updates_sent, iterations / batch, "{what}");
+                assert_eq!(r.counters.payload_bits_sent, iterations, "{what}");
+                assert_eq!(
+                    &r.estimate[..],
+                    trial.network(batched).estimate(r.index),
+                    "{what}: node {}",
+                    r.index + 1
+                );
+            }
+            if drop_fraction == 0.0 {
+                assert_eq!(resyncs, 0, "{what}");
+                let received: u64 = reports.iter().map(|r| r.counters.updates_received).sum();
+                // one update per batch per directed link
+                assert_eq!(received, links * (iterations / batch), "{what}");
+            } else {
+                assert!(resyncs > 0, "{what}: no resync");
+            }
         }
     }
     for s in sessions {
