@@ -394,21 +394,10 @@ impl NetworkConfig {
     }
 }
 
-/// `(sigma, projection_std)` of a scheme when not given: the paper's settings, the same as
-/// `paper_reconstruction` in the scenario parser (a test holds them equal).
+/// `(sigma, projection_std)` of a scheme when not given: the core's
+/// [`SchemeKind::default_reconstruction`], as for a scenario file.
 pub fn reconstruction_defaults(kind: SchemeKind) -> (f64, f64) {
-    match kind {
-        SchemeKind::ReducedDim { .. } => (0.5, 0.5),
-        SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
-        SchemeKind::NoCooperation | SchemeKind::Full | SchemeKind::PartialDiffusion { .. } => {
-            (1.0, 1.0)
-        }
-        // the adaptive schemes: sigma is the initial reconstruction step (the projection std
-        // is unused)
-        SchemeKind::AdaptiveSingleBit
-        | SchemeKind::QuantizedDifferential { .. }
-        | SchemeKind::BatchedSingleBit { .. } => (0.01, 1.0),
-    }
+    kind.default_reconstruction()
 }
 
 /// `PATCH /v1/network`: every field optional; absent (or `null`) fields keep their value.
@@ -602,7 +591,9 @@ mod tests {
     #[test]
     fn a_new_level_keeps_sigma_a_new_family_resets_it() {
         let s = Scenario::paper_fig3();
-        let c = NetworkConfig::from_scenario(&s, 1).unwrap();
+        // single-bit-sign, sigma 0.01
+        let c = NetworkConfig::from_scenario(&s, 3).unwrap();
+        assert_eq!(c.sigma, vec![0.01; 7]);
         let patch = |json: &str| serde_json::from_str::<NetworkPatch>(json).unwrap();
         let q2 = c
             .patched(&patch(
@@ -610,7 +601,7 @@ mod tests {
             ))
             .unwrap();
         assert_eq!(q2.scheme, SchemeKind::QuantizedDifferential { bits: 2 });
-        assert_eq!((q2.sigma[0], q2.projection_std), (0.01, 1.0));
+        assert_eq!((q2.sigma[0], q2.projection_std), (1.0, 1.0));
         let q8 = q2
             .patched(&patch(
                 r#"{"scheme": {"name": "quantized-differential", "bits": 8}, "sigma": 0.02}"#,

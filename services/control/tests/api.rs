@@ -111,19 +111,19 @@ async fn frontier_schemes_switch_with_their_levels() {
             json!({"name": "adaptive-single-bit"}),
             SchemeKind::AdaptiveSingleBit,
             1,
-            (0.01, 1.0),
+            (1.0, 1.0),
         ),
         (
             json!({"name": "quantized-differential", "bits": 2}),
             SchemeKind::QuantizedDifferential { bits: 2 },
             12,
-            (0.01, 1.0),
+            (1.0, 1.0),
         ),
         (
             json!({"name": "quantized-differential", "bits": 16}),
             SchemeKind::QuantizedDifferential { bits: 16 },
             96,
-            (0.01, 1.0),
+            (1.0, 1.0),
         ),
         (
             json!({"name": "partial-diffusion", "coords": 1}),
@@ -141,13 +141,13 @@ async fn frontier_schemes_switch_with_their_levels() {
             json!({"name": "batched-single-bit", "batch": 4}),
             SchemeKind::BatchedSingleBit { batch: 4 },
             1,
-            (0.01, 1.0),
+            (1.0, 1.0),
         ),
         (
             json!({"name": "batched-single-bit", "batch": 1024}),
             SchemeKind::BatchedSingleBit { batch: 1024 },
             1,
-            (0.01, 1.0),
+            (1.0, 1.0),
         ),
     ];
     for (i, (scheme, kind, bits, (sigma, std))) in steps.iter().enumerate() {

@@ -445,21 +445,6 @@ impl RawScheme {
     }
 }
 
-/// The paper's reconstruction step size and projection std per scheme (used when omitted).
-fn paper_reconstruction(kind: SchemeKind) -> (f64, f64) {
-    match kind {
-        SchemeKind::ReducedDim { .. } => (0.5, 0.5),
-        SchemeKind::SingleBitSign | SchemeKind::SingleBitProjection => (0.01, 0.1),
-        SchemeKind::NoCooperation | SchemeKind::Full | SchemeKind::PartialDiffusion { .. } => {
-            (1.0, 1.0)
-        }
-        // the adaptive schemes: sigma is the initial step (it adapts within a few iterations)
-        SchemeKind::AdaptiveSingleBit
-        | SchemeKind::QuantizedDifferential { .. }
-        | SchemeKind::BatchedSingleBit { .. } => (0.01, 1.0),
-    }
-}
-
 impl RawScenario {
     fn validate(self, default_name: &str) -> Result<Scenario, ConfigError> {
         let topology = match self.topology {
@@ -501,7 +486,7 @@ impl RawScenario {
                 },
             )?;
             kind.check(m)?;
-            let (paper_sigma, paper_std) = paper_reconstruction(kind);
+            let (paper_sigma, paper_std) = kind.default_reconstruction();
             let label = raw.label.unwrap_or_else(|| kind.to_string());
             let mu = raw.mu.expand(&format!("mu of {label}"), n)?;
             let sigma = raw

@@ -257,6 +257,26 @@ impl SchemeKind {
         }
     }
 
+    /// `(sigma, projection_std)` when a scenario or a change does not give them: the paper's
+    /// for its schemes (0.5 / 0.5 for reduced-dim, 0.01 / 0.1 for the single-bit ones). For
+    /// the adaptive schemes `sigma` is only the initial step, and it starts at 1, the scale of
+    /// the entries of `w_o ~ N(0, I)`: a step that starts too small ramps up ×1.5 per iteration
+    /// of its coordinate (slope overload, the first tens of iterations lost), one too large
+    /// halves at each overshoot (measured: `frontier` to full + 1 dB in 148 iterations from
+    /// 1, 207 from 0.01; `frontier-rgg` 199 against 411). Their projection std is unused.
+    pub fn default_reconstruction(self) -> (f64, f64) {
+        match self {
+            Self::ReducedDim { .. } => (0.5, 0.5),
+            Self::SingleBitSign | Self::SingleBitProjection => (0.01, 0.1),
+            Self::NoCooperation
+            | Self::Full
+            | Self::PartialDiffusion { .. }
+            | Self::AdaptiveSingleBit
+            | Self::QuantizedDifferential { .. }
+            | Self::BatchedSingleBit { .. } => (1.0, 1.0),
+        }
+    }
+
     /// Whether a node of this scheme sends an update at its iteration `t`:
     /// `batched-single-bit` only at the multiples of `B` (it holds its bits in between, and
     /// nothing goes on the wire), every other scheme at every iteration (`no-cooperation` a
