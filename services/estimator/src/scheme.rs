@@ -1257,29 +1257,6 @@ mod tests {
             }
         }
 
-        /// The sender's replica of single-bit-sign equals every receiver's, whatever it sends.
-        #[test]
-        fn sign_sender_and_receivers_agree(
-            phis in prop::collection::vec(vector(5), 1..40),
-            sigma in 0.001f64..1.0,
-            t0 in 1u64..10_000,
-        ) {
-            let kind = SchemeKind::SingleBitSign;
-            let mut enc = Encoder::new(kind, 5, sigma);
-            let mut receivers = vec![Decoder::new(kind, 5, sigma); 3];
-            let mut msg = Payload::Nothing;
-            for (i, phi) in phis.iter().enumerate() {
-                let p = projection(t0 + i as u64, 1, 5, 0.1, false);
-                enc.encode(phi, &p, &mut msg);
-                for r in &mut receivers {
-                    r.apply(&msg, &p).unwrap();
-                }
-            }
-            for r in &receivers {
-                prop_assert_eq!(r.estimate(), enc.replica().unwrap());
-            }
-        }
-
         /// single-bit-projection replicas stay unit-norm and land on the bit's side of c.
         #[test]
         fn projection_replica_is_unit_and_respects_the_bit(
@@ -1323,17 +1300,23 @@ mod tests {
             }
         }
 
-        /// The adaptive schemes: the sender's state equals every receiver's whatever it sends
-        /// (a, steps and last bits: the whole state a resync carries), and a receiver built
-        /// from that state by `set_state` is the same decoder.
+        /// The schemes whose sender keeps the receivers' state (single-bit-sign, the adaptive
+        /// ones): the sender's state equals every receiver's whatever it sends (`a`, and the
+        /// steps and last bits: the whole state a resync carries), and a receiver built from
+        /// that state by `set_state` is the same decoder.
         #[test]
-        fn adaptive_senders_and_receivers_agree(
+        fn stateful_senders_and_receivers_agree(
             phis in prop::collection::vec(vector(5), 1..60),
             sigma in 0.001f64..1.0,
             bits in 2usize..=8,
             t0 in 0u64..10_000,
         ) {
-            for kind in [SchemeKind::AdaptiveSingleBit, SchemeKind::QuantizedDifferential { bits }] {
+            for kind in [
+                SchemeKind::SingleBitSign,
+                SchemeKind::AdaptiveSingleBit,
+                SchemeKind::QuantizedDifferential { bits },
+            ] {
+                prop_assert!(kind.sender_keeps_replica());
                 let mut enc = Encoder::new(kind, 5, sigma);
                 let mut receivers = vec![Decoder::new(kind, 5, sigma); 3];
                 let mut msg = Payload::Nothing;
