@@ -338,7 +338,7 @@ impl NetworkConfig {
         if let Some(scheme) = &patch.scheme {
             next.scheme = scheme.kind()?;
             if SchemeName::of(next.scheme) != SchemeName::of(self.scheme) {
-                let (sigma, std) = reconstruction_defaults(next.scheme);
+                let (sigma, std) = next.scheme.default_reconstruction();
                 next.sigma = vec![sigma; n];
                 next.projection_std = std;
             }
@@ -392,12 +392,6 @@ impl NetworkConfig {
         }
         Ok(next)
     }
-}
-
-/// `(sigma, projection_std)` of a scheme when not given: the core's
-/// [`SchemeKind::default_reconstruction`], as for a scenario file.
-pub fn reconstruction_defaults(kind: SchemeKind) -> (f64, f64) {
-    kind.default_reconstruction()
 }
 
 /// `PATCH /v1/network`: every field optional; absent (or `null`) fields keep their value.
@@ -638,7 +632,7 @@ mod tests {
                  [[scheme]]\nname = \"{name}\"\nmu = 0.3\n{r}\n"
             );
             let s = Scenario::from_toml(&toml, "test", "test").unwrap();
-            let (sigma, std) = reconstruction_defaults(s.schemes[0].kind);
+            let (sigma, std) = s.schemes[0].kind.default_reconstruction();
             assert_eq!(s.schemes[0].sigma, vec![sigma; 7], "{name}");
             assert_eq!(s.schemes[0].projection_std, std, "{name}");
         }

@@ -299,7 +299,7 @@ mod tests {
             let mut c = good.clone();
             c.scheme = scheme;
             (c.sigma, c.projection_std) = {
-                let (sigma, std) = crate::config::reconstruction_defaults(scheme);
+                let (sigma, std) = scheme.default_reconstruction();
                 (vec![sigma; 7], std)
             };
             let v = validate(c, &s).unwrap_or_else(|e| panic!("{scheme}: {e}"));

@@ -262,8 +262,9 @@ impl SchemeKind {
     /// the adaptive schemes `sigma` is only the initial step, and it starts at 1, the scale of
     /// the entries of `w_o ~ N(0, I)`: a step that starts too small ramps up ×1.5 per iteration
     /// of its coordinate (slope overload, the first tens of iterations lost), one too large
-    /// halves at each overshoot (measured: `frontier` to full + 1 dB in 148 iterations from
-    /// 1, 207 from 0.01; `frontier-rgg` 199 against 411). Their projection std is unused.
+    /// halves at each overshoot (measured, iterations to `full`'s steady state + 1 dB: 150
+    /// from 1 against 210 from 0.01 on `frontier`, 199 against 411 on `frontier-rgg`; the
+    /// README's frontier section). Their projection std is unused.
     pub fn default_reconstruction(self) -> (f64, f64) {
         match self {
             Self::ReducedDim { .. } => (0.5, 0.5),

@@ -120,12 +120,8 @@ pub(crate) async fn run(
                 shell.links.alive(s) && shell.core.expects_update(shell.links.neighbours[s], t)
             })
             .collect();
+        // (an update is held only ahead of its round, and its round takes it)
         for (slot, held) in early.iter_mut().enumerate() {
-            while let Some((&s, _)) = held.first_key_value()
-                && s < t
-            {
-                held.pop_first();
-            }
             if let Some(u) = held.remove(&t) {
                 shell.deliver(slot, u);
                 missing.retain(|&x| x != slot);
