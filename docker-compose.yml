@@ -51,7 +51,9 @@ services:
 
   control:
     <<: *diffusion
-    command: ["control", "--config", "/etc/diffusion/network.toml"]
+    # --insecure: without DIFFUSION_API_TOKEN the API (published on API_BIND, loopback by
+    # default) takes mutations from anyone who reaches it; set the token to close it
+    command: ["control", "--config", "/etc/diffusion/network.toml", "--insecure"]
     environment:
       RUST_LOG: ${RUST_LOG:-info}
       DIFFUSION_API_TOKEN: ${DIFFUSION_API_TOKEN:-}

@@ -199,11 +199,14 @@ impl Dashboard {
     ) -> Result<(), DashboardError> {
         let keys = Keys::new(network);
         let inbox = self.inbox.clone();
+        let node_keys = keys.clone();
         self.subscribers.push(
             session
                 .declare_subscriber(keys.all_telemetry())
                 .callback(move |sample| {
-                    inbox.push_bytes(&sample.payload().to_bytes(), wall_now());
+                    // a report counts only under its own sender's key
+                    let key_id = node_keys.node_id(sample.key_expr().as_str());
+                    inbox.push_bytes_from(key_id, &sample.payload().to_bytes(), wall_now());
                 })
                 .await
                 .map_err(zenoh_err)?,

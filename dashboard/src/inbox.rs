@@ -103,16 +103,20 @@ impl Inbox {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// A telemetry payload from zenoh: decoded (at most [`MAX_MESSAGE_BYTES`]) and queued, or
-    /// counted as malformed. Ignored once the inbox is closed.
-    pub fn push_bytes(&self, bytes: &[u8], wall: f64) {
+    /// A telemetry payload that arrived on the telemetry key of node `key_id`: decoded (at
+    /// most [`MAX_MESSAGE_BYTES`]) and queued, or counted as malformed: bytes that do not
+    /// decode, and a report naming another sender than its key's (or from a key that names no
+    /// node), a forgery. Ignored once the inbox is closed.
+    pub fn push_bytes_from(&self, key_id: Option<usize>, bytes: &[u8], wall: f64) {
         if bytes.len() > MAX_MESSAGE_BYTES {
             self.count_malformed();
             return;
         }
         match pb::Telemetry::decode(bytes) {
-            Ok(telemetry) => self.push(Received { telemetry, wall }),
-            Err(_) => self.count_malformed(),
+            Ok(telemetry) if key_id == Some(telemetry.sender as usize) => {
+                self.push(Received { telemetry, wall })
+            }
+            _ => self.count_malformed(),
         }
     }
 
@@ -280,15 +284,21 @@ mod tests {
     #[test]
     fn malformed_bytes_are_counted_not_queued() {
         let inbox = Inbox::new(8, 1);
-        inbox.push_bytes(&[0xff, 0xff, 0xff], 0.0);
-        inbox.push_bytes(&vec![0u8; MAX_MESSAGE_BYTES + 1], 0.0);
+        inbox.push_bytes_from(Some(1), &[0xff, 0xff, 0xff], 0.0);
+        inbox.push_bytes_from(Some(1), &vec![0u8; MAX_MESSAGE_BYTES + 1], 0.0);
         let ok = pb::Telemetry {
             sender: 1,
             seq: 1,
             ..Default::default()
         };
-        inbox.push_bytes(&ok.encode_to_vec(), 0.0);
+        inbox.push_bytes_from(Some(1), &ok.encode_to_vec(), 0.0);
         assert_eq!((inbox.received(), inbox.malformed()), (3, 2));
+        assert_eq!(inbox.take(Duration::ZERO).expect("open").reports.len(), 1);
+        // under another node's key, or a key naming no node: a forgery; under its own: taken
+        inbox.push_bytes_from(Some(2), &ok.encode_to_vec(), 0.0);
+        inbox.push_bytes_from(None, &ok.encode_to_vec(), 0.0);
+        inbox.push_bytes_from(Some(1), &ok.encode_to_vec(), 0.0);
+        assert_eq!((inbox.received(), inbox.malformed()), (6, 4));
         assert_eq!(inbox.take(Duration::ZERO).expect("open").reports.len(), 1);
     }
 

@@ -78,6 +78,7 @@
 
 use std::collections::VecDeque;
 use std::ops::RangeInclusive;
+use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -86,9 +87,11 @@ use axum::http::Request;
 use diffusion_control::{ControlState, ZenohNodes};
 use diffusion_estimator::Scenario;
 use diffusion_node::{
-    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, run_node,
+    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, ZenohSection,
+    run_node,
 };
 use diffusion_proto::{Snapshot, pb};
+pub use diffusion_security::Identity;
 use prost::Message;
 use thiserror::Error;
 use tokio::task::JoinHandle;
@@ -193,6 +196,13 @@ pub struct HarnessConfig {
     pub faults: Arc<Faults>,
     /// Run the control service with these options (`None`: no control service).
     pub control: Option<ApiOptions>,
+    /// Transport security: the directory `diffusion certs` (or
+    /// [`diffusion_security::generate`]) filled. Then the links are not a peer mesh but what a
+    /// secured deployment runs: one in-process zenoh router (TLS only, mutual TLS, the ACL of
+    /// the network), and every node, the observer (identity `observer`) and the control
+    /// service (identity `control`, on its own session) its clients, each with its identity's
+    /// certificate. `links` is ignored then.
+    pub security: Option<std::path::PathBuf>,
 }
 
 impl HarnessConfig {
@@ -223,6 +233,7 @@ impl HarnessConfig {
             close_timeout: Duration::from_secs(5),
             faults: Arc::new(Faults::default()),
             control: None,
+            security: None,
         }
     }
 }
@@ -372,7 +383,11 @@ pub struct Harness {
     keys: Keys,
     root: CancellationToken,
     observer: Option<Session>,
+    /// What the nodes connect to: the observer (a peer mesh), or the router (secured).
     observer_endpoint: String,
+    /// Secured: the router's session, and the control service's own.
+    router: Option<Session>,
+    control_session: Option<Session>,
     observed: Arc<Mutex<Observed>>,
     _subscribers: Vec<Subscriber<()>>,
     slots: Vec<Slot>,
@@ -445,6 +460,96 @@ async fn open_fresh(connect: &[String]) -> Result<(Session, String), HarnessErro
     })
 }
 
+/// The zenoh configuration of `who` in a secured harness: `listen` (the router) or `connect`
+/// (a client), then [`diffusion_node::security::secure`] exactly as the services apply it.
+fn secured_config(
+    dir: &Path,
+    who: &Identity,
+    network: &str,
+    nodes: usize,
+    listen: &[String],
+    connect: &[String],
+) -> Result<zenoh::Config, HarnessError> {
+    let router = matches!(who, Identity::Router);
+    let section = ZenohSection {
+        mode: Some(if router { "router" } else { "client" }.into()),
+        listen: listen.to_vec(),
+        connect: connect.to_vec(),
+        multicast_scouting: Some(false),
+        config_file: None,
+    };
+    let mut config = section
+        .zenoh_config()
+        .map_err(|e| HarnessError::Zenoh(e.to_string()))?;
+    for (key, value) in [
+        ("scouting/gossip/enabled", "false"),
+        ("open/return_conditions/connect_scouted", "false"),
+    ] {
+        config
+            .insert_json5(key, value)
+            .map_err(|e| HarnessError::Zenoh(format!("config {key} = {value}: {e}")))?;
+    }
+    diffusion_node::security::secure(&mut config, &section, dir, who, network, nodes)
+        .map_err(|e| HarnessError::Zenoh(e.to_string()))?;
+    Ok(config)
+}
+
+/// The secured harness's router on a fresh loopback port: `(session, tls endpoint)`.
+async fn open_router(
+    dir: &Path,
+    network: &str,
+    nodes: usize,
+) -> Result<(Session, String), HarnessError> {
+    let mut last = (String::new(), String::new());
+    for _ in 0..OPEN_ATTEMPTS {
+        let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
+        let config = secured_config(
+            dir,
+            &Identity::Router,
+            network,
+            nodes,
+            &[endpoint.clone()],
+            &[],
+        )?;
+        match zenoh::open(config).await {
+            Ok(session) => return Ok((session, endpoint)),
+            Err(e) => last = (endpoint, e.to_string()),
+        }
+    }
+    Err(HarnessError::Open {
+        endpoint: last.0,
+        attempts: OPEN_ATTEMPTS,
+        reason: last.1,
+    })
+}
+
+/// A client session of `who` to the secured harness's router at `endpoint` (with a router
+/// link, or an error).
+pub async fn open_secured(
+    dir: &Path,
+    who: &Identity,
+    network: &str,
+    nodes: usize,
+    endpoint: &str,
+) -> Result<Session, HarnessError> {
+    let config = secured_config(dir, who, network, nodes, &[], &[endpoint.to_string()])?;
+    let session = zenoh::open(config).await.map_err(|e| HarnessError::Open {
+        endpoint: endpoint.to_string(),
+        attempts: 1,
+        reason: format!("as {who}: {e}"),
+    })?;
+    if let Some(problem) =
+        diffusion_node::security::await_router(&session, Duration::from_secs(10)).await
+    {
+        return Err(HarnessError::Open {
+            endpoint: endpoint.to_string(),
+            attempts: 1,
+            reason: format!("as {who}: {problem}"),
+        });
+    }
+    Ok(session)
+}
+
 /// A session listening on `endpoint` again (after a kill).
 async fn reopen(endpoint: &str, connect: &[String]) -> Result<Session, HarnessError> {
     let mut reason = String::new();
@@ -486,7 +591,31 @@ impl Harness {
             });
         }
         let keys = Keys::new(&config.network);
-        let (observer, observer_endpoint) = open_fresh(&[]).await?;
+        let (router, observer, observer_endpoint) = match &config.security {
+            None => {
+                let (observer, endpoint) = open_fresh(&[]).await?;
+                (None, observer, endpoint)
+            }
+            Some(dir) => {
+                let (router, endpoint) = open_router(dir, &config.network, n).await?;
+                let observer =
+                    open_secured(dir, &Identity::Observer, &config.network, n, &endpoint).await?;
+                (Some(router), observer, endpoint)
+            }
+        };
+        let control_session = match (&config.security, &config.control) {
+            (Some(dir), Some(_)) => Some(
+                open_secured(
+                    dir,
+                    &Identity::Control,
+                    &config.network,
+                    n,
+                    &observer_endpoint,
+                )
+                .await?,
+            ),
+            _ => None,
+        };
         let observed = Arc::new(Mutex::new(Observed {
             views: vec![View::default(); n],
             capacity: config.history.max(1),
@@ -524,7 +653,7 @@ impl Harness {
         let control = match &config.control {
             Some(options) => {
                 let (state, nodes) = diffusion_control::zenoh_state(
-                    &observer,
+                    control_session.as_ref().unwrap_or(&observer),
                     &config.network,
                     config.scenario.clone(),
                     config.scheme,
@@ -546,6 +675,8 @@ impl Harness {
             root: CancellationToken::new(),
             observer: Some(observer),
             observer_endpoint,
+            router,
+            control_session,
             observed,
             _subscribers: vec![telemetry, alive],
             slots: Vec::with_capacity(n),
@@ -555,8 +686,15 @@ impl Harness {
         // Every session first, then every node, so that they start close together.
         let mut sessions = Vec::with_capacity(n);
         for k in 0..n {
-            let connect = harness.connect_list(k, |j| j < k);
-            let (session, endpoint) = open_fresh(&connect).await?;
+            let (session, endpoint) = match &harness.config.security {
+                None => open_fresh(&harness.connect_list(k, |j| j < k)).await?,
+                Some(dir) => {
+                    let endpoint = harness.observer_endpoint.clone();
+                    let who = Identity::Node(k + 1);
+                    let s = open_secured(dir, &who, &harness.config.network, n, &endpoint).await?;
+                    (s, endpoint)
+                }
+            };
             harness.slots.push(Slot {
                 endpoint,
                 inspector: Arc::new(Inspector::default()),
@@ -697,6 +835,30 @@ impl Harness {
             body,
             text,
         })
+    }
+
+    /// The endpoint the nodes connect to: the observer's (a peer mesh), or the router's
+    /// `tls/` endpoint (secured).
+    pub fn endpoint(&self) -> &str {
+        &self.observer_endpoint
+    }
+
+    /// Secured: a new client session of `who` to the router, with that identity's certificate
+    /// (an impostor holding node 3's certificate, an observer tool, ...).
+    pub async fn open_as(&self, who: &Identity) -> Result<Session, HarnessError> {
+        let dir = self
+            .config
+            .security
+            .as_ref()
+            .ok_or_else(|| HarnessError::Zenoh("the harness is not secured".into()))?;
+        open_secured(
+            dir,
+            who,
+            &self.config.network,
+            self.slots.len(),
+            &self.observer_endpoint,
+        )
+        .await
     }
 
     /// Number of nodes.
@@ -986,8 +1148,17 @@ impl Harness {
                 state: "running",
             });
         }
-        let connect = self.connect_list(k, |_| true);
-        let session = reopen(&self.slots[k].endpoint, &connect).await?;
+        let session = match &self.config.security {
+            None => {
+                let connect = self.connect_list(k, |_| true);
+                reopen(&self.slots[k].endpoint, &connect).await?
+            }
+            Some(dir) => {
+                let n = self.slots.len();
+                let who = Identity::Node(k + 1);
+                open_secured(dir, &who, &self.config.network, n, &self.observer_endpoint).await?
+            }
+        };
         {
             let mut o = lock(&self.observed);
             let view = &mut o.views[k];
@@ -1019,10 +1190,17 @@ impl Harness {
             }
         }
         self._subscribers.clear();
-        // the control's declarations live on the observer's session
+        // the control's declarations live on the observer's session (or, secured, its own)
         self.control = None;
-        if let Some(observer) = self.observer.take() {
-            close(observer, self.config.close_timeout).await;
+        for session in [
+            self.control_session.take(),
+            self.observer.take(),
+            self.router.take(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            close(session, self.config.close_timeout).await;
         }
         match first_error {
             Some(e) => Err(e),

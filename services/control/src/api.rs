@@ -9,6 +9,8 @@ use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use std::sync::Arc;
+
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tower_http::timeout::TimeoutLayer;
@@ -17,6 +19,7 @@ use tower_http::trace::TraceLayer;
 use crate::config::{NetworkPatch, NodePatch};
 use crate::error::{ApiError, ErrorBody, json_errors};
 use crate::extract::{ApiJson, Authorized, IfMatch, NodeIndex, etag};
+use crate::http::{ServeOptions, ServeStats, serve_bounded};
 use crate::metrics;
 use crate::openapi;
 use crate::state::{Change, ControlState};
@@ -55,12 +58,26 @@ pub async fn serve(
     state: ControlState,
     shutdown: CancellationToken,
 ) -> std::io::Result<()> {
+    serve_with(listener, state, ServeOptions::default(), shutdown).await
+}
+
+/// [`serve`] with the connection bounds and TLS of `options` ([`crate::http`]).
+pub async fn serve_with(
+    listener: TcpListener,
+    state: ControlState,
+    options: ServeOptions,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
     if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, "control API listening");
+        let scheme = if options.tls.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        tracing::info!(%addr, scheme, max_connections = options.max_connections, "control API listening");
     }
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown.cancelled_owned())
-        .await
+    let stats = Arc::new(ServeStats::default());
+    serve_bounded(listener, router(state), options, stats, shutdown).await
 }
 
 fn with_etag(version: u64, body: impl IntoResponse) -> Response {
@@ -213,8 +230,23 @@ pub async fn get_analysis(State(state): State<ControlState>) -> Response {
 pub async fn healthz(State(state): State<ControlState>) -> axum::Json<HealthView> {
     let current = state.current();
     let live = state.nodes().live();
+    let problems: Vec<String> = live
+        .iter()
+        .filter(|l| l.alive)
+        .flat_map(|l| {
+            l.problems
+                .iter()
+                .map(move |p| format!("node {}: {p}", l.id))
+        })
+        .collect();
     axum::Json(HealthView {
-        status: "ok".into(),
+        status: if problems.is_empty() {
+            "ok"
+        } else {
+            "degraded"
+        }
+        .into(),
+        problems,
         version: current.version,
         nodes: current.config.nodes(),
         nodes_alive: live.iter().filter(|l| l.alive).count(),

@@ -19,6 +19,7 @@ use utoipa::ToSchema;
 use crate::config::PatchError;
 use crate::nodes::ApplyOutcome;
 use crate::validate::Invalid;
+use diffusion_estimator::stability::StabilityError;
 
 /// The error body.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
@@ -84,6 +85,10 @@ impl ApiError {
         Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message)
     }
 
+    pub fn unavailable(code: &str, message: impl Into<String>) -> Self {
+        Self::new(StatusCode::SERVICE_UNAVAILABLE, code, message)
+    }
+
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
     }
@@ -140,8 +145,8 @@ impl From<Invalid> for ApiError {
     fn from(e: Invalid) -> Self {
         let code = match e {
             Invalid::Config(_) => "invalid_config",
-            Invalid::Unstable { .. } => "mean_unstable",
-            Invalid::MeanSquareUnstable { .. } => "mean_square_unstable",
+            Invalid::Stability(StabilityError::Unstable { .. }) => "mean_unstable",
+            Invalid::Stability(StabilityError::MeanSquareUnstable { .. }) => "mean_square_unstable",
         };
         Self::unprocessable(code, e.to_string())
     }

@@ -82,6 +82,11 @@ pub struct NodeLive {
     pub config_version: u64,
     /// Seconds since the node was last heard of.
     pub last_seen_secs: f64,
+    /// What the control service cannot trust in what this node reports (a configuration
+    /// version it never issued, values that are not finite or beyond any estimate): empty
+    /// when all is well (and then absent from the JSON).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub problems: Vec<String>,
 }
 
 impl NodeLive {
@@ -101,6 +106,7 @@ impl NodeLive {
             resyncs: 0,
             config_version: 0,
             last_seen_secs: 0.0,
+            problems: Vec::new(),
         }
     }
 }

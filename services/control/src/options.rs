@@ -40,7 +40,7 @@ impl Default for ApiOptions {
 /// ```toml
 /// [control]
 /// listen = "127.0.0.1:8080"          # address of the REST API
-/// token_env = "DIFFUSION_API_TOKEN"  # or: token = "..." (not both)
+/// token_env = "DIFFUSION_API_TOKEN"  # or: token = "...", or token_file = "certs/token" (one)
 /// apply_timeout_secs = 5.0           # how long a change waits for the nodes' acks
 /// request_timeout_secs = 30.0        # any request is answered within this
 /// ```
@@ -52,6 +52,9 @@ pub struct ControlSection {
     pub token: Option<String>,
     /// The name of an environment variable holding the token.
     pub token_env: Option<String>,
+    /// A file holding the token (what `diffusion certs` writes), surrounding whitespace
+    /// ignored.
+    pub token_file: Option<std::path::PathBuf>,
     pub apply_timeout_secs: f64,
     pub request_timeout_secs: f64,
 }
@@ -63,6 +66,7 @@ impl Default for ControlSection {
             listen: DEFAULT_LISTEN.to_string(),
             token: None,
             token_env: None,
+            token_file: None,
             apply_timeout_secs: defaults.apply_timeout.as_secs_f64(),
             request_timeout_secs: defaults.request_timeout.as_secs_f64(),
         }
@@ -81,13 +85,19 @@ impl ControlSection {
         &self,
         env: impl Fn(&str) -> Option<String>,
     ) -> Result<ApiOptions, StartError> {
-        let token = match (&self.token, &self.token_env) {
-            (Some(_), Some(_)) => return Err(StartError::TwoTokens),
-            (Some(token), None) => Some(token.clone()),
-            (None, Some(name)) => {
+        let token = match (&self.token, &self.token_env, &self.token_file) {
+            (Some(token), None, None) => Some(token.clone()),
+            (None, Some(name), None) => {
                 Some(env(name).ok_or_else(|| StartError::MissingTokenEnv(name.clone()))?)
             }
-            (None, None) => None,
+            (None, None, Some(path)) => Some(
+                std::fs::read_to_string(path)
+                    .map_err(|e| StartError::TokenFile(format!("{}: {e}", path.display())))?
+                    .trim()
+                    .to_string(),
+            ),
+            (None, None, None) => None,
+            _ => return Err(StartError::TwoTokens),
         };
         Ok(ApiOptions {
             token,

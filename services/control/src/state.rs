@@ -39,8 +39,10 @@ pub enum StartError {
     Timeouts { apply: Duration, request: Duration },
     #[error("{what} must be a positive, finite number of seconds, got {value}")]
     BadDuration { what: &'static str, value: f64 },
-    #[error("give the API token as `token` or `token_env`, not both")]
+    #[error("give the API token as one of `token`, `token_env` or `token_file`")]
     TwoTokens,
+    #[error("cannot read the API token file {0}")]
+    TokenFile(String),
     #[error("the API token environment variable {0} is not set (or not Unicode)")]
     MissingTokenEnv(String),
     #[error("the initial configuration is for {config} nodes but the network reports node {node}")]
@@ -196,15 +198,27 @@ impl ControlState {
             // Above anything a node runs too: after a restart of this service its own count
             // starts again at 0 while the nodes may run version 3; a new change must still be
             // newer for them (or they would ignore it while their telemetry "acknowledged" it).
+            // Only versions within the nodes' own plausibility bound count (a forged report of
+            // u64::MAX must not take the numbering over), and the next one is checked.
+            let ceiling = current
+                .version
+                .saturating_add(diffusion_estimator::limits::DEFAULT_MAX_VERSION_JUMP);
             let newest = inner
                 .nodes
                 .live()
                 .iter()
                 .map(|n| n.config_version)
+                .filter(|&v| v <= ceiling)
                 .max()
                 .unwrap_or(0);
+            let next = current.version.max(newest).checked_add(1).ok_or_else(|| {
+                ApiError::unavailable(
+                    "versions_exhausted",
+                    "no configuration version is left above the current one",
+                )
+            })?;
             let version = Arc::new(Versioned {
-                version: current.version.max(newest) + 1,
+                version: next,
                 config: valid,
             });
             *inner.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::clone(&version);

@@ -4,36 +4,19 @@
 //! and `sigma` positive and finite, the compression level in range ([`SchemeKind::check`]:
 //! `r` and `coords` in `1..=m`, `bits` in `2..=16`, `batch` in `1..=1024`), the combination
 //! matrix stochastic, non-negative and inside the graph (the estimator's own
-//! [`CombinationWeights`] checks), and finally mean stability by the same analysis
-//! `diffusion analyze` runs ([`analyze_scheme`]). A mean-unstable network would diverge on the live nodes, so it is
-//! refused with the spectral radius in the message. Mean stability is not enough, though:
-//! `mu` between the mean-square and the mean bounds keeps the mean estimate stable while its
-//! MSD grows without bound (a fuzzing run found `mu = 5` on one node of the paper network:
-//! MSD +1200 dB within 3000 iterations). So the adaptation must also be stable in the mean
-//! square: the second-order recursion of diffusion LMS with these step sizes and weights
-//! ([`steady_state_msd`], Gaussian regressors, exact for `full`) must converge, for networks
-//! up to [`THEORY_MAX_NODES`]; larger ones must meet the per-node sufficient condition
-//! `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable). A configuration that
-//! meets that condition is accepted at once (the recursion is only run when some node exceeds
-//! it: a tiny `mu` would otherwise take millions of recursion steps to converge). The analysis is kept
-//! with the config, so `GET /v1/analysis` costs nothing.
-//!
-//! The compressed schemes are all checked alike, as `single-bit-sign` always was: the range
-//! of their level, then the estimator's mean-stability analysis as it stands for the scheme
-//! (for `adaptive-single-bit`, `quantized-differential`, `batched-single-bit` and
-//! `partial-diffusion` it covers the adaptation block only; its `note` says why), then the
-//! same mean-square check with the combination weights.
+//! [`CombinationWeights`] checks), and finally stability in the mean and in the mean square
+//! by the estimator's [`stability::check`], the same function every node runs on a
+//! configuration it receives over zenoh (so a setting refused here is refused there too). The
+//! analysis is kept with the config, so `GET /v1/analysis` costs nothing.
 
 use std::sync::Arc;
 
-use diffusion_estimator::analysis::{
-    SchemeAnalysis, THEORY_MAX_NODES, analyze_scheme, steady_state_msd,
-};
+use diffusion_estimator::analysis::SchemeAnalysis;
 use diffusion_estimator::network::SchemeSpec;
 use diffusion_estimator::scheme::SchemeKind;
+use diffusion_estimator::stability::{self, StabilityError};
 use diffusion_estimator::weights::CombinationWeights;
 use diffusion_estimator::{ConfigError, Scenario};
-use nalgebra::DMatrix;
 use thiserror::Error;
 
 use crate::config::NetworkConfig;
@@ -43,25 +26,8 @@ use crate::config::NetworkConfig;
 pub enum Invalid {
     #[error(transparent)]
     Config(#[from] ConfigError),
-    #[error(
-        "refused: {scheme} would be unstable in the mean: spectral radius {spectral_radius} >= 1 ({detail}); lower mu (or sigma)"
-    )]
-    Unstable {
-        scheme: String,
-        spectral_radius: f64,
-        detail: String,
-    },
-    #[error(
-        "refused: {scheme} would be unstable in the mean square: {detail}; each node's own LMS is mean-square stable for mu < {bound:.4} = 2 / ((m + 2) r_u){nodes}"
-    )]
-    MeanSquareUnstable {
-        scheme: String,
-        detail: String,
-        /// `2 / ((m + 2) r_u)`.
-        bound: f64,
-        /// The nodes above that bound, as text.
-        nodes: String,
-    },
+    #[error(transparent)]
+    Stability(#[from] StabilityError),
 }
 
 /// A configuration that passed [`validate`]: its checked weights and its analysis, on the
@@ -181,69 +147,13 @@ fn finish(
     weights: CombinationWeights,
     scenario: &Arc<Scenario>,
 ) -> Result<ValidConfig, Invalid> {
-    let analysis = analyze_scheme(&weights, &scenario.data, &spec_of(&config));
-    if !analysis.mean_stable {
-        return Err(unstable(config.scheme, &analysis));
-    }
-    mean_square(&config, &weights, scenario)?;
+    let analysis = stability::check(&weights, &scenario.data, &spec_of(&config))?;
     Ok(ValidConfig {
         config,
         weights,
         analysis,
         scenario: Arc::clone(scenario),
     })
-}
-
-/// The mean-square check of the module docs.
-fn mean_square(
-    config: &NetworkConfig,
-    weights: &CombinationWeights,
-    scenario: &Scenario,
-) -> Result<(), Invalid> {
-    let data = &scenario.data;
-    let n = weights.len();
-    let bound = 2.0 / ((data.dimension as f64 + 2.0) * data.regressor_variance);
-    let above: Vec<String> = config
-        .mu
-        .iter()
-        .enumerate()
-        .filter(|(_, mu)| **mu >= bound)
-        .map(|(k, mu)| format!("{} (mu {mu})", k + 1))
-        .collect();
-    let nodes = if above.is_empty() {
-        String::new()
-    } else {
-        format!("; above it: node(s) {}", above.join(", "))
-    };
-    let refuse = |detail: String| Invalid::MeanSquareUnstable {
-        scheme: config.scheme.to_string(),
-        detail,
-        bound,
-        nodes: nodes.clone(),
-    };
-    if above.is_empty() {
-        // every node's own LMS is mean-square stable: so is the diffusion network (a convex
-        // combination of stable nodes), and the recursion (slow for tiny mu) is not needed
-        return Ok(());
-    }
-    if n <= THEORY_MAX_NODES {
-        let lambda = if config.scheme == SchemeKind::NoCooperation {
-            DMatrix::identity(n, n)
-        } else {
-            weights.matrix().clone()
-        };
-        if steady_state_msd(&lambda, data, &config.mu, true).is_none() {
-            return Err(refuse(
-                "the MSD recursion of diffusion LMS with these step sizes and weights diverges"
-                    .into(),
-            ));
-        }
-    } else if !above.is_empty() {
-        return Err(refuse(format!(
-            "{n} nodes is beyond the exact recursion ({THEORY_MAX_NODES}), and the per-node condition fails"
-        )));
-    }
-    Ok(())
 }
 
 fn spec_of(config: &NetworkConfig) -> SchemeSpec {
@@ -253,24 +163,6 @@ fn spec_of(config: &NetworkConfig) -> SchemeSpec {
         mu: config.mu.clone(),
         sigma: config.sigma.clone(),
         projection_std: config.projection_std,
-    }
-}
-
-fn unstable(scheme: SchemeKind, a: &SchemeAnalysis) -> Invalid {
-    let mut detail = format!(
-        "adaptation block rho(diag(1 - mu_k r_u) Lambda) = {}",
-        a.adaptation_spectral_radius
-    );
-    if let Some(r) = a.reconstruction_spectral_radius {
-        detail.push_str(&format!(", reconstruction block rho(I - S H) = {r}"));
-    }
-    if let Some(s) = a.reconstruction_step_factor {
-        detail.push_str(&format!(", max_k |1 - sigma_k| = {s}"));
-    }
-    Invalid::Unstable {
-        scheme: scheme.to_string(),
-        spectral_radius: a.spectral_radius,
-        detail,
     }
 }
 
@@ -387,14 +279,20 @@ mod tests {
             let mut c = good.clone();
             c.scheme = scheme;
             c.mu[0] = 5.0;
-            let a = analyze_scheme(
+            let a = diffusion_estimator::analysis::analyze_scheme(
                 &CombinationWeights::new(&c.combination.rule(), &s.topology).unwrap(),
                 &s.data,
                 &spec_of(&c),
             );
             assert!(a.mean_stable, "{scheme}: {a:?}");
             let e = validate(c, &s).unwrap_err();
-            assert!(matches!(e, Invalid::MeanSquareUnstable { .. }), "{e}");
+            assert!(
+                matches!(
+                    e,
+                    Invalid::Stability(StabilityError::MeanSquareUnstable { .. })
+                ),
+                "{e}"
+            );
             let text = e.to_string();
             assert!(
                 text.contains("mean square") && text.contains("node(s) 1 (mu 5)"),

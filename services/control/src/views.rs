@@ -153,8 +153,12 @@ impl AnalysisView {
 /// `GET /healthz`.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct HealthView {
-    /// Always `ok` when the service answers.
+    /// `ok`, or `degraded` when a live node reports what the service cannot trust (a version
+    /// it never issued, a diverged or non-finite estimate): `problems` says what.
     pub status: String,
+    /// One line per problem, naming the node (absent when there is none).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub problems: Vec<String>,
     pub version: u64,
     pub nodes: usize,
     /// Nodes currently up.

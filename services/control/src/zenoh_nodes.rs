@@ -145,6 +145,32 @@ struct Seen {
     running: u64,
     telemetry: Option<pb::Telemetry>,
     last_seen: Option<Instant>,
+    /// What cannot be trusted in its latest telemetry ([`distrust`]).
+    distrust: Option<String>,
+}
+
+/// Beyond this magnitude an estimate is no estimate (the nodes' default
+/// `limits.max_abs_value`): the node diverged, or lies.
+const MAX_ESTIMATE: f64 = 1e4;
+
+/// What cannot be trusted in a telemetry report: a non-finite or negative MSD, a non-finite
+/// estimate or one beyond [`MAX_ESTIMATE`], an estimate of another dimension than its peers'.
+fn distrust(t: &pb::Telemetry) -> Option<String> {
+    if t.estimate.iter().any(|x| !x.is_finite()) {
+        return Some("reports a non-finite estimate".into());
+    }
+    if let Some(msd) = t.msd
+        && !(msd.is_finite() && msd >= 0.0)
+    {
+        return Some(format!("reports an impossible MSD ({msd})"));
+    }
+    let largest = t.estimate.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    if largest > MAX_ESTIMATE {
+        return Some(format!(
+            "reports an estimate of magnitude {largest:.3e}, beyond {MAX_ESTIMATE:e}: diverged or lying"
+        ));
+    }
+    None
 }
 
 impl Seen {
@@ -156,9 +182,12 @@ impl Seen {
         self.acked.is_some_and(|a| a >= version)
     }
 
-    fn acknowledge(&mut self, version: u64) -> bool {
+    /// The node says it runs `version`; it acknowledges only a version this service issued
+    /// (`<= issued`): one it never issued (a forged ack, `u64::MAX`) is shown as a problem
+    /// and never counts as applied.
+    fn acknowledge(&mut self, version: u64, issued: u64) -> bool {
         self.running = version;
-        if self.has_applied(version) {
+        if version > issued || self.has_applied(version) {
             return false;
         }
         self.acked = Some(version);
@@ -193,6 +222,15 @@ impl Shared {
     fn current(&self) -> (Arc<Versioned<ValidConfig>>, ZBytes) {
         let c = self.current.read().unwrap_or_else(|e| e.into_inner());
         (Arc::clone(&c.config), c.bytes.clone())
+    }
+
+    /// The newest version this service issued (its current one).
+    fn issued(&self) -> u64 {
+        self.current
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .config
+            .version
     }
 
     fn set_current(&self, config: Arc<Versioned<ValidConfig>>, bytes: ZBytes) {
@@ -245,7 +283,8 @@ impl Shared {
         let seen = &mut nodes[i];
         seen.heard = true;
         seen.last_seen = Some(Instant::now());
-        let newer = seen.acknowledge(ack.version);
+        let issued = self.issued();
+        let newer = seen.acknowledge(ack.version, issued);
         drop(nodes);
         if newer {
             tracing::debug!(node = i + 1, version = ack.version, seq = ack.seq, "ack");
@@ -272,10 +311,12 @@ impl Shared {
             );
             return;
         }
+        let issued = self.issued();
         let seen = &mut nodes[i];
         seen.heard = true;
         seen.last_seen = Some(Instant::now());
-        let newer = seen.acknowledge(t.config_version);
+        let newer = seen.acknowledge(t.config_version, issued);
+        seen.distrust = distrust(&t);
         seen.telemetry = Some(t);
         drop(nodes);
         if newer {
@@ -572,6 +613,7 @@ impl Nodes for ZenohNodes {
 
     fn live(&self) -> Vec<NodeLive> {
         let now = Instant::now();
+        let issued = self.shared.issued();
         let nodes = self.shared.lock();
         nodes
             .iter()
@@ -584,6 +626,13 @@ impl Nodes for ZenohNodes {
                 live.last_seen_secs = s
                     .last_seen
                     .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
+                if s.running > issued {
+                    live.problems.push(format!(
+                        "runs configuration {} which this control service never issued (its newest is {issued})",
+                        s.running
+                    ));
+                }
+                live.problems.extend(s.distrust.clone());
                 if let Some(t) = &s.telemetry {
                     live.seq = t.seq;
                     live.msd = t.msd;
@@ -647,6 +696,70 @@ pub async fn serve_zenoh(
 mod tests {
     use super::*;
     use diffusion_estimator::scheme::SchemeKind;
+
+    proptest::proptest! {
+        /// Whatever versions a node (or a forger on its key) reports, only one this service
+        /// issued counts as applied, and a version never issued never does.
+        #[test]
+        fn only_issued_versions_count_as_applied(
+            reports in proptest::collection::vec(proptest::prelude::any::<u64>(), 0..20),
+            issued in 0u64..100,
+        ) {
+            let mut seen = Seen::default();
+            for &v in &reports {
+                seen.acknowledge(v, issued);
+                proptest::prop_assert!(seen.acked.is_none_or(|a| a <= issued));
+            }
+            let honest = reports.iter().filter(|&&v| v <= issued).max();
+            proptest::prop_assert_eq!(seen.acked, honest.copied());
+            proptest::prop_assert!(!seen.has_applied(issued.saturating_add(1)));
+        }
+    }
+
+    #[test]
+    fn telemetry_that_cannot_be_trusted_is_named() {
+        let ok = pb::Telemetry {
+            sender: 1,
+            seq: 10,
+            estimate: vec![0.5, -2.0],
+            msd: Some(0.1),
+            ..Default::default()
+        };
+        assert_eq!(distrust(&ok), None);
+        for (t, says) in [
+            (
+                pb::Telemetry {
+                    estimate: vec![f64::NAN, 0.0],
+                    ..ok.clone()
+                },
+                "non-finite",
+            ),
+            (
+                pb::Telemetry {
+                    msd: Some(-1.0),
+                    ..ok.clone()
+                },
+                "impossible MSD",
+            ),
+            (
+                pb::Telemetry {
+                    msd: Some(f64::INFINITY),
+                    ..ok.clone()
+                },
+                "impossible MSD",
+            ),
+            (
+                pb::Telemetry {
+                    estimate: vec![1e9, 0.0],
+                    ..ok.clone()
+                },
+                "diverged or lying",
+            ),
+        ] {
+            let why = distrust(&t).expect("distrusted");
+            assert!(why.contains(says), "{why}");
+        }
+    }
 
     #[test]
     fn the_wire_form_carries_every_field() {

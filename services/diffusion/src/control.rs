@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{Result, anyhow};
-use diffusion_control::{ControlSection, ServeError, serve_zenoh};
+use diffusion_control::{ControlSection, ServeError, serve_with, zenoh_state};
 use diffusion_node::NetworkFile;
 
 use crate::UsageError;
@@ -29,6 +29,10 @@ pub struct Args {
     /// Zenoh endpoint to connect to (repeatable; overrides the file's `[zenoh] connect`).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     connect: Vec<String>,
+    /// Serve mutations without a bearer token on an address other than loopback (refused
+    /// otherwise: anyone on the LAN could reconfigure the network).
+    #[arg(long)]
+    insecure: bool,
 }
 
 /// A configuration refused at start (bad token settings, a scheme the validation refuses)
@@ -44,12 +48,13 @@ pub fn serve_error(e: ServeError) -> anyhow::Error {
 pub fn run(args: Args) -> Result<()> {
     let mut file = NetworkFile::load(&args.config)?;
     file.zenoh.override_endpoints(&args.listen, &args.connect);
-    let section: ControlSection = file.control_section()?;
+    let mut section: ControlSection = file.control_section()?;
+    section.token_file = section.token_file.map(|p| file.resolve_path(&p));
     let mut options = section
         .options()
         .map_err(|e| UsageError(format!("[control]: {e}")))?;
     // like `diffusion run`: the environment's token when the file names none
-    if section.token.is_none() && section.token_env.is_none() {
+    if section.token.is_none() && section.token_env.is_none() && section.token_file.is_none() {
         options.token = std::env::var("DIFFUSION_API_TOKEN")
             .ok()
             .filter(|t| !t.is_empty());
@@ -60,7 +65,8 @@ pub fn run(args: Args) -> Result<()> {
     let addr = args.api.clone().unwrap_or_else(|| section.listen.clone());
     let scenario = Arc::new(file.scenario()?);
     let scheme = file.scheme_index(&scenario)?;
-    let zenoh_config = file.zenoh_config()?;
+    let who = diffusion_security::Identity::Control;
+    let zenoh_config = file.zenoh_config_as(&who)?;
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
@@ -69,24 +75,44 @@ pub fn run(args: Args) -> Result<()> {
             .await
             .map_err(|e| anyhow!("cannot listen on {addr}: {e} (pass --api ADDR)"))?;
         let local = listener.local_addr()?;
-        let session = zenoh::open(zenoh_config)
-            .await
-            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        if !local.ip().is_loopback() && options.token.is_none() && !args.insecure {
+            return Err(UsageError(format!(
+                "refusing to serve the control API on {local} without a token: anyone who reaches it could reconfigure the network; set DIFFUSION_API_TOKEN (or [control] token/token_env), listen on 127.0.0.1, or pass --insecure"
+            ))
+            .into());
+        }
+        if options.token.is_none() {
+            eprintln!(
+                "diffusion control: no API token: mutations are open to whoever reaches {local}"
+            );
+        }
+        // secured: the API speaks HTTPS with the control identity's certificate
+        let serve_options = match file.certs_dir() {
+            Some(dir) => {
+                let files = diffusion_security::tls_files(&dir, &who);
+                let tls = diffusion_control::http::server_tls(&files.cert, &files.key)
+                    .map_err(|e| UsageError(format!("the API's TLS certificate: {e}")))?;
+                diffusion_control::ServeOptions {
+                    tls: Some(tls),
+                    ..diffusion_control::ServeOptions::default()
+                }
+            }
+            None => diffusion_control::ServeOptions::default(),
+        };
+        let url_scheme = if serve_options.tls.is_some() { "https" } else { "http" };
+        let session = crate::session::open(&file, &who, zenoh_config).await?;
         eprintln!(
-            "diffusion control: network `{}` ({} nodes, version 0: {}), API on http://{local} (GET /v1/network, /openapi.json); Ctrl-C stops",
+            "diffusion control: network `{}` ({} nodes, version 0: {}), API on {url_scheme}://{local} (GET /v1/network, /openapi.json); Ctrl-C stops",
             file.network,
             scenario.nodes(),
             scenario.schemes[scheme].label,
         );
-        let served = serve_zenoh(
-            &session,
-            &file.network,
-            scenario,
-            scheme,
-            options,
-            listener,
-            shutdown,
-        )
+        let served = async {
+            let (state, _nodes) =
+                zenoh_state(&session, &file.network, scenario, scheme, options).await?;
+            serve_with(listener, state, serve_options, shutdown).await?;
+            Ok::<(), ServeError>(())
+        }
         .await;
         crate::shutdown::close(session).await;
         served.map_err(serve_error)

@@ -128,14 +128,13 @@ pub fn run(args: Args) -> Result<()> {
     file.zenoh.override_endpoints(&args.listen, &args.connect);
     args.sink.check()?;
     let scenario = Arc::new(file.scenario()?);
-    let zenoh_config = file.zenoh_config()?;
+    let who = diffusion_security::Identity::Dashboard;
+    let zenoh_config = file.zenoh_config_as(&who)?;
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
-        let session = zenoh::open(zenoh_config)
-            .await
-            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        let session = crate::session::open(&file, &who, zenoh_config).await?;
         eprintln!(
             "diffusion dashboard: network `{}` ({} nodes); Ctrl-C stops",
             file.network,

@@ -3,6 +3,7 @@
 //! (bad scenario, bad flag value) exits with 2, any other failure with 1.
 
 mod analyze;
+mod certs;
 mod control;
 mod dashboard;
 mod health;
@@ -11,6 +12,7 @@ mod plot;
 mod probe;
 mod router;
 mod run;
+mod session;
 mod shutdown;
 mod simulate;
 
@@ -49,12 +51,19 @@ enum Command {
     Dashboard(dashboard::Args),
     /// A zenoh router for a deployment (nodes, control and dashboard as its clients).
     Router(router::Args),
+    /// Certificates, keys, the router's ACL and an API token for a secured deployment.
+    Certs(certs::Args),
     /// Health check of a service (`http://...` answers 2xx, or `tcp/HOST:PORT` accepts), for
     /// images without a shell.
     Probe(probe::Args),
 }
 
 fn main() -> ExitCode {
+    // One process-wide rustls provider, ring (what zenoh's TLS links use): with both ring and
+    // aws-lc-rs compiled in (the dashboard's dependencies bring the latter), rustls cannot
+    // pick one by itself. Installing fails only if one is already installed, which is fine.
+    #[allow(deprecated)] // ring has no post-quantum key exchange; zenoh's links use it anyway
+    let _ = rustls::crypto::ring::default_provider().install_default();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate::run(args),
@@ -65,6 +74,7 @@ fn main() -> ExitCode {
         Command::Dashboard(args) => dashboard::run(args),
         Command::Router(args) => router::run(args),
         Command::Probe(args) => probe::run(args),
+        Command::Certs(args) => certs::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -40,7 +40,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let scenario = Arc::new(file.scenario()?);
     let spec = file.node_spec(scenario, args.id)?;
-    let config = file.zenoh_config()?;
+    let who = diffusion_security::Identity::Node(args.id);
+    let config = file.zenoh_config_as(&who)?;
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     let report = rt.block_on(async move {
@@ -53,14 +54,14 @@ pub fn run(args: Args) -> Result<()> {
             ),
             None => None,
         };
-        let session = zenoh::open(config)
-            .await
-            .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        let session = crate::session::open(&file, &who, config).await?;
         let health_stop = shutdown.child_token();
+        let mut spec = spec;
         let health = health_listener.map(|listener| {
+            let progress = Arc::new(diffusion_node::Progress::default());
+            spec.progress = Some(progress.clone());
             tokio::spawn(crate::health::serve(
-                session.clone(),
-                diffusion_node::Keys::new(&spec.network),
+                progress,
                 args.id,
                 listener,
                 health_stop.clone(),
@@ -100,7 +101,10 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "updates_sent": r.counters.updates_sent,
         "updates_received": r.counters.updates_received,
         "updates_dropped": r.counters.updates_dropped,
-        "updates_rejected": r.counters.updates_rejected + r.malformed,
+        "updates_rejected": r.counters.updates_rejected + r.malformed + r.forged,
+        "updates_forged": r.forged,
+        "updates_implausible": r.counters.implausible,
+        "replica_recoveries": r.counters.recoveries,
         "resyncs": r.counters.resyncs,
         "bad_samples": r.bad_samples,
         "bad_configs": r.bad_configs,

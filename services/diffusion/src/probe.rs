@@ -15,6 +15,10 @@ pub struct Args {
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 3.0)]
     timeout_secs: f64,
+    /// For an `https://` target: the CA certificate (PEM) to trust, e.g. the deployment's
+    /// `ca.pem` (default: the public web CAs).
+    #[arg(long, value_name = "FILE")]
+    ca: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -39,16 +43,25 @@ pub fn run(args: Args) -> Result<()> {
         }
         bail!("{}: no connection", args.target);
     }
-    if !args.target.starts_with("http://") {
+    if !(args.target.starts_with("http://") || args.target.starts_with("https://")) {
         return Err(crate::UsageError(format!(
-            "probe target must be http://... or tcp/HOST:PORT, got `{}`",
+            "probe target must be http://..., https://... or tcp/HOST:PORT, got `{}`",
             args.target
         ))
         .into());
     }
+    let mut tls = ureq::tls::TlsConfig::builder().provider(ureq::tls::TlsProvider::Rustls);
+    if let Some(ca) = &args.ca {
+        let pem = std::fs::read(ca)
+            .map_err(|e| crate::UsageError(format!("--ca {}: {e}", ca.display())))?;
+        let cert = ureq::tls::Certificate::from_pem(&pem)
+            .map_err(|e| crate::UsageError(format!("--ca {}: {e}", ca.display())))?;
+        tls = tls.root_certs(ureq::tls::RootCerts::new_with_certs(&[cert]));
+    }
     let agent: ureq::Agent = ureq::Agent::config_builder()
         .http_status_as_error(false)
         .timeout_global(Some(timeout))
+        .tls_config(tls.build())
         .build()
         .into();
     let response = agent

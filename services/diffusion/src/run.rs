@@ -213,7 +213,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         None => "no control API".to_string(),
     };
     eprintln!(
-        "diffusion run: {} nodes, scheme {label}, {}, zenoh on {} (network `{}`), {api_line}; Ctrl-C stops",
+        "diffusion run: {} nodes, scheme {label}, {}, zenoh on {} (network `{}`; plaintext, no ACL: for this machine, a deployment uses `diffusion certs` and [security]), {api_line}; Ctrl-C stops",
         n,
         if args.lockstep {
             "lockstep".to_string()

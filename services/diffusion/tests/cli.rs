@@ -379,8 +379,17 @@ fn run_and_node_refuse_bad_input() {
             "unknown variant",
         ),
     ];
+    let cases = cases.into_iter().chain([(
+        // the control API on a LAN address without a token (no --insecure)
+        vec!["control", "--config", &net, "--api", "0.0.0.0:0"],
+        "refusing to serve the control API",
+    )]);
     for (args, needle) in cases {
-        let o = bin().args(&args).output().unwrap();
+        let o = bin()
+            .args(&args)
+            .env_remove("DIFFUSION_API_TOKEN")
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");

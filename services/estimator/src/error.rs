@@ -111,4 +111,6 @@ pub enum DecodeError {
     LevelOutOfRange { level: u16, bits: usize },
     #[error("replica state has a step outside its bounds or a last bit other than -1, 0, 1")]
     BadState,
+    #[error("payload holds a value beyond the network's bound (limits.max_abs_value)")]
+    BeyondBound,
 }

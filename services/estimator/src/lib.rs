@@ -16,6 +16,7 @@
 //! | [`topology`] | connected graphs: edge lists, ring, grid, random geometric |
 //! | [`weights`] | combination rules and the checked combination matrix |
 //! | [`lanes`] | the kernels' number type: one trial (`f64`) or several in lockstep |
+//! | [`limits`] | bounds on what a node accepts from the network (values, seqs, versions) |
 //! | [`frontier`] | the kernels of the schemes beyond the paper: adaptive single bit, quantized differential, partial diffusion, batching |
 //! | [`scheme`] | the exchange schemes as encoder/decoder pairs, LMS adaptation and ATC combination |
 //! | [`network`] | one network under one scheme, stepped an iteration at a time |
@@ -23,6 +24,7 @@
 //! | [`scenario`] | scenario files (TOML) and built-ins, checked into a [`Scenario`] |
 //! | [`sim`] | Monte-Carlo trials in parallel, deterministic whatever the thread count |
 //! | [`analysis`] | mean stability (paper §IV) and theoretical steady-state MSD |
+//! | [`stability`] | the one stability check (mean and mean square) every configuration path runs |
 //!
 //! ## Reproducing the random numbers elsewhere
 //!
@@ -41,6 +43,7 @@ pub mod data;
 pub mod error;
 pub mod frontier;
 pub mod lanes;
+pub mod limits;
 pub mod network;
 pub mod node;
 pub mod projection;
@@ -48,6 +51,7 @@ pub mod rng;
 pub mod scenario;
 pub mod scheme;
 pub mod sim;
+pub mod stability;
 pub mod topology;
 pub mod weights;
 

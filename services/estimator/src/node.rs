@@ -85,6 +85,7 @@ use thiserror::Error;
 
 use crate::data::{NodeSource, TargetWalk, TrialDraw};
 use crate::error::ConfigError;
+use crate::limits::{InputLimits, RECOVER_AFTER};
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
 use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, dot, kernel, squared_distance};
@@ -125,6 +126,14 @@ pub enum ReceiveError {
     /// nothing changed; deliver it again after [`NodeCore::add_config`].
     #[error("update from node {from} is of configuration version {version}, unknown here")]
     UnknownVersion { from: usize, version: u64 },
+    /// Well formed but beyond what the sender can plausibly have sent (a sequence number too
+    /// far past the last one applied, [`InputLimits`]): refused, counted, nothing changed.
+    #[error("update or snapshot {got} from node {from} refused: {why}")]
+    Implausible {
+        from: usize,
+        got: u64,
+        why: &'static str,
+    },
 }
 
 /// Why a configuration was not added or switched to. Nothing changes then.
@@ -140,6 +149,11 @@ pub enum ReconfigureError {
     Conflicting(u64),
     #[error("configuration version {version} does not fit this node: {reason}")]
     Invalid { version: u64, reason: ConfigError },
+    /// Further past the newest version known than [`InputLimits::max_version_jump`].
+    #[error(
+        "configuration version {got} is implausibly far past version {newest} (limit {limit}): refused"
+    )]
+    Implausible { newest: u64, got: u64, limit: u64 },
 }
 
 /// What a node needs of one configuration version: the scheme and, for all `N` nodes, `mu`,
@@ -229,6 +243,18 @@ impl NodeParams {
 
     pub fn weights(&self) -> &CombinationWeights {
         &self.weights
+    }
+
+    /// This version as a [`SchemeSpec`](crate::network::SchemeSpec) (labelled by its scheme),
+    /// for the analysis and [`stability::check`](crate::stability::check).
+    pub fn spec(&self) -> crate::network::SchemeSpec {
+        crate::network::SchemeSpec {
+            label: self.kind.to_string(),
+            kind: self.kind,
+            mu: self.mu.clone(),
+            sigma: self.sigma.clone(),
+            projection_std: self.projection_std,
+        }
     }
 }
 
@@ -369,6 +395,20 @@ struct Neighbour {
     applied: u64,
     live: bool,
     needs_resync: bool,
+    /// Updates and snapshots refused in a row as stale or implausible ([`RECOVER_AFTER`]).
+    refused_run: u32,
+}
+
+/// What [`NodeCore::deliver`] did with an update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivered {
+    /// Applied in sequence.
+    Applied,
+    /// The replica was behind (or the update skipped ahead) and took the keyframe.
+    Resynced,
+    /// Applied in sequence, but the keyframe it carried differed from the result: the replica
+    /// took the keyframe.
+    Repaired,
 }
 
 /// Counters a node reports in its telemetry.
@@ -382,6 +422,13 @@ pub struct NodeCounters {
     pub updates_dropped: u64,
     pub updates_rejected: u64,
     pub resyncs: u64,
+    /// Updates and snapshots refused as implausible ([`InputLimits`]): also counted in
+    /// `updates_rejected`.
+    pub implausible: u64,
+    /// Replicas that started over after [`RECOVER_AFTER`] refusals in a row.
+    pub recoveries: u64,
+    /// Replicas replaced by a keyframe that differed from them ([`Delivered::Repaired`]).
+    pub repairs: u64,
 }
 
 /// Which projection a cache slot holds: everything that shapes it.
@@ -486,6 +533,7 @@ pub struct NodeCore {
     t: u64,
     last_error_sq: f64,
     counters: NodeCounters,
+    limits: InputLimits,
 }
 
 impl NodeCore {
@@ -522,6 +570,7 @@ impl NodeCore {
                 applied: 0,
                 live: true,
                 needs_resync: false,
+                refused_run: 0,
             })
             .collect();
         Self {
@@ -544,7 +593,25 @@ impl NodeCore {
             t: 0,
             last_error_sq: 0.0,
             counters: NodeCounters::default(),
+            limits: InputLimits::default(),
         }
+    }
+
+    /// The bounds on what this node accepts from its neighbours (default:
+    /// [`InputLimits::default`]).
+    pub fn set_limits(&mut self, limits: InputLimits) {
+        self.limits = limits;
+    }
+
+    pub fn limits(&self) -> &InputLimits {
+        &self.limits
+    }
+
+    /// The newest configuration version this node knows.
+    pub fn newest_version(&self) -> u64 {
+        self.history.last().map_or(self.current.version, |v| {
+            v.version.max(self.current.version)
+        })
     }
 
     pub fn index(&self) -> usize {
@@ -680,6 +747,14 @@ impl NodeCore {
             version: params.version,
             reason,
         };
+        let newest = self.newest_version();
+        if !self.limits.version_ok(newest, params.version) {
+            return Err(ReconfigureError::Implausible {
+                newest,
+                got: params.version,
+                limit: self.limits.max_version_jump,
+            });
+        }
         if params.weights.len() != self.nodes {
             return Err(invalid(ConfigError::WrongLength {
                 what: "combination matrix".into(),
@@ -878,12 +953,33 @@ impl NodeCore {
         payload: &Payload,
     ) -> Result<(), ReceiveError> {
         let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
-        let expected = self.neighbours[pos].applied + 1;
+        let applied = self.neighbours[pos].applied;
+        if !self.limits.seq_ok((applied > 0).then_some(applied), seq) {
+            self.counters.implausible += 1;
+            self.counters.updates_rejected += 1;
+            self.note_refusal(pos);
+            return Err(ReceiveError::Implausible {
+                from,
+                got: seq,
+                why: "sequence number implausibly far past the last one applied",
+            });
+        }
+        let expected = applied.saturating_add(1);
         if seq < expected {
+            self.note_refusal(pos);
             return Err(ReceiveError::Stale {
                 from,
                 expected,
                 got: seq,
+            });
+        }
+        if !self.limits.payload_ok(payload) {
+            // a refused update is a lost one: the replica is behind until a resync
+            self.neighbours[pos].needs_resync = true;
+            self.counters.updates_rejected += 1;
+            return Err(ReceiveError::Rejected {
+                from,
+                reason: crate::error::DecodeError::BeyondBound,
             });
         }
         let target = self.target(pos, seq, version)?;
@@ -943,6 +1039,7 @@ impl NodeCore {
             Ok(()) => {
                 n.applied = seq;
                 n.any_version = false;
+                n.refused_run = 0;
                 self.counters.updates_received += 1;
                 Ok(())
             }
@@ -952,6 +1049,56 @@ impl NodeCore {
                 self.counters.updates_rejected += 1;
                 Err(ReceiveError::Rejected { from, reason })
             }
+        }
+    }
+
+    /// Takes update `seq` of neighbour `from` (of configuration `version`) with the keyframe
+    /// it may carry, as a networked node receives it:
+    /// * a replica waiting for a resync takes the keyframe as a snapshot ([`Delivered::Resynced`]),
+    ///   or refuses the update as a [`ReceiveError::Gap`] (hold it until the resync);
+    /// * otherwise the update is applied in order ([`receive_at`](Self::receive_at)); a gap
+    ///   with a keyframe resyncs from it; an update applied in order whose keyframe differs
+    ///   from the replica it gave means the replica was wrong (a forged update taken in
+    ///   sequence, say), and the keyframe replaces it ([`Delivered::Repaired`], counted), so any
+    ///   corruption lasts at most until the sender's next keyframe.
+    pub fn deliver(
+        &mut self,
+        from: usize,
+        seq: u64,
+        version: u64,
+        payload: &Payload,
+        keyframe: Option<&[f64]>,
+    ) -> Result<Delivered, ReceiveError> {
+        let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
+        if self.neighbours[pos].needs_resync {
+            let behind = ReceiveError::Gap {
+                from,
+                expected: self.neighbours[pos].applied.saturating_add(1),
+                got: seq,
+            };
+            return match keyframe {
+                Some(kf) if self.apply_snapshot_at(from, seq, version, kf).is_ok() => {
+                    Ok(Delivered::Resynced)
+                }
+                _ => Err(behind),
+            };
+        }
+        match self.receive_at(from, seq, version, payload) {
+            Ok(()) => match keyframe {
+                Some(kf) if self.neighbours[pos].replica.state() != kf => {
+                    self.apply_snapshot_at(from, seq, version, kf)?;
+                    self.counters.repairs += 1;
+                    Ok(Delivered::Repaired)
+                }
+                _ => Ok(Delivered::Applied),
+            },
+            Err(gap @ ReceiveError::Gap { .. }) => match keyframe {
+                Some(kf) if self.apply_snapshot_at(from, seq, version, kf).is_ok() => {
+                    Ok(Delivered::Resynced)
+                }
+                _ => Err(gap),
+            },
+            Err(e) => Err(e),
         }
     }
 
@@ -994,6 +1141,23 @@ impl NodeCore {
         replica: &[f64],
     ) -> Result<(), ReceiveError> {
         let pos = self.slot(from).ok_or(ReceiveError::NotANeighbour(from))?;
+        let applied = self.neighbours[pos].applied;
+        if !self.limits.seq_ok((applied > 0).then_some(applied), seq) {
+            self.counters.implausible += 1;
+            // a long partition ends the same way as a lie: after enough of them, start over
+            self.note_refusal(pos);
+            return Err(ReceiveError::Implausible {
+                from,
+                got: seq,
+                why: "snapshot implausibly far past the last update applied",
+            });
+        }
+        if !self.limits.values_ok(replica) {
+            return Err(ReceiveError::Rejected {
+                from,
+                reason: crate::error::DecodeError::BeyondBound,
+            });
+        }
         let target = self.target(pos, seq, version)?;
         let m = self.m;
         let n = &mut self.neighbours[pos];
@@ -1014,8 +1178,24 @@ impl NodeCore {
         n.applied = seq;
         n.any_version = false;
         n.needs_resync = false;
+        n.refused_run = 0;
         self.counters.resyncs += 1;
         Ok(())
+    }
+
+    /// A refused update or snapshot of the neighbour in slot `pos` (stale or implausible):
+    /// after [`RECOVER_AFTER`] in a row (nothing accepted in between) the replica starts over
+    /// from its sender's next snapshot, whatever its seq ([`limits`](crate::limits)).
+    fn note_refusal(&mut self, pos: usize) {
+        let n = &mut self.neighbours[pos];
+        n.refused_run = n.refused_run.saturating_add(1);
+        if n.refused_run >= RECOVER_AFTER {
+            n.applied = 0;
+            n.any_version = true;
+            n.needs_resync = true;
+            n.refused_run = 0;
+            self.counters.recoveries += 1;
+        }
     }
 
     /// Marks neighbour `from` as down (its weight is spread over the live ones) or back up.
@@ -1059,6 +1239,7 @@ impl NodeCore {
             n.applied = 0;
             n.needs_resync = false;
             n.any_version = true;
+            n.refused_run = 0;
         }
     }
 

@@ -389,6 +389,18 @@ impl Payload {
         }
     }
 
+    /// How many numbers (values, levels or bits) the payload carries.
+    pub fn values_len(&self) -> usize {
+        match self {
+            Self::Nothing => 0,
+            Self::SignBit(_) | Self::ProjectionBit(_) | Self::AdaptiveBit(_) => 1,
+            Self::Estimate(v) | Self::Projected(v) | Self::Partial(v) => v.len(),
+            Self::Quantized { levels, .. } => levels.len(),
+            // a batch is one bit per iteration, not per coordinate
+            Self::Batch(_) => 0,
+        }
+    }
+
     /// `batched-single-bit` between batches: its bits are held, nothing is sent.
     pub fn is_held(&self) -> bool {
         matches!(self, Self::Batch(bits) if bits.is_empty())

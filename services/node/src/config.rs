@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use diffusion_estimator::limits::InputLimits;
 use diffusion_estimator::{ConfigError, Scenario};
 use serde::Deserialize;
 use thiserror::Error;
@@ -30,6 +31,8 @@ pub enum ConfigFileError {
     Invalid(String),
     #[error("zenoh configuration: {0}")]
     Zenoh(String),
+    #[error("security: {0}")]
+    Security(String),
 }
 
 fn default_network() -> String {
@@ -61,6 +64,15 @@ pub struct NetworkFile {
     pub source: SourceSection,
     #[serde(default)]
     pub zenoh: ZenohSection,
+    /// What a node accepts from the network (`max_abs_value`, `max_seq_jump`,
+    /// `max_version_jump`; the defaults of [`InputLimits`]).
+    #[serde(default)]
+    pub limits: InputLimits,
+    /// Transport security: `[security] certs = DIR` (what `diffusion certs` writes) makes every
+    /// service a mutual-TLS client of the router, which enforces the ACL
+    /// ([`zenoh_config_as`](Self::zenoh_config_as)).
+    #[serde(default)]
+    pub security: SecuritySection,
     /// The control service's `[control]` table, read by `diffusion control` (see
     /// [`section`](Self::section)); nodes ignore it.
     #[serde(default)]
@@ -127,6 +139,16 @@ pub struct SourceSection {
     pub target: Option<Vec<f64>>,
 }
 
+/// `[security]`: where the deployment's certificates are.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SecuritySection {
+    /// The directory `diffusion certs` filled (one subdirectory per identity), or the one
+    /// identity's own directory (`ca.pem`, `cert.pem`, `key.pem`) a container mounted; relative
+    /// to the network file. Absent: plaintext (loopback only is advised).
+    pub certs: Option<PathBuf>,
+}
+
 /// How a node's zenoh session is configured.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -162,6 +184,11 @@ impl NetworkFile {
         Ok(file)
     }
 
+    /// `p` relative to the network file's directory (absolute paths as they are).
+    pub fn resolve_path(&self, p: &Path) -> PathBuf {
+        self.resolve(p)
+    }
+
     fn resolve(&self, p: &Path) -> PathBuf {
         if p.is_absolute() {
             p.to_path_buf()
@@ -179,6 +206,7 @@ impl NetworkFile {
         if n.round_timeout_ms == 0 {
             return bad("node.round_timeout_ms must be > 0".into());
         }
+        self.limits.check()?;
         if self.source.kind == SourceKind::Csv && self.source.path.is_none() {
             return bad("source.kind = \"csv\" needs source.path".into());
         }
@@ -297,14 +325,44 @@ impl NetworkFile {
         spec.round_timeout = Duration::from_millis(n.round_timeout_ms);
         spec.startup_timeout = Duration::from_millis(n.startup_timeout_ms);
         spec.stale_after = Duration::from_millis(n.stale_after_ms.max(1));
+        spec.limits = self.limits;
         Ok(spec)
     }
 
-    /// The zenoh configuration of a node, see [`ZenohSection::zenoh_config`].
+    /// The zenoh configuration of a node, see [`ZenohSection::zenoh_config`] (without the
+    /// `[security]` section; [`zenoh_config_as`](Self::zenoh_config_as) adds it).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, ConfigFileError> {
         let mut section = self.zenoh.clone();
         section.config_file = section.config_file.map(|p| self.resolve(&p));
         section.zenoh_config()
+    }
+
+    /// Whether `[security]` is set.
+    pub fn secured(&self) -> bool {
+        self.security.certs.is_some()
+    }
+
+    /// The certificate directory of `[security]`, resolved against the file's directory.
+    pub fn certs_dir(&self) -> Option<PathBuf> {
+        self.security.certs.as_deref().map(|p| self.resolve(p))
+    }
+
+    /// The zenoh configuration of the service `who` runs as: [`zenoh_config`](Self::zenoh_config)
+    /// and, with `[security]`, its identity's mutual TLS ([`crate::security::secure`]): the
+    /// certificate is checked first (one clear line when it is missing, expired, for another
+    /// identity or from another CA), every endpoint must be `tls/`, and every service but the
+    /// router is a client (the router's ACL is enforced per link: peers linked to each other
+    /// would bypass it).
+    pub fn zenoh_config_as(
+        &self,
+        who: &diffusion_security::Identity,
+    ) -> Result<zenoh::Config, ConfigFileError> {
+        let mut config = self.zenoh_config()?;
+        if let Some(dir) = self.certs_dir() {
+            let nodes = self.scenario()?.nodes();
+            crate::security::secure(&mut config, &self.zenoh, &dir, who, &self.network, nodes)?;
+        }
+        Ok(config)
     }
 }
 
@@ -413,6 +471,9 @@ mod tests {
             ("[source]\nkind = \"csv\"", "source.path"),
             ("network = \"a/b\"", "key-expression"),
             ("[zenoh]\nmode = \"hub\"", "zenoh.mode"),
+            ("[limits]\nmax_abs_value = 0.0", "limits.max_abs_value"),
+            ("[limits]\nmax_seq_jump = 0", "limits.max_seq_jump"),
+            ("[limits]\nmax_value = 1.0", "unknown field"),
         ] {
             let message = NetworkFile::from_toml(text, "t.toml", Path::new("."))
                 .unwrap_err()

@@ -21,7 +21,8 @@ use crate::{Feed, NodeError, NodeReport, NodeSpec};
 
 /// What the loop does next.
 enum Step {
-    Update(Vec<u8>),
+    /// `(neighbour slot, bytes)`.
+    Update(usize, Vec<u8>),
     /// A `NetworkConfig` from the control service.
     Config(Vec<u8>),
     Resync(usize, Option<Snapshot>),
@@ -71,7 +72,7 @@ pub(crate) async fn run(
             biased;
             _ = shutdown.cancelled() => Step::Stop,
             u = queues.updates.recv(), if updates_open => match u {
-                Some(bytes) => Step::Update(bytes),
+                Some((slot, bytes)) => Step::Update(slot, bytes),
                 None => { updates_open = false; continue }
             },
             Some(bytes) = queues.configs.recv() => Step::Config(bytes),
@@ -80,8 +81,8 @@ pub(crate) async fn run(
         };
         match step {
             Step::Stop => break,
-            Step::Update(bytes) => {
-                if let Some((slot, update)) = shell.accept(&bytes) {
+            Step::Update(slot, bytes) => {
+                if let Some(update) = shell.accept(slot, &bytes) {
                     shell.deliver(slot, update);
                 }
             }
@@ -112,6 +113,7 @@ pub(crate) async fn run(
                 shell.refresh_presence(Some(spec.stale_after));
                 shell.send(t, payload).await?;
                 shell.core.combine();
+                shell.note_progress();
                 // one resync in flight per neighbour that is behind
                 for slot in 0..shell.links.neighbours.len() {
                     let k = shell.links.neighbours[slot];
@@ -123,8 +125,9 @@ pub(crate) async fn run(
                         let (session, keys, tx) =
                             (session.clone(), shell.links.keys.clone(), resync_tx.clone());
                         let timeout = spec.round_timeout;
+                        let wanted = shell.resync_seq(slot);
                         tokio::spawn(async move {
-                            let s = fetch_state(&session, &keys, k, None, timeout).await;
+                            let s = fetch_state(&session, &keys, k, wanted, timeout).await;
                             let _ = tx.send((k, s)).await;
                         });
                     }

@@ -41,22 +41,27 @@ mod inspect;
 mod keys;
 mod links;
 mod lockstep;
+mod progress;
+pub mod security;
 mod shell;
 mod source;
+mod warnings;
 
 use std::sync::Arc;
 use std::time::Duration;
 
 use diffusion_estimator::Scenario;
+use diffusion_estimator::limits::InputLimits;
 use diffusion_estimator::node::{NodeCore, NodeCounters};
 use thiserror::Error;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-pub use config::{ConfigFileError, NetworkFile, ZenohSection};
+pub use config::{ConfigFileError, NetworkFile, SecuritySection, ZenohSection};
 pub use faults::Faults;
 pub use inspect::{Inspection, Inspector, ReplicaState};
 pub use keys::Keys;
+pub use progress::{Progress, ProgressSnapshot};
 pub use source::{Observation, SourceError, SourceSpec, csv_path_for, load_csv};
 
 /// What can stop a node.
@@ -119,10 +124,14 @@ pub struct NodeSpec {
     pub startup_timeout: Duration,
     /// Free-running: a neighbour not heard of for this long counts as gone.
     pub stale_after: Duration,
+    /// What the node accepts from its neighbours (values, seq and version jumps).
+    pub limits: InputLimits,
     /// Fault injection (empty by default).
     pub faults: Arc<Faults>,
     /// In-process inspection of the node's replicas (none by default).
     pub inspector: Option<Arc<Inspector>>,
+    /// Updated every iteration, for in-process health checks (none by default).
+    pub progress: Option<Arc<Progress>>,
 }
 
 impl NodeSpec {
@@ -152,8 +161,10 @@ impl NodeSpec {
             round_timeout: Duration::from_secs(2),
             startup_timeout: Duration::from_secs(10),
             stale_after: Duration::from_secs(2),
+            limits: InputLimits::default(),
             faults: Arc::new(Faults::default()),
             inspector: None,
+            progress: None,
         }
     }
 }
@@ -170,6 +181,9 @@ pub struct NodeReport {
     pub counters: NodeCounters,
     /// Received messages that did not decode.
     pub malformed: u64,
+    /// Updates refused for naming another sender than their key's, or for carrying more
+    /// values than the dimension allows.
+    pub forged: u64,
     /// Observations refused or lost (wrong dimension, not finite, queue full).
     pub bad_samples: u64,
     pub encoded_bytes_sent: u64,
@@ -200,6 +214,7 @@ pub async fn run_node(
         });
     }
     let mut core = NodeCore::new(&spec.scenario, spec.scheme, spec.index, spec.seed);
+    core.set_limits(spec.limits);
     let feed = match &spec.source {
         SourceSpec::Synthetic => Feed::Synthetic,
         SourceSpec::Samples => {
@@ -228,11 +243,12 @@ pub async fn run_node(
     let mut shell = shell::Shell::new(
         core,
         links,
-        spec.scenario.topology.clone(),
+        spec.scenario.clone(),
         spec.faults.clone(),
         spec.keyframe_every,
     );
     shell.inspector = spec.inspector.clone();
+    shell.progress = spec.progress.clone();
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,
         Mode::FreeRunning { rate_hz } => {

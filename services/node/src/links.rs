@@ -111,7 +111,9 @@ pub(crate) const CONFIG_QUEUE: usize = 16;
 
 /// The receiving ends of a node's queues, owned by its loop.
 pub(crate) struct Queues {
-    pub updates: mpsc::Receiver<Vec<u8>>,
+    /// `(neighbour slot, bytes)`: the slot of the key the update arrived on, so that a message
+    /// naming another sender than its key is refused.
+    pub updates: mpsc::Receiver<(usize, Vec<u8>)>,
     /// With the `samples` source.
     pub samples: Option<mpsc::Receiver<Vec<u8>>>,
     /// `NetworkConfig` messages published by the control service.
@@ -188,8 +190,8 @@ impl Links {
     ) -> Result<(Self, Queues), NodeError> {
         let id = index + 1;
         let mut subscribers = Vec::new();
-        // One update subscriber per neighbour, all into one queue.
-        let (tx, rx) = mpsc::channel::<Vec<u8>>(QUEUE);
+        // One update subscriber per neighbour, all into one queue, tagged with the slot.
+        let (tx, rx) = mpsc::channel::<(usize, Vec<u8>)>(QUEUE);
         let overflow = Arc::new(AtomicU64::new(0));
         let reported: Arc<Vec<AtomicU64>> =
             Arc::new(neighbours.iter().map(|_| AtomicU64::new(0)).collect());
@@ -202,7 +204,7 @@ impl Links {
                     .declare_subscriber(keys.update(k + 1))
                     .callback(move |sample| {
                         if tx
-                            .try_send(sample.payload().to_bytes().into_owned())
+                            .try_send((slot, sample.payload().to_bytes().into_owned()))
                             .is_err()
                         {
                             overflow.fetch_add(1, Ordering::Relaxed);
@@ -216,7 +218,10 @@ impl Links {
                 session
                     .declare_subscriber(keys.telemetry(k + 1))
                     .callback(move |sample| {
-                        if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes()) {
+                        // a report naming another node than its key's is not this neighbour's
+                        if let Ok(t) = pb::Telemetry::decode(&*sample.payload().to_bytes())
+                            && t.sender as usize == k + 1
+                        {
                             reported[slot].fetch_max(t.seq, Ordering::Relaxed);
                             heard[slot]
                                 .version
@@ -257,9 +262,13 @@ impl Links {
                         };
                         let p = &presence[slot];
                         match sample.kind() {
+                            // an arrival is a token that was gone and is back (a restart):
+                            // through a router the same token can be announced again while
+                            // present, which is no restart
                             SampleKind::Put => {
-                                p.alive.store(true, Ordering::Relaxed);
-                                p.arrivals.fetch_add(1, Ordering::Relaxed);
+                                if !p.alive.swap(true, Ordering::Relaxed) {
+                                    p.arrivals.fetch_add(1, Ordering::Relaxed);
+                                }
                             }
                             SampleKind::Delete => p.alive.store(false, Ordering::Relaxed),
                         }
@@ -401,7 +410,11 @@ impl Links {
 }
 
 /// Asks neighbour `k` (0-based) for its replica snapshot: at exactly `seq` (lockstep: retried
-/// until that neighbour has done round `seq`), or its latest (free-running).
+/// until that neighbour has done round `seq`; free-running: the seq of the newest update held
+/// from it), or its latest (`None`: nothing held). Every reply is looked at (no consolidation:
+/// another queryable on the same key must not hide the real one); only a snapshot that names
+/// `k` and, when asked for, exactly `seq` is taken, so an answer cannot move the replica past
+/// what its sender was heard to send.
 pub(crate) async fn fetch_state(
     session: &Session,
     keys: &Keys,
@@ -419,7 +432,12 @@ pub(crate) async fn fetch_state(
         if left.is_zero() {
             return None;
         }
-        if let Ok(replies) = session.get(&selector).timeout(left).await {
+        if let Ok(replies) = session
+            .get(&selector)
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .timeout(left)
+            .await
+        {
             while let Ok(reply) = replies.recv_async().await {
                 if let Ok(sample) = reply.into_result()
                     && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())

@@ -11,7 +11,6 @@ use std::time::Duration;
 
 use diffusion_proto::{Sample, WireUpdate};
 use tokio_util::sync::CancellationToken;
-use tracing::warn;
 use zenoh::Session;
 
 use crate::links::{Queues, fetch_state};
@@ -129,8 +128,8 @@ pub(crate) async fn run(
         }
         // what arrived already, due or not (a neighbour that switched out of a batched scheme
         // sends before this node knows it will)
-        while let Ok(bytes) = queues.updates.try_recv() {
-            if let Some((slot, update)) = shell.accept(&bytes) {
+        while let Ok((slot, bytes)) = queues.updates.try_recv() {
+            if let Some(update) = shell.accept(slot, &bytes) {
                 take(&mut shell, &mut early, &mut missing, t, slot, update);
             }
         }
@@ -138,12 +137,12 @@ pub(crate) async fn run(
         let deadline = start + spec.round_timeout;
         let grace = start + RESYNC_GRACE.min(spec.round_timeout);
         while !missing.is_empty() {
-            let bytes = tokio::select! {
+            let (slot, bytes) = tokio::select! {
                 _ = shutdown.cancelled() => break,
                 _ = tokio::time::sleep_until(grace) => break,
                 s = queues.updates.recv() => match s { Some(s) => s, None => break },
             };
-            if let Some((slot, update)) = shell.accept(&bytes) {
+            if let Some(update) = shell.accept(slot, &bytes) {
                 take(&mut shell, &mut early, &mut missing, t, slot, update);
             }
         }
@@ -161,14 +160,19 @@ pub(crate) async fn run(
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
             match fetch_state(session, &shell.links.keys, k, Some(t), left).await {
                 Some(s) => shell.resynced(k, s.seq, s.config_version, &s.replica),
-                None => warn!(
-                    "node {}: no state of node {} for round {t}: its replica stays behind",
-                    me + 1,
-                    k + 1
-                ),
+                None => {
+                    shell.warnings.warn(Some(slot), "no state", || {
+                        format!(
+                            "node {}: no state of node {} for round {t}: its replica stays behind",
+                            me + 1,
+                            k + 1
+                        )
+                    });
+                }
             }
         }
         shell.core.combine();
+        shell.note_progress();
         shell.serve_inspection();
         let last = spec.iterations == Some(t);
         if last || t.is_multiple_of(spec.telemetry_every.max(1)) {

@@ -7,16 +7,18 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use diffusion_estimator::node::{NodeCore, ReceiveError};
+use diffusion_estimator::Scenario;
+use diffusion_estimator::node::{Delivered, NodeCore, ReceiveError};
 use diffusion_estimator::scheme::{Payload, SchemeKind};
-use diffusion_estimator::topology::Topology;
+use diffusion_estimator::stability;
 use diffusion_proto::{WireConfig, WireUpdate, pb};
 use tokio::time::Instant;
-use tracing::{info, warn};
+use tracing::info;
 
 use crate::faults::Faults;
 use crate::inspect::{Inspection, Inspector, ReplicaState};
 use crate::links::Links;
+use crate::warnings::Warnings;
 
 /// How long a starting node waits for the control service's current configuration.
 const CONFIG_FETCH: Duration = Duration::from_secs(1);
@@ -29,8 +31,8 @@ pub(crate) struct Shell {
     pub core: NodeCore,
     pub links: Links,
     pub faults: Arc<Faults>,
-    /// The graph, for checking configurations from the control service.
-    topology: Topology,
+    /// The graph and data model, for checking configurations from the control service.
+    scenario: Arc<Scenario>,
     /// The newest configuration version received and added to the core; the node switches to
     /// it at its next iteration boundary.
     wanted_version: u64,
@@ -40,6 +42,9 @@ pub(crate) struct Shell {
     pub encoded_bytes_sent: u64,
     /// Messages that did not decode (counted as rejected in telemetry).
     pub malformed: u64,
+    /// Updates whose `sender` is not the node of the key they arrived on, or that carry more
+    /// values than this network's schemes ever send (counted as rejected in telemetry).
+    pub forged: u64,
     /// Observations the core refused (wrong dimension, not finite).
     pub bad_samples: u64,
     /// Per neighbour slot: arrivals of its liveliness token seen so far.
@@ -56,15 +61,17 @@ pub(crate) struct Shell {
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
     /// Answers in-process inspection requests between steps.
     pub inspector: Option<Arc<Inspector>>,
-    /// `(neighbour, version)` pairs already warned about as unknown.
-    unknown_warned: std::collections::HashSet<(usize, u64)>,
+    /// Told the node's progress every iteration.
+    pub progress: Option<Arc<crate::Progress>>,
+    /// Refused input is said once per neighbour and kind per interval.
+    pub warnings: Warnings,
 }
 
 impl Shell {
     pub fn new(
         core: NodeCore,
         links: Links,
-        topology: Topology,
+        scenario: Arc<Scenario>,
         faults: Arc<Faults>,
         keyframe_every: u64,
     ) -> Self {
@@ -74,11 +81,12 @@ impl Shell {
             core,
             links,
             faults,
-            topology,
+            scenario,
             bad_configs: 0,
             keyframe_every,
             encoded_bytes_sent: 0,
             malformed: 0,
+            forged: 0,
             bad_samples: 0,
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
@@ -86,7 +94,8 @@ impl Shell {
             last_published: 0,
             pending: vec![BTreeMap::new(); n],
             inspector: None,
-            unknown_warned: std::collections::HashSet::new(),
+            progress: None,
+            warnings: Warnings::default(),
         }
     }
 
@@ -100,6 +109,17 @@ impl Shell {
             }
         }
         true
+    }
+
+    /// After an iteration: tells the in-process watchers ([`crate::Progress`]).
+    pub fn note_progress(&self) {
+        if let Some(p) = &self.progress {
+            p.set(
+                self.core.iteration(),
+                self.core.config_version(),
+                self.core.msd(),
+            );
+        }
     }
 
     /// Answers pending inspection requests (one atomic load when there are none).
@@ -186,90 +206,120 @@ impl Shell {
         }
     }
 
-    /// Decodes received bytes; `None` (counted) when malformed or not from a neighbour, or
-    /// lost to fault injection.
-    pub fn accept(&mut self, bytes: &[u8]) -> Option<(usize, WireUpdate)> {
+    /// Decodes bytes received on the update key of neighbour slot `slot`; `None` (counted)
+    /// when malformed, when the update names another sender than that key's (a forgery), when
+    /// it carries more values than any scheme of this dimension sends, or when lost to fault
+    /// injection.
+    pub fn accept(&mut self, slot: usize, bytes: &[u8]) -> Option<WireUpdate> {
+        let id = self.links.id;
+        let from = *self.links.neighbours.get(slot)?;
         let update = match WireUpdate::decode(bytes) {
             Ok(u) => u,
             Err(e) => {
                 self.malformed += 1;
-                warn!("node {}: malformed update dropped: {e}", self.links.id);
+                self.warnings.warn(Some(slot), "malformed", || {
+                    format!(
+                        "node {id}: malformed update on node {}'s key dropped: {e}",
+                        from + 1
+                    )
+                });
                 return None;
             }
         };
-        let from = update.sender as usize - 1;
-        let slot = self.slot(from)?;
+        if update.sender as usize != from + 1 {
+            self.forged += 1;
+            self.warnings.warn(Some(slot), "forged sender", || {
+                format!(
+                    "node {id}: update naming sender {} on node {}'s key refused",
+                    update.sender,
+                    from + 1
+                )
+            });
+            return None;
+        }
+        // a replica's whole state is at most 3m values (the adaptive schemes); a payload at most m
+        let m = self.core.dimension();
+        let oversize = update.payload.values_len() > m
+            || update.keyframe.as_ref().is_some_and(|k| k.len() > 3 * m);
+        if oversize {
+            self.forged += 1;
+            self.warnings.warn(Some(slot), "oversize", || {
+                format!(
+                    "node {id}: update of node {} with more values than dimension {m} allows refused",
+                    from + 1
+                )
+            });
+            return None;
+        }
         if self.faults.drops(from, self.core.index(), update.seq) {
             return None;
         }
         self.last_heard[slot] = Instant::now();
-        Some((slot, update))
+        Some(update)
     }
 
-    /// Applies an update of neighbour slot `slot` in sequence order. While the replica is
-    /// behind, updates are held (a keyframe, or the resync answer, releases them).
+    /// Applies an update of neighbour slot `slot` in sequence order, with its keyframe
+    /// ([`NodeCore::deliver`]). While the replica is behind, updates are held (a keyframe, or
+    /// the resync answer, releases them).
     pub fn deliver(&mut self, slot: usize, update: WireUpdate) {
         let from = self.links.neighbours[slot];
-        if self.core.is_behind(from) {
-            if let Some(kf) = &update.keyframe
-                && self
-                    .core
-                    .apply_snapshot_at(from, update.seq, update.config_version, kf)
-                    .is_ok()
-            {
-                self.release(slot, update.seq);
-            } else {
-                let pending = &mut self.pending[slot];
-                pending.insert(update.seq, update);
-                if pending.len() > PENDING {
-                    pending.pop_first();
-                }
-            }
-            return;
-        }
-        match self
-            .core
-            .receive_at(from, update.seq, update.config_version, &update.payload)
-        {
-            Err(ReceiveError::Gap { .. }) => {
-                if let Some(kf) = &update.keyframe
-                    && self
-                        .core
-                        .apply_snapshot_at(from, update.seq, update.config_version, kf)
-                        .is_ok()
-                {
-                    self.release(slot, update.seq);
-                } else {
-                    self.pending[slot].insert(update.seq, update);
-                }
-            }
+        let id = self.links.id;
+        match self.core.deliver(
+            from,
+            update.seq,
+            update.config_version,
+            &update.payload,
+            update.keyframe.as_deref(),
+        ) {
+            Ok(Delivered::Applied) => {}
+            Ok(Delivered::Resynced | Delivered::Repaired) => self.release(slot, update.seq),
+            Err(ReceiveError::Gap { .. }) => self.hold(slot, update),
             Err(ReceiveError::Rejected { reason, .. }) => {
-                warn!(
-                    "node {}: update {} of node {} refused: {reason}",
-                    self.links.id,
-                    update.seq,
-                    from + 1
-                );
+                self.warnings.warn(Some(slot), "refused", || {
+                    format!(
+                        "node {id}: update {} of node {} refused: {reason}",
+                        update.seq,
+                        from + 1
+                    )
+                });
+            }
+            Err(e @ ReceiveError::Implausible { .. }) => {
+                self.warnings
+                    .warn(Some(slot), "implausible", || format!("node {id}: {e}"));
             }
             Err(ReceiveError::UnknownVersion { version, .. }) => {
                 // encoded under a configuration this node has not received yet: held until
-                // that configuration arrives (or the next resync of that neighbour); said once
-                // per neighbour and version, not per update
-                if self.unknown_warned.insert((from, version)) {
-                    warn!(
-                        "node {}: updates of node {} are of configuration {version}, unknown here: held until it arrives",
-                        self.links.id,
+                // that configuration arrives (or the next resync of that neighbour)
+                self.warnings.warn(Some(slot), "unknown version", || {
+                    format!(
+                        "node {id}: updates of node {} are of configuration {version}, unknown here: held until it arrives",
                         from + 1
-                    );
-                }
-                let pending = &mut self.pending[slot];
-                pending.insert(update.seq, update);
-                if pending.len() > PENDING {
-                    pending.pop_first();
-                }
+                    )
+                });
+                self.hold(slot, update);
             }
-            Ok(()) | Err(ReceiveError::Stale { .. }) | Err(ReceiveError::NotANeighbour(_)) => {}
+            Err(ReceiveError::Stale { .. }) | Err(ReceiveError::NotANeighbour(_)) => {}
         }
+    }
+
+    /// Holds an update of slot `slot` until its replica is repaired, at most [`PENDING`] (the
+    /// oldest go first).
+    fn hold(&mut self, slot: usize, update: WireUpdate) {
+        let pending = &mut self.pending[slot];
+        pending.insert(update.seq, update);
+        if pending.len() > PENDING {
+            pending.pop_first();
+        }
+    }
+
+    /// The seq to resync neighbour slot `slot` at: that of the newest update held from it (its
+    /// sender recorded the snapshot before publishing it, and the held ones after it are
+    /// released), or `None` (its latest) when nothing is held.
+    pub fn resync_seq(&self, slot: usize) -> Option<u64> {
+        self.pending
+            .get(slot)
+            .and_then(|p| p.last_key_value())
+            .map(|(&seq, _)| seq)
     }
 
     /// Applies a resync snapshot of neighbour `k` (made under configuration `version`) if its
@@ -300,18 +350,23 @@ impl Shell {
         }
     }
 
-    /// Takes a `NetworkConfig` from the control service: checked against this node's graph
-    /// and added to the core (so neighbours' updates of that version decode, and the held
-    /// ones are applied now); a newer version than the one running is switched to at the next
-    /// iteration boundary ([`switch_if_due`](Self::switch_if_due)). A version not newer is a
-    /// no-op. A refused one is counted and logged; nothing changes.
+    /// Takes a `NetworkConfig` from the control service: checked against this node's graph,
+    /// then for stability in the mean and the mean square by the same function as a REST change
+    /// ([`stability::check`]), then added to the core (which refuses a version implausibly far
+    /// ahead), so neighbours' updates of that version decode and the held ones are applied now;
+    /// a newer version than the one running is switched to at the next iteration boundary
+    /// ([`switch_if_due`](Self::switch_if_due)). A version not newer is a no-op. A refused one
+    /// is counted and logged (rate-limited); nothing changes.
     pub fn on_config(&mut self, bytes: &[u8]) {
         let id = self.links.id;
-        let params = match WireConfig::decode(bytes).and_then(|c| c.params(&self.topology)) {
+        let params = match WireConfig::decode(bytes).and_then(|c| c.params(&self.scenario.topology))
+        {
             Ok(p) => p,
             Err(e) => {
                 self.bad_configs += 1;
-                warn!("node {id}: configuration refused: {e}");
+                self.warnings.warn(None, "config", || {
+                    format!("node {id}: configuration refused: {e}")
+                });
                 return;
             }
         };
@@ -319,9 +374,18 @@ impl Shell {
         if self.core.knows_version(version) && version <= self.wanted_version {
             return;
         }
+        if let Err(e) = stability::check(params.weights(), &self.scenario.data, &params.spec()) {
+            self.bad_configs += 1;
+            self.warnings.warn(None, "config", || {
+                format!("node {id}: configuration {version} refused: {e}")
+            });
+            return;
+        }
         if let Err(e) = self.core.add_config(&params) {
             self.bad_configs += 1;
-            warn!("node {id}: configuration {version} refused: {e}");
+            self.warnings.warn(None, "config", || {
+                format!("node {id}: configuration {version} refused: {e}")
+            });
             return;
         }
         info!(
@@ -373,7 +437,7 @@ impl Shell {
                 self.links.publish_ack(version, seq).await
             }
             Err(e) => {
-                warn!("node {id}: cannot switch to configuration {version}: {e}");
+                tracing::warn!("node {id}: cannot switch to configuration {version}: {e}");
                 self.wanted_version = self.core.config_version();
                 Ok(())
             }
@@ -439,7 +503,7 @@ impl Shell {
             updates_received: c.updates_received,
             updates_dropped: c.updates_dropped
                 + self.links.updates_overflow.load(Ordering::Relaxed),
-            updates_rejected: c.updates_rejected + self.malformed,
+            updates_rejected: c.updates_rejected + self.malformed + self.forged,
             resyncs: c.resyncs,
             updates_sent: c.updates_sent,
         }
@@ -453,6 +517,7 @@ impl Shell {
             msd: self.core.msd(),
             counters: self.core.counters(),
             malformed: self.malformed,
+            forged: self.forged,
             bad_samples: self.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
             encoded_bytes_sent: self.encoded_bytes_sent,
             bad_configs: self.bad_configs + self.links.configs_overflow.load(Ordering::Relaxed),

@@ -1,0 +1,186 @@
+//! The API's HTTP server under connection abuse, over real TCP on loopback.
+//!
+//! - An idle flood: up to 20 000 TCP connections that send nothing (as many as this process's
+//!   descriptor limit allows beside what it needs itself; the number is printed). The server
+//!   holds at most `max_connections` of them, evicting the oldest idle one for each new
+//!   connection, so `/healthz` on a fresh connection is answered within 1 s while they are all
+//!   open, and the server's resident memory comes back to its level before.
+//! - A slow client (slowloris): a connection that sends half a request head and then nothing is
+//!   closed after the header timeout.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::TcpStream as StdStream;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use diffusion_control::{FakeNodes, ServeOptions, ServeStats, serve_bounded};
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+
+/// The soft limit on open files of this process (`/proc/self/limits`), if readable.
+fn open_files_limit() -> Option<usize> {
+    let limits = std::fs::read_to_string("/proc/self/limits").ok()?;
+    let line = limits.lines().find(|l| l.starts_with("Max open files"))?;
+    line.split_whitespace().nth(3)?.parse().ok()
+}
+
+fn rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// `GET /healthz` on a fresh connection: the status line, within `limit`.
+fn healthz(addr: std::net::SocketAddr, limit: Duration) -> Result<String, String> {
+    let mut s = StdStream::connect_timeout(&addr, limit).map_err(|e| e.to_string())?;
+    s.set_read_timeout(Some(limit)).map_err(|e| e.to_string())?;
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n")
+        .map_err(|e| e.to_string())?;
+    let mut text = String::new();
+    s.read_to_string(&mut text).map_err(|e| e.to_string())?;
+    Ok(text.lines().next().unwrap_or("").to_string())
+}
+
+async fn start(
+    options: ServeOptions,
+) -> (std::net::SocketAddr, Arc<ServeStats>, CancellationToken) {
+    let (app, _nodes, _state) = common::app(FakeNodes::new(7), None);
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let stats = Arc::new(ServeStats::default());
+    let stop = CancellationToken::new();
+    tokio::spawn(serve_bounded(
+        listener,
+        app,
+        options,
+        stats.clone(),
+        stop.clone(),
+    ));
+    (addr, stats, stop)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_idle_flood_leaves_healthz_answering() {
+    let max = 128;
+    let (addr, stats, stop) = start(ServeOptions {
+        max_connections: max,
+        header_timeout: Duration::from_secs(30),
+        tls: None,
+    })
+    .await;
+    assert!(
+        healthz(addr, Duration::from_secs(1))
+            .expect("answers")
+            .contains("200")
+    );
+    let rss_before = rss_bytes();
+    let wanted = open_files_limit()
+        .map_or(20_000, |l| l.saturating_sub(1_000))
+        .min(20_000);
+    let idle = tokio::task::spawn_blocking(move || {
+        let mut held = Vec::with_capacity(wanted);
+        for _ in 0..wanted {
+            match StdStream::connect(addr) {
+                Ok(s) => held.push(s),
+                Err(e) => {
+                    eprintln!("connect failed after {}: {e}", held.len());
+                    break;
+                }
+            }
+        }
+        held
+    })
+    .await
+    .expect("connector");
+    let opened = idle.len();
+    let started = Instant::now();
+    let status = tokio::task::spawn_blocking(move || healthz(addr, Duration::from_secs(1)))
+        .await
+        .expect("client");
+    let answered_in = started.elapsed();
+    let open = stats.open.load(Ordering::Relaxed);
+    eprintln!(
+        "{opened} idle connections: /healthz {status:?} in {:.1} ms; the server holds {open} (max {max}), evicted {}, refused {}",
+        answered_in.as_secs_f64() * 1e3,
+        stats.evicted.load(Ordering::Relaxed),
+        stats.refused.load(Ordering::Relaxed),
+    );
+    assert!(
+        opened >= 10_000,
+        "only {opened} connections could be opened"
+    );
+    assert!(
+        status.as_deref().is_ok_and(|s| s.contains("200")),
+        "healthz within 1 s during the flood: {status:?}"
+    );
+    assert!(open <= max as u64, "{open} connections held");
+    assert!(stats.evicted.load(Ordering::Relaxed) >= (opened - max) as u64 / 2);
+    drop(idle);
+    // the evicted and the dropped connections are gone; memory comes back
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while stats.open.load(Ordering::Relaxed) > 1 && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let rss_after = rss_bytes();
+    if let (Some(before), Some(after)) = (rss_before, rss_after) {
+        eprintln!(
+            "resident memory {:.1} MB before, {:.1} MB after",
+            before as f64 / 1e6,
+            after as f64 / 1e6
+        );
+        assert!(
+            after < before + 32_000_000,
+            "memory stayed up: {before} -> {after}"
+        );
+    }
+    assert!(
+        healthz(addr, Duration::from_secs(1))
+            .expect("answers")
+            .contains("200")
+    );
+    stop.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_client_is_closed_after_the_header_timeout() {
+    let (addr, stats, stop) = start(ServeOptions {
+        max_connections: 16,
+        header_timeout: Duration::from_millis(500),
+        tls: None,
+    })
+    .await;
+    let closed_after = tokio::task::spawn_blocking(move || {
+        let mut s = StdStream::connect(addr).expect("connect");
+        s.write_all(b"GET /healthz HTTP/1.1\r\nhost:")
+            .expect("half a head");
+        s.set_read_timeout(Some(Duration::from_secs(5)))
+            .expect("timeout");
+        let started = Instant::now();
+        let mut buf = [0u8; 512];
+        // the server closes it (EOF, or a 408 and then EOF)
+        loop {
+            match s.read(&mut buf) {
+                Ok(0) | Err(_) => return started.elapsed(),
+                Ok(_) => continue,
+            }
+        }
+    })
+    .await
+    .expect("client");
+    eprintln!(
+        "a half-sent request head was closed after {:.2} s",
+        closed_after.as_secs_f64()
+    );
+    assert!(closed_after < Duration::from_secs(4), "{closed_after:?}");
+    assert!(
+        healthz(addr, Duration::from_secs(1))
+            .expect("answers")
+            .contains("200")
+    );
+    assert_eq!(stats.refused.load(Ordering::Relaxed), 0);
+    stop.cancel();
+}

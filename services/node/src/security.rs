@@ -1,0 +1,95 @@
+//! A zenoh configuration made secure for one identity: mutual TLS with its certificate, TLS
+//! only, and (for the router) the access-control list generated from the network file.
+//!
+//! Why clients of a router and not a peer mesh: zenoh enforces `access_control` on each link
+//! of the process that holds it, here the router's. Two peers linked to each other exchange
+//! messages over a link no ACL sees, so a node could publish another's updates to its peers
+//! unchecked. With every service a client of the router, every message crosses a link the
+//! router checks against the certificate's common name.
+//!
+//! Zenoh retries or fails without saying why when a certificate is wrong (the reason is only
+//! in a TLS warning of the other side), so a service checks its own files first and says in
+//! one line what is wrong, and a client checks after opening that it has a router.
+
+use std::path::Path;
+use std::time::{Duration, SystemTime};
+
+use diffusion_security::{Identity, Role, check_identity, tls_files, zenoh_tls_inserts};
+
+use crate::config::{ConfigFileError, ZenohSection};
+
+fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), ConfigFileError> {
+    config
+        .insert_json5(key, value)
+        .map_err(|e| ConfigFileError::Zenoh(format!("{key}: {e}")))
+}
+
+fn refuse(message: String) -> ConfigFileError {
+    ConfigFileError::Security(message)
+}
+
+/// Makes `config` (built from `section`) the secured configuration of `who` with the
+/// certificates in `dir` (module docs); `network` and `nodes` shape the router's ACL.
+pub fn secure(
+    config: &mut zenoh::Config,
+    section: &ZenohSection,
+    dir: &Path,
+    who: &Identity,
+    network: &str,
+    nodes: usize,
+) -> Result<(), ConfigFileError> {
+    let files = tls_files(dir, who);
+    check_identity(&files, who, SystemTime::now()).map_err(|e| refuse(e.to_string()))?;
+    let router = matches!(who, Identity::Router);
+    let mode = if router { "router" } else { "client" };
+    if let Some(m) = &section.mode
+        && m != mode
+    {
+        return Err(refuse(format!(
+            "zenoh.mode = \"{m}\" with [security]: {who} must be a {mode} (the router's ACL is enforced per link; peers linked to each other would bypass it)"
+        )));
+    }
+    if let Some(e) = section
+        .listen
+        .iter()
+        .chain(&section.connect)
+        .find(|e| !e.starts_with("tls/"))
+    {
+        return Err(refuse(format!(
+            "endpoint `{e}` with [security]: only tls/ endpoints carry the certificates"
+        )));
+    }
+    if !router && section.connect.is_empty() && section.config_file.is_none() {
+        return Err(refuse(format!(
+            "{who} has no router to connect to: set [zenoh] connect = [\"tls/<router>:7447\"]"
+        )));
+    }
+    insert(config, "mode", &format!("\"{mode}\""))?;
+    let role = if router { Role::Listener } else { Role::Client };
+    for (key, value) in zenoh_tls_inserts(&files, role) {
+        insert(config, &key, &value)?;
+    }
+    if router {
+        let acl = diffusion_security::access_control(network, nodes).to_string();
+        insert(config, "access_control", &acl)?;
+    }
+    Ok(())
+}
+
+/// After opening a client session: waits until it has a router, else says so in one line
+/// (`None` when it has one). The router's refusal of a certificate never reaches the client.
+pub async fn await_router(session: &zenoh::Session, within: Duration) -> Option<String> {
+    let deadline = tokio::time::Instant::now() + within;
+    loop {
+        if session.info().routers_zid().await.next().is_some() {
+            return None;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return Some(format!(
+                "no link to a zenoh router within {} s: is it running, reachable, and does it trust this certificate's CA?",
+                within.as_secs()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
