@@ -508,7 +508,7 @@ async fn open_router(
             &Identity::Router,
             network,
             nodes,
-            &[endpoint.clone()],
+            std::slice::from_ref(&endpoint),
             &[],
         )?;
         match zenoh::open(config).await {
