@@ -85,7 +85,7 @@ pub struct NodeLive {
     /// What the control service cannot trust in what this node reports (a configuration
     /// version it never issued, values that are not finite or beyond any estimate): empty
     /// when all is well (and then absent from the JSON).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub problems: Vec<String>,
 }
 

@@ -157,7 +157,7 @@ pub struct HealthView {
     /// it never issued, a diverged or non-finite estimate): `problems` says what.
     pub status: String,
     /// One line per problem, naming the node (absent when there is none).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub problems: Vec<String>,
     pub version: u64,
     pub nodes: usize,
