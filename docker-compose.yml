@@ -1,17 +1,30 @@
 # diffusion-net on a LAN: the paper's 7 nodes, the control API and a zenoh router, one
-# container each, and the rerun dashboard (a web viewer served on WEB_PORT), all from one image (the `diffusion` binary; the command picks the service).
+# container each, and the rerun dashboard (a web viewer served on WEB_PORT), all from one image
+# (the `diffusion` binary; the command picks the service). Secured by default.
 #
 #   docker compose up -d          # builds the image from source the first time (Dockerfile)
-#   curl localhost:8080/v1/network
-#   docker compose down
+#   docker compose cp certs:/certs/token ./token          # the API's bearer token
+#   docker compose cp certs:/certs/observer ./observer    # a read-only zenoh identity
+#   curl --cacert observer/ca.pem -H "Authorization: Bearer $(cat token)" \
+#        https://127.0.0.1:8080/v1/network
+#   docker compose down           # `down -v` also deletes the certificates
 #
-# How they find each other: every service is a zenoh client of `router` (tcp/router:7447,
+# Security (docs/deployment.md): the one-shot `certs` service fills the certificate volumes
+# once (`diffusion certs --if-empty`): a CA, one certificate per identity, the API token. Each
+# service mounts only its own identity's volume (`certs-node-3` holds node-3's key and nobody
+# else's); the CA key, the token and the observer identity stay in `certs`, which only the
+# one-shot mounts. The router listens on TLS only (7447), requires a client certificate of the
+# CA and enforces the ACL generated from the network file (node k puts only on node/k/...;
+# only control puts the config). The API speaks HTTPS and requires the token for mutations.
+#
+# How they find each other: every service is a zenoh client of `router` (tls/router:7447,
 # config/docker/network.toml); nothing relies on multicast. To spread the nodes over several
 # hosts, run `router` (and `control`) on one host, publish port 7447, and on the others run
-# only node services whose network file connects to tcp/<router-host>:7447 (README,
-# "Containers on a LAN"). Configuration: the network file (mounted read-only at
-# /etc/diffusion) and the environment (RUST_LOG, DIFFUSION_API_TOKEN, the published ports
-# API_PORT, ZENOH_PORT, WEB_PORT and GRPC_PORT and the addresses they bind, DIFFUSION_IMAGE).
+# only node services whose network file connects to tls/<router-host>:7447 (generate the
+# certificates with `--san <router-host>`; README, "Containers on a LAN"). Configuration: the
+# network file (mounted read-only at /etc/diffusion) and the environment (RUST_LOG, the
+# published ports API_PORT, ZENOH_PORT, WEB_PORT and GRPC_PORT and the addresses they bind,
+# DIFFUSION_IMAGE).
 #
 # The image has no shell: health checks run `diffusion probe`.
 
@@ -22,15 +35,20 @@ x-diffusion: &diffusion
   stop_grace_period: 15s
   environment:
     RUST_LOG: ${RUST_LOG:-info}
-  volumes:
-    - ./config/docker:/etc/diffusion:ro
+
+# every service but `certs` waits for the certificates
+x-certs-done: &certs-done
+  certs:
+    condition: service_completed_successfully
 
 x-node: &node
   <<: *diffusion
   depends_on:
+    <<: *certs-done
     router:
       condition: service_healthy
   healthcheck:
+    # in-process state of the node (plain HTTP inside the container, not published)
     test: ["CMD", "/usr/local/bin/diffusion", "probe", "http://127.0.0.1:9000/healthz"]
     interval: 5s
     timeout: 4s
@@ -38,9 +56,34 @@ x-node: &node
     start_period: 30s
 
 services:
+  certs:
+    <<: *diffusion
+    # one-shot: fills the volumes the first time, then exits 0 without writing (--if-empty)
+    restart: "no"
+    command: ["certs", "--config", "/etc/diffusion/network.toml", "--out", "/certs", "--if-empty"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs:/certs
+      - certs-router:/certs/router
+      - certs-control:/certs/control
+      - certs-dashboard:/certs/dashboard
+      - certs-node-1:/certs/node-1
+      - certs-node-2:/certs/node-2
+      - certs-node-3:/certs/node-3
+      - certs-node-4:/certs/node-4
+      - certs-node-5:/certs/node-5
+      - certs-node-6:/certs/node-6
+      - certs-node-7:/certs/node-7
+
   router:
     <<: *diffusion
-    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    # TLS only, mutual TLS, the ACL generated from the network file
+    command: ["router", "--config", "/etc/diffusion/network.toml", "--listen", "tls/0.0.0.0:7447"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-router:/certs/router:ro
+    depends_on:
+      <<: *certs-done
     ports:
       - "${ZENOH_BIND:-127.0.0.1}:${ZENOH_PORT:-7447}:7447"
     healthcheck:
@@ -51,19 +94,20 @@ services:
 
   control:
     <<: *diffusion
-    # --insecure: without DIFFUSION_API_TOKEN the API (published on API_BIND, loopback by
-    # default) takes mutations from anyone who reaches it; set the token to close it
-    command: ["control", "--config", "/etc/diffusion/network.toml", "--insecure"]
-    environment:
-      RUST_LOG: ${RUST_LOG:-info}
-      DIFFUSION_API_TOKEN: ${DIFFUSION_API_TOKEN:-}
+    # HTTPS with the control certificate; mutations need the token (/certs/control/token)
+    command: ["control", "--config", "/etc/diffusion/network.toml"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-control:/certs/control:ro
     ports:
       - "${API_BIND:-127.0.0.1}:${API_PORT:-8080}:8080"
     depends_on:
+      <<: *certs-done
       router:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "/usr/local/bin/diffusion", "probe", "http://127.0.0.1:8080/healthz"]
+      test: ["CMD", "/usr/local/bin/diffusion", "probe", "https://127.0.0.1:8080/healthz",
+             "--ca", "/certs/control/ca.pem"]
       interval: 5s
       timeout: 4s
       retries: 6
@@ -74,10 +118,14 @@ services:
     command: ["dashboard", "--config", "/etc/diffusion/network.toml", "--serve",
               "--web-port", "${WEB_PORT:-9090}", "--grpc-port", "${GRPC_PORT:-9876}",
               "--viewer-bind", "0.0.0.0"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-dashboard:/certs/dashboard:ro
     ports:
       - "${VIEWER_BIND:-127.0.0.1}:${WEB_PORT:-9090}:${WEB_PORT:-9090}"
       - "${VIEWER_BIND:-127.0.0.1}:${GRPC_PORT:-9876}:${GRPC_PORT:-9876}"
     depends_on:
+      <<: *certs-done
       router:
         condition: service_healthy
     healthcheck:
@@ -90,27 +138,62 @@ services:
   node1:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "1", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-1:/certs/node-1:ro
 
   node2:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "2", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-2:/certs/node-2:ro
 
   node3:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "3", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-3:/certs/node-3:ro
 
   node4:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "4", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-4:/certs/node-4:ro
 
   node5:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "5", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-5:/certs/node-5:ro
 
   node6:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "6", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-6:/certs/node-6:ro
 
   node7:
     <<: *node
     command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "7", "--health", "0.0.0.0:9000"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-node-7:/certs/node-7:ro
+
+# the certificates: `certs` (CA key, token, observer) is mounted by the one-shot only
+volumes:
+  certs:
+  certs-router:
+  certs-control:
+  certs-dashboard:
+  certs-node-1:
+  certs-node-2:
+  certs-node-3:
+  certs-node-4:
+  certs-node-5:
+  certs-node-6:
+  certs-node-7:

@@ -1,22 +1,32 @@
 #!/usr/bin/env python3
 """Checks a docker-compose deployment of diffusion-net through its REST API and telemetry.
 Run by .ci/compose-test, which builds the image and sets COMPOSE_PROJECT_NAME, API_PORT,
-ZENOH_PORT and DIFFUSION_IMAGE. Each step prints what it measured."""
+ZENOH_PORT and DIFFUSION_IMAGE. Each step prints what it measured.
+
+The deployment is secured (the compose file's default): the test takes the CA, the API
+token, the observer's and node 3's identities out of the one-shot `certs` container, as an
+operator would, and talks HTTPS with the token."""
 import json
 import math
 import os
+import ssl
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.error
 import urllib.request
 
-API = f"http://127.0.0.1:{os.environ['API_PORT']}"
-ZENOH = f"tcp/127.0.0.1:{os.environ['ZENOH_PORT']}"
+API = f"https://127.0.0.1:{os.environ['API_PORT']}"
+PORT = os.environ["ZENOH_PORT"]
+ZENOH = f"tls/127.0.0.1:{PORT}"
 WEB = f"http://127.0.0.1:{os.environ['WEB_PORT']}/"
 PROJECT = os.environ["COMPOSE_PROJECT_NAME"]
 NODES = 7
 START = time.time()
+CERTS = tempfile.mkdtemp(prefix="diffusion-compose-certs-")
+TLS = None  # the SSL context trusting the deployment's CA, once fetched
+TOKEN = None
 
 
 def log(msg):
@@ -37,13 +47,15 @@ def docker(*args, check=True):
     return r.stdout
 
 
-def request(method, path, body=None):
+def request(method, path, body=None, token=True):
     data = None if body is None else json.dumps(body).encode()
     req = urllib.request.Request(API + path, data=data, method=method)
     if data is not None:
         req.add_header("content-type", "application/json")
+    if token and TOKEN:
+        req.add_header("authorization", f"Bearer {TOKEN}")
     try:
-        with urllib.request.urlopen(req, timeout=30) as r:
+        with urllib.request.urlopen(req, timeout=30, context=TLS) as r:
             return r.status, json.load(r)
     except urllib.error.HTTPError as e:
         return e.code, json.loads(e.read() or b"null")
@@ -96,9 +108,47 @@ def container(service):
     return dc("ps", "-q", service).strip()
 
 
+def fetch_certs():
+    """The CA, the token and two identities, out of the exited one-shot `certs` container."""
+    global TLS, TOKEN
+    ids = docker("ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
+                 "--filter", "label=com.docker.compose.service=certs").split()
+    if len(ids) != 1:
+        sys.exit(f"expected one certs container, got {ids}")
+    state = docker("inspect", "-f", "{{.State.Status}} {{.State.ExitCode}}", ids[0]).split()
+    if state != ["exited", "0"]:
+        sys.exit(f"the certs one-shot: {state}")
+    for item in ["ca.pem", "token", "observer", "node-3"]:
+        docker("cp", f"{ids[0]}:/certs/{item}", os.path.join(CERTS, item))
+    TLS = ssl.create_default_context(cafile=os.path.join(CERTS, "ca.pem"))
+    with open(os.path.join(CERTS, "token")) as f:
+        TOKEN = f.read().strip()
+    log(f"certs one-shot exited 0; took the CA, the token, observer's and node-3's identities")
+
+
+def outside(*args, timeout=120):
+    r = subprocess.run([sys.executable, ".ci/outside_client.py", "--network", "paper",
+                        "--nodes", str(NODES), *args], capture_output=True, text=True,
+                       timeout=timeout)
+    if r.returncode != 0:
+        sys.exit(f"outside client {args}: {r.stdout} {r.stderr}")
+    return r.stdout.strip().splitlines()[-1]
+
+
+def identity(name):
+    d = os.path.join(CERTS, name)
+    return ["--ca", os.path.join(CERTS, "ca.pem"), "--cert", os.path.join(d, "cert.pem"),
+            "--key", os.path.join(d, "key.pem")]
+
+
 def main():
     log("docker-compose up")
     dc("up", "-d", "--no-build")
+    wait("the certs one-shot done", lambda: docker(
+        "ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
+        "--filter", "label=com.docker.compose.service=certs", "--filter", "status=exited"
+    ).strip(), 120)
+    fetch_certs()
     wait("control API up, 7 nodes alive",
          lambda: get("/healthz")["nodes_alive"] == NODES, 180)
     wait("every container healthy", lambda: all(
@@ -106,6 +156,15 @@ def main():
         for s in ["router", "control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]),
         180)
     log("all 10 containers healthy")
+    # the API: HTTPS only, mutations need the token
+    status, body = request("PATCH", "/v1/network", {"mu": 0.3}, token=False)
+    if status != 401:
+        sys.exit(f"PATCH without the token: {status} {body}")
+    try:
+        urllib.request.urlopen(f"http://127.0.0.1:{os.environ['API_PORT']}/healthz", timeout=5)
+        sys.exit("the API answered plaintext HTTP")
+    except (urllib.error.URLError, OSError, ConnectionError) as e:
+        log(f"API: PATCH without the token 401; plaintext HTTP refused ({type(e).__name__})")
     with urllib.request.urlopen(WEB, timeout=10) as r:
         page = r.read()
     if r.status != 200 or len(page) < 100:
@@ -114,13 +173,18 @@ def main():
     m = wait("full converges below -12 dB", lambda: converged(range(1, 8), -12.0), 180)
     log(f"converged under full: network MSD {m:.2f} dB")
 
-    # an outside client (Python zenoh + generated protobuf) decodes every message
-    r = subprocess.run([sys.executable, ".ci/outside_client.py", "--connect", ZENOH,
-                        "--network", "paper", "--nodes", str(NODES), "--seconds", "4"],
-                       capture_output=True, text=True, timeout=120)
-    if r.returncode != 0:
-        sys.exit(f"outside client: {r.stdout} {r.stderr}")
-    log(f"outside Python client: {r.stdout.strip()}")
+    # strangers: no certificate (plaintext to the TLS port; TLS trusting the CA but
+    # presenting no certificate) see nothing
+    for what, args in [("plaintext", ["--connect", f"tcp/127.0.0.1:{PORT}"]),
+                       ("TLS without a client certificate",
+                        ["--connect", ZENOH, "--ca", os.path.join(CERTS, "ca.pem")])]:
+        out = outside(*args, "--seconds", "3", "--expect-nothing")
+        log(f"outside client, {what}: nothing heard ({out[:160]})")
+
+    # the observer identity: an outside client (Python zenoh + generated protobuf) decodes
+    # every message
+    out = outside("--connect", ZENOH, *identity("observer"), "--seconds", "4")
+    log(f"outside Python client as observer: {out}")
 
     # the compression level, on every container
     before = live()
@@ -136,6 +200,22 @@ def main():
         sys.exit(f"after the PATCH: versions {[l['config_version'] for l in b]}, bits/iteration {rates}")
     log(f"single-bit-sign on every container: version 1, payload bits per node-iteration {rates} "
         f"(was {before[0]['payload_bits_sent'] / max(1, before[0]['seq']):.0f})")
+
+    # an impostor holding node 3's certificate publishes as node 5 (updates far ahead, with
+    # values near the bound) and a plausible configuration version 2: the router's ACL drops
+    # both, so no node rejects anything more and none switches
+    a = live()
+    out = outside("--connect", ZENOH, *identity("node-3"), "--forge-as", "5",
+                  "--config-version", "1", "--seconds", "3")
+    time.sleep(1)
+    b = live()
+    rejected = [y["updates_rejected"] - x["updates_rejected"] for x, y in zip(a, b)]
+    versions = [l["config_version"] for l in b]
+    m = network_msd_db(b)
+    if any(rejected) or any(v != 1 for v in versions) or m is None or m > -10:
+        sys.exit(f"after node 3's forgeries: rejected {rejected}, versions {versions}, MSD {m}")
+    log(f"node-3's certificate forging node 5 and a config ({out}): rejected deltas "
+        f"{rejected}, versions {versions}, MSD {m:.2f} dB")
 
     # a stopped node: the others go on; started again it comes back resynced
     dc("stop", "-t", "15", "node4")
@@ -178,8 +258,8 @@ def main():
         "inspect", "-f", "{{.State.ExitCode}}", i).strip() for i in ids}
     if any(c != "0" for c in codes.values()):
         sys.exit(f"exit codes on stop: {codes}")
-    if len(codes) != NODES + 3:
-        sys.exit(f"expected {NODES + 3} containers, got {codes}")
+    if len(codes) != NODES + 4:
+        sys.exit(f"expected {NODES + 4} containers (the certs one-shot included), got {codes}")
     log(f"docker-compose stop: {len(codes)} containers exited 0")
     dc("down", "-v", "-t", "20")
     log("down")

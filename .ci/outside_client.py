@@ -4,8 +4,17 @@ generated from proto/ by protoc (grpcio-tools). It connects to a running deploym
 to every node's updates and telemetry, and decodes each message. Exits non-zero unless every
 node was heard from (at least --min messages of each kind) and every message decoded.
 
+With --ca/--cert/--key it speaks mutual TLS as the identity of the certificate (the secured
+deployment's `observer`, say). --expect-nothing turns it into the stranger's test: it succeeds
+only if the session is refused or hears no message at all. --forge-as K publishes well-formed
+lies for --seconds instead of listening: updates claiming node K on node/K/update (a seq far
+ahead, values near the sanity bound) and a plausible, stable configuration one version ahead
+of --config-version; the caller checks that nothing changed.
+
     pip install -r .ci/requirements-compose.txt
     python3 .ci/outside_client.py --connect tcp/127.0.0.1:7447 --network paper --nodes 7
+    python3 .ci/outside_client.py --connect tls/127.0.0.1:7447 --ca observer/ca.pem \
+        --cert observer/cert.pem --key observer/key.pem
 """
 import argparse
 import collections
@@ -42,6 +51,14 @@ def main():
     ap.add_argument("--nodes", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--min", type=int, default=50, help="messages of each kind per node")
+    ap.add_argument("--ca", help="the deployment's CA certificate (PEM)")
+    ap.add_argument("--cert", help="this client's certificate (PEM), for mutual TLS")
+    ap.add_argument("--key", help="this client's private key (PEM)")
+    ap.add_argument("--expect-nothing", action="store_true",
+                    help="succeed only if refused or nothing is heard")
+    ap.add_argument("--forge-as", type=int, metavar="K", help="publish lies as node K")
+    ap.add_argument("--config-version", type=int, default=0,
+                    help="the version the network runs (--forge-as publishes the next one)")
     args = ap.parse_args()
     pb = generated_module()
 
@@ -49,6 +66,15 @@ def main():
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    tls = "transport/link/tls"
+    if args.ca:
+        conf.insert_json5(f"{tls}/root_ca_certificate", json.dumps(args.ca))
+    if args.cert and args.key:
+        conf.insert_json5(f"{tls}/connect_certificate", json.dumps(args.cert))
+        conf.insert_json5(f"{tls}/connect_private_key", json.dumps(args.key))
+        conf.insert_json5(f"{tls}/enable_mtls", "true")
+    if args.forge_as:
+        return forge(pb, conf, args)
     counts = collections.Counter()
     failures = []
     lock = threading.Lock()
@@ -76,7 +102,13 @@ def main():
                     failures.append((key, repr(e)))
         return on_sample
 
-    session = zenoh.open(conf)
+    try:
+        session = zenoh.open(conf)
+    except Exception as e:  # zenoh refuses to open when no link comes up
+        if args.expect_nothing:
+            print(json.dumps({"refused": str(e)[:200]}))
+            return
+        raise
     prefix = f"diffusion/{args.network}/node/*"
     subs = [
         session.declare_subscriber(f"{prefix}/update", handler("update", pb.Update)),
@@ -94,11 +126,42 @@ def main():
         }
         bad = list(failures)
     print(json.dumps({"decoded": report, "failed": len(bad)}))
+    if args.expect_nothing:
+        heard = sum(report.values()) + len(bad)
+        if heard:
+            sys.exit(f"a client that should hear nothing heard {heard} messages")
+        return
     missing = [name for name, c in report.items() if c < args.min]
     if bad:
         sys.exit(f"{len(bad)} messages did not decode, e.g. {bad[:3]}")
     if missing:
         sys.exit(f"fewer than {args.min} messages from: {missing}")
+
+
+def forge(pb, conf, args):
+    """Well-formed lies as node K for --seconds: what the ACL must keep from every node."""
+    session = zenoh.open(conf)
+    prefix = f"diffusion/{args.network}"
+    k = args.forge_as
+    n = args.nodes
+    lie = pb.Update(sender=k, seq=1 << 40, config_version=args.config_version)
+    lie.full.values.extend([9000.0] * 6)
+    config = pb.NetworkConfig(version=args.config_version + 1, nodes=n)
+    config.scheme.full.SetInParent()
+    config.mu.extend([0.01] * n)
+    config.sigma.extend([0.0] * n)
+    config.projection_std = 1.0
+    config.weights.extend([1.0 if i == j else 0.0 for i in range(n) for j in range(n)])
+    sent = 0
+    deadline = time.time() + args.seconds
+    while time.time() < deadline:
+        lie.seq += 1
+        session.put(f"{prefix}/node/{k}/update", lie.SerializeToString())
+        session.put(f"{prefix}/config", config.SerializeToString())
+        sent += 2
+        time.sleep(0.01)
+    session.close()
+    print(json.dumps({"forged_as": k, "published": sent}))
 
 
 if __name__ == "__main__":

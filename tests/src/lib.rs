@@ -87,8 +87,7 @@ use axum::http::Request;
 use diffusion_control::{ControlState, ZenohNodes};
 use diffusion_estimator::Scenario;
 use diffusion_node::{
-    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, ZenohSection,
-    run_node,
+    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, run_node,
 };
 use diffusion_proto::{Snapshot, pb};
 pub use diffusion_security::Identity;
@@ -461,7 +460,7 @@ async fn open_fresh(connect: &[String]) -> Result<(Session, String), HarnessErro
 }
 
 /// The zenoh configuration of `who` in a secured harness: `listen` (the router) or `connect`
-/// (a client), then [`diffusion_node::security::secure`] exactly as the services apply it.
+/// (a client), exactly as the services apply it.
 fn secured_config(
     dir: &Path,
     who: &Identity,
@@ -470,28 +469,8 @@ fn secured_config(
     listen: &[String],
     connect: &[String],
 ) -> Result<zenoh::Config, HarnessError> {
-    let router = matches!(who, Identity::Router);
-    let section = ZenohSection {
-        mode: Some(if router { "router" } else { "client" }.into()),
-        listen: listen.to_vec(),
-        connect: connect.to_vec(),
-        multicast_scouting: Some(false),
-        config_file: None,
-    };
-    let mut config = section
-        .zenoh_config()
-        .map_err(|e| HarnessError::Zenoh(e.to_string()))?;
-    for (key, value) in [
-        ("scouting/gossip/enabled", "false"),
-        ("open/return_conditions/connect_scouted", "false"),
-    ] {
-        config
-            .insert_json5(key, value)
-            .map_err(|e| HarnessError::Zenoh(format!("config {key} = {value}: {e}")))?;
-    }
-    diffusion_node::security::secure(&mut config, &section, dir, who, network, nodes)
-        .map_err(|e| HarnessError::Zenoh(e.to_string()))?;
-    Ok(config)
+    diffusion_node::security::secured_config(dir, who, network, nodes, listen, connect)
+        .map_err(|e| HarnessError::Zenoh(e.to_string()))
 }
 
 /// The secured harness's router on a fresh loopback port: `(session, tls endpoint)`.

@@ -15,6 +15,11 @@
 //! 3. encoded bytes per update of every scheme of paper-fig3 and paper-fig4, on real payloads
 //!    of `NodeCore` at real seq values, with and without the periodic keyframes.
 //!
+//! 4. with `--tls`, the price of transport security: every scheme in lockstep over a router
+//!    with the nodes its clients, plaintext TCP against what a secured deployment runs (mutual
+//!    TLS with each node's certificate, the router enforcing the network's ACL), paired in
+//!    each repeat (the order alternates), `TLS rounds/s ÷ plaintext rounds/s`.
+//!
 //! Each of the `R` repeats measures the ping-pong and then every scheme, so the figures of one
 //! repeat are paired; the summary gives the best of the `R` repeats (the fastest, the least
 //! disturbed by the machine) and their ratio, and the median over the repeats of the paired
@@ -24,6 +29,7 @@ mod bytes;
 mod lockstep;
 mod net;
 mod pingpong;
+mod routed;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -69,6 +75,10 @@ struct Args {
     /// Trial seed of the scenarios.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also run every scheme over a router, plaintext and mutual TLS + ACL, and report the
+    /// ratio of their rounds/s (each repeat pairs the two).
+    #[arg(long)]
+    tls: bool,
     /// Also write every figure as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -112,6 +122,8 @@ struct Row {
 struct Repeat {
     ping: pingpong::PingPong,
     schemes: Vec<SchemeRepeat>,
+    /// With `--tls`, per scheme: `(plaintext, TLS)` over a router, 2N rounds each.
+    routed: Vec<(lockstep::Run, lockstep::Run)>,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -225,7 +237,27 @@ async fn run(args: Args, fig3: Arc<Scenario>, schemes: Vec<usize>) -> Result<()>
             return Err(e);
         }
     };
-    let measured = measure(&args, &fig3, &schemes, &sessions, &pair_sessions).await;
+    let certs = if args.tls {
+        let dir = std::env::temp_dir().join(format!("netbench-certs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        diffusion_security::generate(&dir, &diffusion_security::CertOptions::new(n, "netbench"))
+            .context("generating the benchmark's certificates")?;
+        Some(dir)
+    } else {
+        None
+    };
+    let measured = measure(
+        &args,
+        &fig3,
+        &schemes,
+        &sessions,
+        &pair_sessions,
+        certs.as_deref(),
+    )
+    .await;
+    if let Some(dir) = &certs {
+        let _ = std::fs::remove_dir_all(dir);
+    }
     net::close_all(sessions).await;
     net::close_all(pair_sessions).await;
     let repeats = measured?;
@@ -248,6 +280,7 @@ async fn measure(
     schemes: &[usize],
     sessions: &[zenoh::Session],
     pair: &[zenoh::Session],
+    certs: Option<&std::path::Path>,
 ) -> Result<Vec<Repeat>> {
     let stamp = std::process::id();
     let mut ping = pingpong::Pair::declare(
@@ -291,9 +324,51 @@ async fn measure(
             let single = runs.pop().expect("two runs");
             per_scheme.push(SchemeRepeat { single, double });
         }
+        let mut routed = Vec::new();
+        if let Some(dir) = certs {
+            for &s in schemes {
+                let label = &scenario.schemes[s].label;
+                let rounds = 2 * args.rounds;
+                // alternate which goes first, so that a drift of the machine favours neither
+                let order = if r % 2 == 1 {
+                    [false, true]
+                } else {
+                    [true, false]
+                };
+                let (mut plain, mut tls) = (None, None);
+                for secured in order {
+                    let what = if secured { "tls" } else { "tcp" };
+                    eprintln!(
+                        "netbench: repeat {r}/{}: {label} over a {what} router, {rounds} rounds",
+                        args.repeat
+                    );
+                    let network = format!("netbench-{stamp}-r{r}-{label}-routed-{what}");
+                    let deployment =
+                        routed::open(scenario.nodes(), &network, secured.then_some(dir)).await?;
+                    let run = lockstep::run(
+                        &deployment.clients,
+                        scenario,
+                        s,
+                        args.seed,
+                        rounds,
+                        &network,
+                    )
+                    .await;
+                    deployment.close().await;
+                    let run = run?;
+                    if secured {
+                        tls = Some(run);
+                    } else {
+                        plain = Some(run);
+                    }
+                }
+                routed.push((plain.expect("ran"), tls.expect("ran")));
+            }
+        }
         repeats.push(Repeat {
             ping: p,
             schemes: per_scheme,
+            routed,
         });
     }
     Ok(repeats)
@@ -519,7 +594,10 @@ fn report(
         );
     }
 
+    let tls_json = tls_report(scenario, schemes, repeats, n_rounds);
+
     json!({
+        "tls": tls_json,
         "settings": {
             "scenario": scenario.name,
             "nodes": scenario.nodes(),
@@ -548,4 +626,84 @@ fn report(
         "lockstep": scheme_json,
         "bytes_per_update": bytes_json,
     })
+}
+
+/// With `--tls`: the routed plaintext and TLS runs, their paired ratios (`Null` without).
+fn tls_report(scenario: &Scenario, schemes: &[usize], repeats: &[Repeat], n_rounds: u64) -> Value {
+    if repeats.iter().all(|x| x.routed.is_empty()) {
+        return Value::Null;
+    }
+    println!();
+    println!(
+        "transport security: {} lockstep rounds over one router, every node its client; plaintext TCP vs mutual TLS with the ACL (telemetry-timed, paired per repeat)",
+        2 * n_rounds
+    );
+    println!(
+        "{:<22} {:>6} {:>12} {:>10} {:>11}",
+        "scheme", "repeat", "plaintext r/s", "TLS r/s", "TLS ÷ plain"
+    );
+    let mut out = serde_json::Map::new();
+    let mut summary = Vec::new();
+    for (j, &s) in schemes.iter().enumerate() {
+        let label = &scenario.schemes[s].label;
+        let (mut plain_rates, mut tls_rates, mut ratios, mut raw) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (i, x) in repeats.iter().enumerate() {
+            let Some((plain, tls)) = x.routed.get(j) else {
+                continue;
+            };
+            let (p, t) = (plain.observed_rate(), tls.observed_rate());
+            let ratio = p.zip(t).map(|(p, t)| t / p);
+            plain_rates.extend(p);
+            tls_rates.extend(t);
+            ratios.extend(ratio);
+            println!(
+                "{:<22} {:>6} {:>12} {:>10} {:>11}",
+                label,
+                i + 1,
+                fmt_opt(p, |v| format!("{v:.0}")),
+                fmt_opt(t, |v| format!("{v:.0}")),
+                fmt_opt(ratio, |v| format!("{v:.3}")),
+            );
+            raw.push(json!({
+                "repeat": i + 1,
+                "plaintext_rounds_per_sec": p,
+                "tls_rounds_per_sec": t,
+                "ratio": ratio,
+                "resyncs": plain.resyncs + tls.resyncs,
+            }));
+        }
+        let row = (
+            label.clone(),
+            best(&plain_rates),
+            best(&tls_rates),
+            median(ratios),
+        );
+        out.insert(
+            label.clone(),
+            json!({
+                "best_plaintext_rounds_per_sec": row.1,
+                "best_tls_rounds_per_sec": row.2,
+                "ratio_best_tls_to_best_plaintext": row.1.zip(row.2).map(|(p, t)| t / p),
+                "median_paired_ratio": row.3,
+                "repeats": raw,
+            }),
+        );
+        summary.push(row);
+    }
+    println!(
+        "{:<22} {:>12} {:>10} {:>12} {:>12}",
+        "summary", "best plain", "best TLS", "best÷best", "median pair"
+    );
+    for (label, p, t, m) in &summary {
+        println!(
+            "{:<22} {:>12} {:>10} {:>12} {:>12}",
+            label,
+            fmt_opt(*p, |v| format!("{v:.0}")),
+            fmt_opt(*t, |v| format!("{v:.0}")),
+            fmt_opt(p.zip(*t).map(|(p, t)| t / p), |v| format!("{v:.3}")),
+            fmt_opt(*m, |v| format!("{v:.3}")),
+        );
+    }
+    Value::Object(out)
 }

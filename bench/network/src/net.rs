@@ -10,9 +10,9 @@ use zenoh::Session;
 const CLOSE_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// How often a port taken between the probe and zenoh's bind is retried.
-const OPEN_ATTEMPTS: usize = 10;
+pub(crate) const OPEN_ATTEMPTS: usize = 10;
 
-fn free_port() -> Result<u16> {
+pub(crate) fn free_port() -> Result<u16> {
     let listener =
         std::net::TcpListener::bind("127.0.0.1:0").context("probing a free loopback port")?;
     Ok(listener.local_addr()?.port())

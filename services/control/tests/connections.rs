@@ -4,7 +4,9 @@
 //!   descriptor limit allows beside what it needs itself; the number is printed). The server
 //!   holds at most `max_connections` of them, evicting the oldest idle one for each new
 //!   connection, so `/healthz` on a fresh connection is answered within 1 s while they are all
-//!   open, and the server's resident memory comes back to its level before.
+//!   open, a new zenoh session still links to the zenoh listener of the same process (they
+//!   share its descriptors, which an unbounded server exhausted), and the server's resident
+//!   memory comes back to its level before.
 //! - A slow client (slowloris): a connection that sends half a request head and then nothing is
 //!   closed after the header timeout.
 
@@ -64,8 +66,17 @@ async fn start(
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_idle_flood_leaves_healthz_answering() {
+async fn an_idle_flood_leaves_healthz_and_the_zenoh_listener_answering() {
     let max = 128;
+    // the zenoh listener the API shares its process with (what `diffusion run` hosts)
+    let zport = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let zendpoint = format!("tcp/127.0.0.1:{zport}");
+    let listener = zenoh::open(zenoh_config(&zendpoint, true))
+        .await
+        .expect("the zenoh listener opens");
     let (addr, stats, stop) = start(ServeOptions {
         max_connections: max,
         header_timeout: Duration::from_secs(30),
@@ -102,6 +113,34 @@ async fn an_idle_flood_leaves_healthz_answering() {
         .await
         .expect("client");
     let answered_in = started.elapsed();
+    // a new zenoh session links to the listener while the flood holds its connections
+    let started = Instant::now();
+    let linked = match zenoh::open(zenoh_config(&zendpoint, false)).await {
+        Ok(session) => {
+            let deadline = Instant::now() + Duration::from_secs(5);
+            let mut linked = false;
+            while !linked && Instant::now() < deadline {
+                linked = session
+                    .info()
+                    .peers_zid()
+                    .await
+                    .any(|z| z == listener.zid());
+                if !linked {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+            }
+            let _ = session.close().await;
+            linked
+        }
+        Err(e) => {
+            eprintln!("a new zenoh session during the flood: {e}");
+            false
+        }
+    };
+    eprintln!(
+        "a new zenoh session during the flood: linked {linked} in {:.1} ms",
+        started.elapsed().as_secs_f64() * 1e3
+    );
     let open = stats.open.load(Ordering::Relaxed);
     eprintln!(
         "{opened} idle connections: /healthz {status:?} in {:.1} ms; the server holds {open} (max {max}), evicted {}, refused {}",
@@ -117,6 +156,7 @@ async fn an_idle_flood_leaves_healthz_answering() {
         status.as_deref().is_ok_and(|s| s.contains("200")),
         "healthz within 1 s during the flood: {status:?}"
     );
+    assert!(linked, "no new zenoh session could link during the flood");
     assert!(open <= max as u64, "{open} connections held");
     assert!(stats.evicted.load(Ordering::Relaxed) >= (opened - max) as u64 / 2);
     drop(idle);
@@ -143,6 +183,25 @@ async fn an_idle_flood_leaves_healthz_answering() {
             .contains("200")
     );
     stop.cancel();
+    let _ = listener.close().await;
+}
+
+/// A peer on loopback, listening on `endpoint` or connecting to it, multicast off.
+fn zenoh_config(endpoint: &str, listen: bool) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    let key = if listen {
+        "listen/endpoints"
+    } else {
+        "connect/endpoints"
+    };
+    for (k, v) in [
+        ("mode", r#""peer""#.to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        (key, format!("[\"{endpoint}\"]")),
+    ] {
+        c.insert_json5(k, &v).expect("a valid zenoh key");
+    }
+    c
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -47,7 +47,10 @@ pub fn run(args: Args) -> Result<()> {
         Some(file) => {
             let mut file = file.clone();
             file.zenoh.mode = Some("router".into());
-            file.zenoh.override_endpoints(&listen, &args.connect);
+            // the file's `connect` names this router for its clients; the router itself
+            // connects only where --connect says (other routers)
+            file.zenoh.listen = listen.clone();
+            file.zenoh.connect = args.connect.clone();
             file.zenoh_config_as(&Identity::Router)?
         }
         None => zenoh::Config::default(),

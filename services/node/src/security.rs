@@ -76,6 +76,36 @@ pub fn secure(
     Ok(())
 }
 
+/// The whole zenoh configuration of `who` on one machine or LAN without scouting: the router
+/// listening on `listen`, or a client connecting to `connect`, made secure by [`secure`]
+/// (what the in-process harness and the benchmarks open, as the services do).
+pub fn secured_config(
+    dir: &Path,
+    who: &Identity,
+    network: &str,
+    nodes: usize,
+    listen: &[String],
+    connect: &[String],
+) -> Result<zenoh::Config, ConfigFileError> {
+    let router = matches!(who, Identity::Router);
+    let section = ZenohSection {
+        mode: Some(if router { "router" } else { "client" }.into()),
+        listen: listen.to_vec(),
+        connect: connect.to_vec(),
+        multicast_scouting: Some(false),
+        config_file: None,
+    };
+    let mut config = section.zenoh_config()?;
+    for (key, value) in [
+        ("scouting/gossip/enabled", "false"),
+        ("open/return_conditions/connect_scouted", "false"),
+    ] {
+        insert(&mut config, key, value)?;
+    }
+    secure(&mut config, &section, dir, who, network, nodes)?;
+    Ok(config)
+}
+
 /// After opening a client session: waits until it has a router, else says so in one line
 /// (`None` when it has one). The router's refusal of a certificate never reaches the client.
 pub async fn await_router(session: &zenoh::Session, within: Duration) -> Option<String> {

@@ -1,0 +1,95 @@
+//! The secured deployment's shape on loopback, to price TLS: one zenoh router and every node
+//! its client, either plaintext TCP or what a secured deployment runs (TLS only, mutual TLS
+//! with each node's own certificate, the router enforcing the network's ACL). Both transports
+//! have the same hops (client → router → client), so their ratio is the cost of TLS and the
+//! ACL alone, not of the router.
+
+use std::path::Path;
+
+use anyhow::{Result, anyhow};
+use diffusion_node::security::{await_router, secured_config};
+use diffusion_security::Identity;
+use std::time::Duration;
+use zenoh::Session;
+
+use crate::net;
+
+/// A router and one client session per node.
+pub struct Routed {
+    pub router: Session,
+    pub clients: Vec<Session>,
+}
+
+impl Routed {
+    pub async fn close(self) {
+        net::close_all(self.clients).await;
+        net::close_all(vec![self.router]).await;
+    }
+}
+
+fn plain_config(mode: &str, listen: &[String], connect: &[String]) -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", serde_json::to_string(mode)?),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("scouting/gossip/enabled", "false".to_string()),
+        ("listen/endpoints", serde_json::to_string(listen)?),
+        ("connect/endpoints", serde_json::to_string(connect)?),
+    ] {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))?;
+    }
+    Ok(c)
+}
+
+/// Opens the router and `nodes` clients for `network`: plaintext, or with the certificates in
+/// `certs` (then the router's ACL is the one of `network`).
+pub async fn open(nodes: usize, network: &str, certs: Option<&Path>) -> Result<Routed> {
+    let scheme = if certs.is_some() { "tls" } else { "tcp" };
+    let mut last = String::new();
+    let mut opened = None;
+    for _ in 0..net::OPEN_ATTEMPTS {
+        let endpoint = format!("{scheme}/127.0.0.1:{}", net::free_port()?);
+        let listen = std::slice::from_ref(&endpoint);
+        let config = match certs {
+            Some(dir) => secured_config(dir, &Identity::Router, network, nodes, listen, &[])?,
+            None => plain_config("router", listen, &[])?,
+        };
+        match zenoh::open(config).await {
+            Ok(s) => {
+                opened = Some((s, endpoint));
+                break;
+            }
+            Err(e) => last = format!("{endpoint}: {e}"),
+        }
+    }
+    let (router, endpoint) =
+        opened.ok_or_else(|| anyhow!("the {scheme} router did not open: {last}"))?;
+    let connect = std::slice::from_ref(&endpoint);
+    let mut clients = Vec::with_capacity(nodes);
+    for k in 1..=nodes {
+        let config = match certs {
+            Some(dir) => secured_config(dir, &Identity::Node(k), network, nodes, &[], connect)
+                .map_err(anyhow::Error::from),
+            None => plain_config("client", &[], connect),
+        };
+        let session = match config {
+            Ok(c) => zenoh::open(c).await.map_err(|e| anyhow!("client {k}: {e}")),
+            Err(e) => Err(e),
+        };
+        let session = match session {
+            Ok(s) => s,
+            Err(e) => {
+                Routed { router, clients }.close().await;
+                return Err(e);
+            }
+        };
+        if let Some(problem) = await_router(&session, Duration::from_secs(10)).await {
+            clients.push(session);
+            Routed { router, clients }.close().await;
+            return Err(anyhow!("client {k} over {scheme}: {problem}"));
+        }
+        clients.push(session);
+    }
+    Ok(Routed { router, clients })
+}
