@@ -6,6 +6,7 @@ ZENOH_PORT and DIFFUSION_IMAGE. Each step prints what it measured.
 The deployment is secured (the compose file's default): the test takes the CA, the API
 token, the observer's and node 3's identities out of the one-shot `certs` container, as an
 operator would, and talks HTTPS with the token."""
+import http.client
 import json
 import math
 import os
@@ -163,7 +164,7 @@ def main():
     try:
         urllib.request.urlopen(f"http://127.0.0.1:{os.environ['API_PORT']}/healthz", timeout=5)
         sys.exit("the API answered plaintext HTTP")
-    except (urllib.error.URLError, OSError, ConnectionError) as e:
+    except (urllib.error.URLError, OSError, http.client.HTTPException) as e:
         log(f"API: PATCH without the token 401; plaintext HTTP refused ({type(e).__name__})")
     with urllib.request.urlopen(WEB, timeout=10) as r:
         page = r.read()
