@@ -218,6 +218,22 @@ def main():
     log(f"node-3's certificate forging node 5 and a config ({out}): rejected deltas "
         f"{rejected}, versions {versions}, MSD {m:.2f} dB")
 
+    # the same certificate in a container of the image, started as node 5: the node checks
+    # its own files first and refuses in one line (exit 2), before it opens a session
+    image = os.environ["DIFFUSION_IMAGE"]
+    conf = os.path.abspath("config/docker")
+    started = time.time()
+    r = subprocess.run(["docker", "run", "--rm", "--network", f"{PROJECT}_default",
+                        "-v", f"{PROJECT}_certs-node-3:/certs/node-5:ro",
+                        "-v", f"{conf}:/etc/diffusion:ro", image,
+                        "node", "--config", "/etc/diffusion/network.toml", "--id", "5"],
+                       capture_output=True, text=True, timeout=60)
+    took = time.time() - started
+    err = r.stderr.strip().splitlines()
+    if r.returncode != 2 or not err or "node-3" not in err[-1] or took > 10:
+        sys.exit(f"node 5 with node-3's certificate: exit {r.returncode} in {took:.1f} s: {err}")
+    log(f"a container with node-3's certificate as node 5: exit 2 in {took:.1f} s: {err[-1][:160]}")
+
     # a stopped node: the others go on; started again it comes back resynced
     dc("stop", "-t", "15", "node4")
     wait("node 4 gone", lambda: not live()[3].get("alive"), 60)
