@@ -99,6 +99,8 @@ services:
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - certs-control:/certs/control:ro
+      # the version the network runs ([control] state_file): a restart comes back to it
+      - control-state:/var/lib/diffusion
     ports:
       - "${API_BIND:-127.0.0.1}:${API_PORT:-8080}:8080"
     depends_on:
@@ -184,8 +186,10 @@ services:
       - ./config/docker:/etc/diffusion:ro
       - certs-node-7:/certs/node-7:ro
 
-# the certificates: `certs` (CA key, token, observer) is mounted by the one-shot only
+# control-state: the control service's configuration; the certificates: `certs` (CA key,
+# token, observer) is mounted by the one-shot only
 volumes:
+  control-state:
   certs:
   certs-router:
   certs-control:

@@ -218,6 +218,22 @@ def main():
     log(f"node-3's certificate forging node 5 and a config ({out}): rejected deltas "
         f"{rejected}, versions {versions}, MSD {m:.2f} dB")
 
+    # the control service restarted: it comes back to the version the nodes run (its state
+    # file, on the control-state volume), not the network file's version 0
+    shown = get("/v1/network")
+    dc("restart", "-t", "15", "control")
+    wait("control back, 7 nodes alive", lambda: get("/healthz")["nodes_alive"] == NODES, 60)
+    again = get("/v1/network")
+    if again != shown:
+        sys.exit(f"after a restart of control: {again} (was {shown})")
+    status, body = request("PATCH", "/v1/network", {"mu": 0.3})
+    if status != 200 or body["version"] != shown["version"] + 1 \
+            or body["network"]["scheme"] != shown["scheme"]:
+        sys.exit(f"PATCH mu after the restart: {status} {body}")
+    log(f"control restarted: GET /v1/network unchanged (version {shown['version']}, "
+        f"{shown['scheme']['name']}); PATCH mu -> version {body['version']}, same scheme")
+    running = body["version"]
+
     # the same certificate in a container of the image, started as node 5: the node checks
     # its own files first and refuses in one line (exit 2), before it opens a session
     image = os.environ["DIFFUSION_IMAGE"]
@@ -247,8 +263,8 @@ def main():
         sys.exit(f"without node 4: the others advanced {moved} iterations in 5 s, MSD {m}")
     log(f"node 4 stopped: the others advanced >= {moved} iterations in 5 s, MSD {m:.2f} dB")
     dc("start", "node4")
-    n4 = wait("node 4 back on version 1, resynced, converged", lambda: (
-        lambda l: l.get("alive") and l.get("config_version") == 1 and l.get("resyncs", 0) >= 1
+    n4 = wait(f"node 4 back on version {running}, resynced, converged", lambda: (
+        lambda l: l.get("alive") and l.get("config_version") == running and l.get("resyncs", 0) >= 1
         and l.get("msd") is not None and db(l["msd"]) < -10 and l)(live()[3]), 120)
     log(f"node 4 restarted: version {n4['config_version']}, {n4['resyncs']} resyncs, "
         f"MSD {db(n4['msd']):.2f} dB at its iteration {n4['seq']}")
@@ -261,8 +277,8 @@ def main():
              lambda: converged([1, 2, 3, 4, 6, 7], -10.0), 60)
     log(f"node 5 partitioned: the others at {m:.2f} dB")
     docker("network", "connect", net, container("node5"))
-    n5 = wait("node 5 back, on version 1, converged", lambda: (
-        lambda l: l.get("alive") and l.get("config_version") == 1 and l.get("msd") is not None
+    n5 = wait(f"node 5 back, on version {running}, converged", lambda: (
+        lambda l: l.get("alive") and l.get("config_version") == running and l.get("msd") is not None
         and db(l["msd"]) < -10 and l)(live()[4]), 120)
     m = wait("all 7 converge after healing", lambda: converged(range(1, 8), -10.0), 60)
     log(f"partition healed: node 5 at its iteration {n5['seq']}, {n5['resyncs']} resyncs; "

@@ -13,6 +13,7 @@
 //! | [`nodes`] | the [`Nodes`] trait (distribute a version, read live state) and [`FakeNodes`] |
 //! | [`options`] | [`ApiOptions`] and the `[control]` file section [`ControlSection`] |
 //! | [`state`] | [`ControlState`]: the current version and the one serialized path that changes it |
+//! | [`state_file`] | [`StateFile`]: the version the service runs, on disk, loaded at start |
 //! | [`api`] | the axum routes, layers and [`serve`] |
 //! | [`extract`] | body, bearer token, `If-Match` and node-id extractors with JSON errors |
 //! | [`error`] | [`ApiError`] and the `{"error": {"code", "message"}}` shape |
@@ -39,7 +40,7 @@
 //! `not_found`, `unknown_node` (404), `method_not_allowed` (405), `version_conflict` (409),
 //! `payload_too_large` (413), `unsupported_media_type` (415), `invalid_body`, `invalid_config`,
 //! `mean_unstable`, `mean_square_unstable`, `empty_patch`, `scheme_is_network_wide`, `analysis_timeout` (422),
-//! `request_timeout` (503), `apply_timeout` (504); a refusal changes nothing.
+//! `request_timeout`, `state_unwritable` (503), `apply_timeout` (504); a refusal changes nothing.
 //!
 //! Wiring it up:
 //!
@@ -65,6 +66,7 @@ pub mod nodes;
 pub mod openapi;
 pub mod options;
 pub mod state;
+pub mod state_file;
 pub mod validate;
 pub mod views;
 pub mod zenoh_nodes;
@@ -77,6 +79,7 @@ pub use nodes::fake::FakeNodes;
 pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
 pub use options::{ApiOptions, ControlSection, DEFAULT_LISTEN};
 pub use state::{Change, ControlState, Expect, StartError};
+pub use state_file::{StateFile, StateFileError};
 pub use validate::{Invalid, ValidConfig};
 pub use zenoh_nodes::{
     ServeError, ZenohNodes, ZenohNodesError, serve_zenoh, to_proto, zenoh_state,

@@ -23,6 +23,9 @@ pub struct ApiOptions {
     pub apply_timeout: Duration,
     /// Any request is answered (503) after this long; must exceed `apply_timeout`.
     pub request_timeout: Duration,
+    /// Where every accepted version is kept ([`crate::state_file`]); `None`: nowhere (a
+    /// restart starts again from the network file's version 0).
+    pub state_file: Option<crate::state_file::StateFile>,
 }
 
 impl Default for ApiOptions {
@@ -31,6 +34,7 @@ impl Default for ApiOptions {
             token: None,
             apply_timeout: Duration::from_secs(5),
             request_timeout: Duration::from_secs(30),
+            state_file: None,
         }
     }
 }
@@ -43,6 +47,7 @@ impl Default for ApiOptions {
 /// token_env = "DIFFUSION_API_TOKEN"  # or: token = "...", or token_file = "certs/token" (one)
 /// apply_timeout_secs = 5.0           # how long a change waits for the nodes' acks
 /// request_timeout_secs = 30.0        # any request is answered within this
+/// state_file = "state/control.json"  # every accepted version, loaded at start
 /// ```
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -57,6 +62,8 @@ pub struct ControlSection {
     pub token_file: Option<std::path::PathBuf>,
     pub apply_timeout_secs: f64,
     pub request_timeout_secs: f64,
+    /// Where the service keeps the version it runs, so that a restart comes back to it.
+    pub state_file: Option<std::path::PathBuf>,
 }
 
 impl Default for ControlSection {
@@ -69,6 +76,7 @@ impl Default for ControlSection {
             token_file: None,
             apply_timeout_secs: defaults.apply_timeout.as_secs_f64(),
             request_timeout_secs: defaults.request_timeout.as_secs_f64(),
+            state_file: None,
         }
     }
 }
@@ -103,6 +111,9 @@ impl ControlSection {
             token,
             apply_timeout: seconds("apply_timeout_secs", self.apply_timeout_secs)?,
             request_timeout: seconds("request_timeout_secs", self.request_timeout_secs)?,
+            // the file's path here, the network name from the network file: see
+            // `diffusion control`, which joins them into a `StateFile`
+            state_file: None,
         })
     }
 }

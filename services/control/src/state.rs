@@ -47,6 +47,40 @@ pub enum StartError {
     MissingTokenEnv(String),
     #[error("the initial configuration is for {config} nodes but the network reports node {node}")]
     NodeOutOfRange { config: usize, node: usize },
+    /// The state file cannot be read, is not valid, or cannot be written (the message names
+    /// it).
+    #[error("{0}")]
+    State(String),
+}
+
+/// The version a service starts at: the one its state file holds, else scheme `scheme` of
+/// `scenario` as version 0, which is then written to the state file (so that a state file
+/// that cannot be written is an error at start, not at the first change).
+pub fn initial_version(
+    scenario: &Arc<Scenario>,
+    scheme: usize,
+    options: &ApiOptions,
+) -> Result<Versioned<ValidConfig>, StartError> {
+    let state = |e: crate::state_file::StateFileError| StartError::State(e.to_string());
+    if let Some(file) = &options.state_file
+        && let Some(stored) = file.load(scenario).map_err(state)?
+    {
+        tracing::info!(
+            version = stored.version,
+            scheme = %stored.config.scheme(),
+            file = %file.path().display(),
+            "configuration loaded from the state file"
+        );
+        return Ok(stored);
+    }
+    let initial = Versioned {
+        version: 0,
+        config: validate::initial(scenario, scheme)?,
+    };
+    if let Some(file) = &options.state_file {
+        file.save(&initial).map_err(state)?;
+    }
+    Ok(initial)
 }
 
 /// Which versions a change may apply to (`If-Match`).
@@ -113,15 +147,16 @@ impl ControlState {
         })
     }
 
-    /// A service at version 0 running scheme `scheme` (an index) of `scenario`.
+    /// A service running scheme `scheme` (an index) of `scenario` at version 0, or at the
+    /// version its state file holds ([`initial_version`]).
     pub fn from_scenario(
         scenario: Arc<Scenario>,
         scheme: usize,
         nodes: Arc<dyn Nodes>,
         options: ApiOptions,
     ) -> Result<Self, StartError> {
-        let config = validate::initial(&scenario, scheme)?;
-        Self::new(Versioned { version: 0, config }, nodes, options)
+        let initial = initial_version(&scenario, scheme, &options)?;
+        Self::new(initial, nodes, options)
     }
 
     /// The current version.
@@ -221,6 +256,21 @@ impl ControlState {
                 version: next,
                 config: valid,
             });
+            // durable before it is current or distributed: a version the service could lose
+            // in a restart is never handed to a node
+            if let Some(file) = inner.options.state_file.clone() {
+                let stored = Arc::clone(&version);
+                tokio::task::spawn_blocking(move || file.save(&stored))
+                    .await
+                    .map_err(|e| ApiError::internal(format!("writing the state file: {e}")))?
+                    .map_err(|e| {
+                        tracing::warn!("{e}");
+                        ApiError::unavailable(
+                            "state_unwritable",
+                            format!("{e}; the change is refused and nothing changed"),
+                        )
+                    })?;
+            }
             *inner.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::clone(&version);
             tracing::info!(
                 version = version.version,

@@ -74,7 +74,7 @@ use crate::config::Versioned;
 use crate::nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
 use crate::options::ApiOptions;
 use crate::state::{ControlState, StartError};
-use crate::validate::{self, ValidConfig};
+use crate::validate::ValidConfig;
 
 /// How often [`Nodes::apply`] republishes a version until every live node acknowledged it.
 pub const REPUBLISH_PERIOD: Duration = Duration::from_millis(200);
@@ -660,8 +660,7 @@ pub async fn zenoh_state(
     scheme: usize,
     options: ApiOptions,
 ) -> Result<(ControlState, Arc<ZenohNodes>), ServeError> {
-    let config = validate::initial(&scenario, scheme).map_err(StartError::from)?;
-    let initial = Versioned { version: 0, config };
+    let initial = crate::state::initial_version(&scenario, scheme, &options)?;
     let nodes = Arc::new(
         ZenohNodes::new(
             session,
@@ -695,6 +694,7 @@ pub async fn serve_zenoh(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::validate;
     use diffusion_estimator::scheme::SchemeKind;
 
     proptest::proptest! {

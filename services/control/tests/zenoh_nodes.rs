@@ -552,6 +552,7 @@ async fn a_patch_answers_200_once_every_live_node_acked_and_504_naming_the_lagga
         token: None,
         apply_timeout: Duration::from_millis(1000),
         request_timeout: Duration::from_secs(10),
+        state_file: None,
     };
     let (state, nodes) = zenoh_state(&control, net, paper(), 1, options)
         .await

@@ -33,6 +33,10 @@ pub struct Args {
     /// otherwise: anyone on the LAN could reconfigure the network).
     #[arg(long)]
     insecure: bool,
+    /// Where to keep the version the network runs, loaded at start so that a restart comes
+    /// back to it (overrides the file's `[control] state_file`).
+    #[arg(long, value_name = "FILE")]
+    state: Option<PathBuf>,
 }
 
 /// A configuration refused at start (bad token settings, a scheme the validation refuses)
@@ -62,9 +66,24 @@ pub fn run(args: Args) -> Result<()> {
     if options.token.is_some() {
         eprintln!("diffusion control: mutations need `Authorization: Bearer <token>`");
     }
+    // the flag is relative to the working directory, the file's key to the network file
+    let state_path = args
+        .state
+        .clone()
+        .or_else(|| section.state_file.as_ref().map(|p| file.resolve_path(p)));
+    options.state_file = state_path
+        .as_ref()
+        .map(|p| diffusion_control::StateFile::new(p, file.network.clone()));
     let addr = args.api.clone().unwrap_or_else(|| section.listen.clone());
     let scenario = Arc::new(file.scenario()?);
     let scheme = file.scheme_index(&scenario)?;
+    // a state file that cannot be used is one line before anything starts (the service
+    // loads it again once its zenoh session is open)
+    if let Some(state) = &options.state_file {
+        state
+            .load(&scenario)
+            .map_err(|e| UsageError(e.to_string()))?;
+    }
     let who = diffusion_security::Identity::Control;
     let zenoh_config = file.zenoh_config_as(&who)?;
     crate::shutdown::init_logging();
@@ -101,15 +120,21 @@ pub fn run(args: Args) -> Result<()> {
         };
         let url_scheme = if serve_options.tls.is_some() { "https" } else { "http" };
         let session = crate::session::open(&file, &who, zenoh_config).await?;
-        eprintln!(
-            "diffusion control: network `{}` ({} nodes, version 0: {}), API on {url_scheme}://{local} (GET /v1/network, /openapi.json); Ctrl-C stops",
-            file.network,
-            scenario.nodes(),
-            scenario.schemes[scheme].label,
-        );
         let served = async {
             let (state, _nodes) =
-                zenoh_state(&session, &file.network, scenario, scheme, options).await?;
+                zenoh_state(&session, &file.network, scenario.clone(), scheme, options).await?;
+            let current = state.current();
+            let kept = match &state_path {
+                Some(p) => format!("kept in {}", p.display()),
+                None => "not kept: a restart starts again at version 0 (--state FILE)".into(),
+            };
+            eprintln!(
+                "diffusion control: network `{}` ({} nodes, version {}: {}; {kept}), API on {url_scheme}://{local} (GET /v1/network, /openapi.json); Ctrl-C stops",
+                file.network,
+                scenario.nodes(),
+                current.version,
+                current.config.scheme(),
+            );
             serve_with(listener, state, serve_options, shutdown).await?;
             Ok::<(), ServeError>(())
         }

@@ -379,11 +379,29 @@ fn run_and_node_refuse_bad_input() {
             "unknown variant",
         ),
     ];
-    let cases = cases.into_iter().chain([(
-        // the control API on a LAN address without a token (no --insecure)
-        vec!["control", "--config", &net, "--api", "0.0.0.0:0"],
-        "refusing to serve the control API",
-    )]);
+    // a control state file that is not one: named, and left as it is
+    let corrupt = dir.join("control.json");
+    std::fs::write(&corrupt, "{\"format\": 1, \"netw").unwrap();
+    let corrupt = corrupt.to_string_lossy().into_owned();
+    let cases = cases.into_iter().chain([
+        (
+            // the control API on a LAN address without a token (no --insecure)
+            vec!["control", "--config", &net, "--api", "0.0.0.0:0"],
+            "refusing to serve the control API",
+        ),
+        (
+            vec![
+                "control",
+                "--config",
+                &net,
+                "--api",
+                "127.0.0.1:0",
+                "--state",
+                &corrupt,
+            ],
+            "not a control state file",
+        ),
+    ]);
     for (args, needle) in cases {
         let o = bin()
             .args(&args)
@@ -396,6 +414,11 @@ fn run_and_node_refuse_bad_input() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
+    assert_eq!(
+        std::fs::read_to_string(&corrupt).unwrap(),
+        "{\"format\": 1, \"netw",
+        "the corrupt state file was overwritten"
+    );
 }
 
 /// `diffusion run --iterations N` runs the paper network over zenoh and stops by itself with

@@ -22,6 +22,7 @@ pub fn app(nodes: FakeNodes, token: Option<&str>) -> (Router, Arc<FakeNodes>, Co
         token: token.map(str::to_string),
         apply_timeout: Duration::from_millis(150),
         request_timeout: Duration::from_secs(10),
+        state_file: None,
     };
     let state = ControlState::from_scenario(
         Arc::new(Scenario::paper_fig3()),
