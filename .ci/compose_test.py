@@ -234,6 +234,20 @@ def main():
         f"{shown['scheme']['name']}); PATCH mu -> version {body['version']}, same scheme")
     running = body["version"]
 
+    # the control container recreated with its volume removed (a lost state file): it adopts
+    # the configuration the live nodes serve on node/<k>/config, not the network file's
+    shown = get("/v1/network")
+    dc("stop", "-t", "15", "control")
+    dc("rm", "-f", "control")
+    docker("volume", "rm", f"{PROJECT}_control-state")
+    dc("up", "-d", "--no-build", "--no-deps", "control")
+    wait("control recreated, 7 nodes alive", lambda: get("/healthz")["nodes_alive"] == NODES, 90)
+    again = get("/v1/network")
+    if again != shown:
+        sys.exit(f"control without its state file: {again} (was {shown})")
+    log(f"control recreated without its volume: adopted version {again['version']} "
+        f"({again['scheme']['name']}) from the nodes; GET /v1/network unchanged")
+
     # the same certificate in a container of the image, started as node 5: the node checks
     # its own files first and refuses in one line (exit 2), before it opens a session
     image = os.environ["DIFFUSION_IMAGE"]

@@ -61,26 +61,45 @@ pub fn initial_version(
     scheme: usize,
     options: &ApiOptions,
 ) -> Result<Versioned<ValidConfig>, StartError> {
-    let state = |e: crate::state_file::StateFileError| StartError::State(e.to_string());
-    if let Some(file) = &options.state_file
-        && let Some(stored) = file.load(scenario).map_err(state)?
-    {
-        tracing::info!(
-            version = stored.version,
-            scheme = %stored.config.scheme(),
-            file = %file.path().display(),
-            "configuration loaded from the state file"
-        );
+    if let Some(stored) = stored_version(scenario, options)? {
         return Ok(stored);
     }
     let initial = Versioned {
         version: 0,
         config: validate::initial(scenario, scheme)?,
     };
-    if let Some(file) = &options.state_file {
-        file.save(&initial).map_err(state)?;
-    }
+    persist(&initial, options)?;
     Ok(initial)
+}
+
+/// The version the state file of `options` holds (`None`: no state file, or none yet).
+pub fn stored_version(
+    scenario: &Arc<Scenario>,
+    options: &ApiOptions,
+) -> Result<Option<Versioned<ValidConfig>>, StartError> {
+    let Some(file) = &options.state_file else {
+        return Ok(None);
+    };
+    let stored = file
+        .load(scenario)
+        .map_err(|e| StartError::State(e.to_string()))?;
+    if let Some(v) = &stored {
+        tracing::info!(
+            version = v.version,
+            scheme = %v.config.scheme(),
+            file = %file.path().display(),
+            "configuration loaded from the state file"
+        );
+    }
+    Ok(stored)
+}
+
+/// Writes `v` to the state file of `options`, if it has one.
+pub fn persist(v: &Versioned<ValidConfig>, options: &ApiOptions) -> Result<(), StartError> {
+    match &options.state_file {
+        Some(file) => file.save(v).map_err(|e| StartError::State(e.to_string())),
+        None => Ok(()),
+    }
 }
 
 /// Which versions a change may apply to (`If-Match`).

@@ -691,3 +691,58 @@ async fn bad_arguments_are_refused() {
     assert!(e.to_string().contains("at least one"), "{e}");
     close(control).await;
 }
+
+/// A control service that starts without a state file adopts the configuration most live
+/// nodes serve on `node/<k>/config` (byte for byte), not version 0, and not the one node
+/// that serves a lie of a higher version.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_a_state_file_the_service_adopts_what_most_nodes_run() {
+    let net = "zn-adopt";
+    let (control, endpoint) = control_session().await;
+    let keys = Keys::new(net);
+    let running = version(4, 3); // single-bit-sign as version 4
+    let lie = version(9, 2); // reduced-dim-r1 as version 9, from one node only
+    let mut sessions = Vec::new();
+    let mut queryables = Vec::new();
+    for k in 1..=7 {
+        let s = node_session(&endpoint).await;
+        let served = if k == 5 { &lie } else { &running };
+        // nodes 6 and 7 run version 0: they serve nothing
+        if k < 6 {
+            let bytes = to_proto(served).encode_to_vec();
+            let key = keys.node_config(k);
+            let q = s
+                .declare_queryable(key.clone())
+                .callback(move |query| {
+                    let (key, bytes) = (key.clone(), bytes.clone());
+                    tokio::spawn(async move {
+                        let _ = query.reply(key, bytes).await;
+                    });
+                })
+                .await
+                .expect("queryable");
+            queryables.push(q);
+        }
+        sessions.push(s);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let options = ApiOptions {
+        token: None,
+        apply_timeout: Duration::from_millis(500),
+        request_timeout: Duration::from_secs(10),
+        state_file: None,
+    };
+    let (state, _nodes) = zenoh_state(&control, net, paper(), 1, options)
+        .await
+        .expect("starts");
+    let current = state.current();
+    assert_eq!(current.version, 4, "adopted version");
+    assert_eq!(current.config.scheme(), SchemeKind::SingleBitSign);
+    assert_eq!(current.config.config(), running.config.config());
+    drop(state);
+    drop(queryables);
+    for s in sessions {
+        close(s).await;
+    }
+    close(control).await;
+}

@@ -43,6 +43,12 @@ impl Keys {
         format!("{}/config", self.prefix)
     }
     /// Node `k`'s acknowledgements of configuration versions.
+    /// Node `k`'s queryable of the configuration it runs (its `NetworkConfig` bytes), so that
+    /// a control service that lost its state can adopt what the network runs.
+    pub fn node_config(&self, k: usize) -> String {
+        format!("{}/node/{k}/config", self.prefix)
+    }
+
     pub fn ack(&self, k: usize) -> String {
         format!("{}/node/{k}/ack", self.prefix)
     }

@@ -145,6 +145,10 @@ pub(crate) struct Links {
     acks: Publisher<'static>,
     history: Arc<Mutex<VecDeque<Recorded>>>,
     serve: JoinHandle<()>,
+    /// The `NetworkConfig` bytes of the version this node runs (none under version 0, the
+    /// network file's), served on `node/<k>/config`.
+    running_config: Arc<Mutex<Option<Vec<u8>>>>,
+    serve_config: JoinHandle<()>,
     _token: LivelinessToken,
     _subscribers: Vec<Subscriber<()>>,
 }
@@ -152,6 +156,7 @@ pub(crate) struct Links {
 impl Drop for Links {
     fn drop(&mut self) {
         self.serve.abort();
+        self.serve_config.abort();
     }
 }
 
@@ -314,6 +319,25 @@ impl Links {
                 }
             })
         };
+        let running_config: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
+        let config_queryable = session
+            .declare_queryable(keys.node_config(id))
+            .await
+            .map_err(zenoh_err)?;
+        let serve_config = {
+            let running = running_config.clone();
+            let key = keys.node_config(id);
+            tokio::spawn(async move {
+                while let Ok(query) = config_queryable.recv_async().await {
+                    let bytes = running.lock().unwrap_or_else(|e| e.into_inner()).clone();
+                    if let Some(bytes) = bytes
+                        && let Err(e) = query.reply(key.as_str(), bytes).await
+                    {
+                        debug!("config reply failed: {e}");
+                    }
+                }
+            })
+        };
         let token = session
             .liveliness()
             .declare_token(keys.alive(id))
@@ -334,6 +358,8 @@ impl Links {
             acks,
             history,
             serve,
+            running_config,
+            serve_config,
             _token: token,
             _subscribers: subscribers,
         };
@@ -371,6 +397,14 @@ impl Links {
             .put(msg.encode_to_vec())
             .await
             .map_err(zenoh_err)
+    }
+
+    /// The configuration this node now runs, as received (served on `node/<k>/config`).
+    pub fn set_running_config(&self, bytes: Vec<u8>) {
+        *self
+            .running_config
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = Some(bytes);
     }
 
     /// Tells the control service that this node runs configuration `version` since its

@@ -2,7 +2,7 @@
 //! injection, keyframes and malformed-message accounting), follow the neighbours' liveliness,
 //! build update and telemetry messages.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -26,6 +26,9 @@ const CONFIG_FETCH: Duration = Duration::from_secs(1);
 /// Updates a node holds per neighbour while that neighbour's replica waits for a resync.
 const PENDING: usize = 256;
 
+/// Configuration messages kept between their arrival and the switch to them.
+const RECEIVED_CONFIGS: usize = 4;
+
 /// The node's own state beside the core.
 pub(crate) struct Shell {
     pub core: NodeCore,
@@ -36,6 +39,8 @@ pub(crate) struct Shell {
     /// The newest configuration version received and added to the core; the node switches to
     /// it at its next iteration boundary.
     wanted_version: u64,
+    /// `(version, NetworkConfig bytes)` of the versions received and not yet run (bounded).
+    received_configs: VecDeque<(u64, Vec<u8>)>,
     /// Configuration messages refused (malformed, or not fitting this node).
     pub bad_configs: u64,
     pub keyframe_every: u64,
@@ -78,6 +83,7 @@ impl Shell {
         let n = links.neighbours.len();
         Self {
             wanted_version: core.config_version(),
+            received_configs: VecDeque::with_capacity(RECEIVED_CONFIGS),
             core,
             links,
             faults,
@@ -393,6 +399,12 @@ impl Shell {
             params.kind(),
             params.mu()[self.core.index()]
         );
+        // kept (bounded) until the node runs it: then served to a control service that lost
+        // its state
+        if self.received_configs.len() >= RECEIVED_CONFIGS {
+            self.received_configs.pop_front();
+        }
+        self.received_configs.push_back((version, bytes.to_vec()));
         if version > self.wanted_version {
             self.wanted_version = version;
         }
@@ -430,6 +442,15 @@ impl Shell {
         match self.core.switch_to(version) {
             Ok(()) => {
                 let seq = self.core.iteration() + 1;
+                if let Some(at) = self
+                    .received_configs
+                    .iter()
+                    .position(|(v, _)| *v == version)
+                {
+                    let (_, bytes) = self.received_configs.remove(at).unwrap_or_default();
+                    self.received_configs.retain(|(v, _)| *v > version);
+                    self.links.set_running_config(bytes);
+                }
                 info!(
                     "node {id}: runs configuration {version} from iteration {seq} ({})",
                     self.core.kind()
