@@ -21,7 +21,7 @@
 # config/docker/network.toml); nothing relies on multicast. To spread the nodes over several
 # hosts, run `router` (and `control`) on one host, publish port 7447, and on the others run
 # only node services whose network file connects to tls/<router-host>:7447 (generate the
-# certificates with `--san <router-host>`; README, "Containers on a LAN"). Configuration: the
+# certificates with `--san <router-host>`; docs/deployment.md, "Containers on a LAN"). Configuration: the
 # network file (mounted read-only at /etc/diffusion) and the environment (RUST_LOG, the
 # published ports API_PORT, ZENOH_PORT, WEB_PORT and GRPC_PORT and the addresses they bind,
 # DIFFUSION_IMAGE).

@@ -418,7 +418,7 @@ mod tests {
             };
             let bytes = u.encode_to_vec();
             assert!(bytes.len() <= 16, "{} bytes", bytes.len());
-            // tags 4 + sender 2 + seq 4 + version 1 + bit 1 (the README's figure)
+            // tags 4 + sender 2 + seq 4 + version 1 + bit 1 (the figure in docs/architecture.md)
             assert_eq!(bytes.len(), 12);
         }
     }

@@ -264,7 +264,7 @@ impl SchemeKind {
     /// of its coordinate (slope overload, the first tens of iterations lost), one too large
     /// halves at each overshoot (measured, iterations to `full`'s steady state + 1 dB: 150
     /// from 1 against 210 from 0.01 on `frontier`, 199 against 411 on `frontier-rgg`; the
-    /// README's frontier section). Their projection std is unused.
+    /// docs/frontier.md). Their projection std is unused.
     pub fn default_reconstruction(self) -> (f64, f64) {
         match self {
             Self::ReducedDim { .. } => (0.5, 0.5),
