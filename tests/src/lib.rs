@@ -443,12 +443,20 @@ fn session_config(listen: &str, connect: &[String]) -> Result<zenoh::Config, Har
 
 /// A session listening on a fresh loopback port: `(session, endpoint)`.
 async fn open_fresh(connect: &[String]) -> Result<(Session, String), HarnessError> {
+    open_on_free_port("tcp", |endpoint| session_config(endpoint, connect)).await
+}
+
+/// Opens the session `config(endpoint)` makes on a fresh loopback `scheme/127.0.0.1:port`,
+/// retried when the port was taken between the probe and zenoh's bind.
+async fn open_on_free_port(
+    scheme: &str,
+    config: impl Fn(&str) -> Result<zenoh::Config, HarnessError>,
+) -> Result<(Session, String), HarnessError> {
     let mut last = (String::new(), String::new());
     for _ in 0..OPEN_ATTEMPTS {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        match zenoh::open(session_config(&endpoint, connect)?).await {
+        let endpoint = format!("{scheme}/127.0.0.1:{}", free_port()?);
+        match zenoh::open(config(&endpoint)?).await {
             Ok(session) => return Ok((session, endpoint)),
-            // most likely the port was taken between the probe and the bind
             Err(e) => last = (endpoint, e.to_string()),
         }
     }
@@ -479,27 +487,17 @@ async fn open_router(
     network: &str,
     nodes: usize,
 ) -> Result<(Session, String), HarnessError> {
-    let mut last = (String::new(), String::new());
-    for _ in 0..OPEN_ATTEMPTS {
-        let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
-        let config = secured_config(
+    open_on_free_port("tls", |endpoint| {
+        secured_config(
             dir,
             &Identity::Router,
             network,
             nodes,
-            std::slice::from_ref(&endpoint),
+            &[endpoint.to_string()],
             &[],
-        )?;
-        match zenoh::open(config).await {
-            Ok(session) => return Ok((session, endpoint)),
-            Err(e) => last = (endpoint, e.to_string()),
-        }
-    }
-    Err(HarnessError::Open {
-        endpoint: last.0,
-        attempts: OPEN_ATTEMPTS,
-        reason: last.1,
+        )
     })
+    .await
 }
 
 /// A client session of `who` to the secured harness's router at `endpoint` (with a router
