@@ -555,6 +555,29 @@ fn lock(observed: &Mutex<Observed>) -> MutexGuard<'_, Observed> {
     observed.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The control service of network `config.network` on `session`, its router in-process.
+async fn open_control(
+    session: &Session,
+    config: &HarnessConfig,
+    options: ApiOptions,
+) -> Result<Control, HarnessError> {
+    let (state, nodes) = diffusion_control::zenoh_state(
+        session,
+        &config.network,
+        config.scenario.clone(),
+        config.scheme,
+        options,
+    )
+    .await
+    .map_err(|e| HarnessError::Control(e.to_string()))?;
+    let router = diffusion_control::router(state.clone());
+    Ok(Control {
+        state,
+        nodes,
+        router,
+    })
+}
+
 impl Harness {
     /// Opens the observer and one session per node, starts every node, and returns once the
     /// observer sees every node's liveliness token (within `startup_timeout`).
@@ -628,23 +651,14 @@ impl Harness {
                 .map_err(zenoh_err)?
         };
         let control = match &config.control {
-            Some(options) => {
-                let (state, nodes) = diffusion_control::zenoh_state(
+            Some(options) => Some(
+                open_control(
                     control_session.as_ref().unwrap_or(&observer),
-                    &config.network,
-                    config.scenario.clone(),
-                    config.scheme,
+                    &config,
                     options.clone(),
                 )
-                .await
-                .map_err(|e| HarnessError::Control(e.to_string()))?;
-                let router = diffusion_control::router(state.clone());
-                Some(Control {
-                    state,
-                    nodes,
-                    router,
-                })
-            }
+                .await?,
+            ),
             None => None,
         };
         let mut harness = Self {
@@ -768,6 +782,29 @@ impl Harness {
     /// The control service's view of the nodes (which version each acknowledged).
     pub fn control_nodes(&self) -> Result<&Arc<ZenohNodes>, HarnessError> {
         Ok(&self.control()?.nodes)
+    }
+
+    /// Stops the control service (what a crash or `docker compose restart control` does to
+    /// it): its router, its `config` publisher and queryable and its subscribers go away; the
+    /// nodes keep running what they run. Its state file, if any, stays.
+    pub fn stop_control(&mut self) -> Result<(), HarnessError> {
+        self.control()?;
+        self.control = None;
+        Ok(())
+    }
+
+    /// Starts the control service again with `options` (the same state file, another, or
+    /// none), as a restarted `diffusion control` would, on the same session.
+    pub async fn start_control(&mut self, options: ApiOptions) -> Result<(), HarnessError> {
+        if self.control.is_some() {
+            return Err(HarnessError::Control("already running".into()));
+        }
+        let session = match (&self.control_session, &self.observer) {
+            (Some(s), _) | (None, Some(s)) => s,
+            (None, None) => return Err(HarnessError::Control("harness stopped".into())),
+        };
+        self.control = Some(open_control(session, &self.config, options).await?);
+        Ok(())
     }
 
     /// One request to the control API: `body` is sent as JSON; `headers` are added as given

@@ -14,7 +14,7 @@ use std::io::IsTerminal;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Result, anyhow};
 use diffusion_estimator::Scenario;
 use diffusion_node::{Keys, Mode, NodeReport, NodeSpec, run_node};
 use diffusion_proto::pb;
@@ -184,6 +184,8 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
             .await
             .map_err(|e| anyhow!("zenoh: {e}"))?
     };
+    // the nodes' own branch of the cancellation tree: one failing node stops the others
+    let nodes_token = shutdown.child_token();
     let mut sessions = Vec::new();
     let mut tasks = Vec::new();
     for index in 0..n {
@@ -203,7 +205,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
                 rate_hz: (args.rate_hz > 0.0).then_some(args.rate_hz),
             }
         };
-        let (s, token) = (session.clone(), shutdown.child_token());
+        let (s, token) = (session.clone(), nodes_token.child_token());
         tasks.push(tokio::spawn(async move { run_node(&s, spec, token).await }));
         sessions.push(session);
     }
@@ -235,7 +237,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     };
     let plain = !std::io::stderr().is_terminal();
     let mut tick = tokio::time::interval(Duration::from_millis(if plain { 1000 } else { 200 }));
-    let all = futures_join(tasks);
+    let all = join_nodes(tasks, &nodes_token);
     tokio::pin!(all);
     let mut last = (0, 0);
     let reports = loop {
@@ -378,16 +380,46 @@ fn db(x: f64) -> f64 {
     10.0 * x.log10()
 }
 
-/// Waits for every node task; the first error wins.
-async fn futures_join(
-    tasks: Vec<tokio::task::JoinHandle<Result<NodeReport, diffusion_node::NodeError>>>,
-) -> Result<Vec<NodeReport>> {
-    let mut out = Vec::new();
+/// How long the other nodes may take to stop once one failed, before they are abandoned.
+const STOP_OTHERS_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Waits for every node task, in the order they finish: the first that fails (an error, or a
+/// panic) is the error at once, naming the node, and `stop` is cancelled so that the others
+/// stop too (waited for up to [`STOP_OTHERS_TIMEOUT`]); otherwise every report, by node.
+async fn join_nodes<T, E>(
+    tasks: Vec<tokio::task::JoinHandle<Result<T, E>>>,
+    stop: &tokio_util::sync::CancellationToken,
+) -> Result<Vec<T>>
+where
+    T: Send + 'static,
+    E: std::error::Error + Send + Sync + 'static,
+{
+    let mut out: Vec<Option<T>> = (0..tasks.len()).map(|_| None).collect();
+    let mut pending = tokio::task::JoinSet::new();
     for (i, t) in tasks.into_iter().enumerate() {
-        let r = t.await.with_context(|| format!("node {} task", i + 1))?;
-        out.push(r.with_context(|| format!("node {}", i + 1))?);
+        pending.spawn(async move { (i, t.await) });
     }
-    Ok(out)
+    while let Some(next) = pending.join_next().await {
+        // the wrapper only awaits a handle: it cannot panic, and nothing aborts it
+        let Ok((i, joined)) = next else { continue };
+        let failure = match joined {
+            Ok(Ok(report)) => {
+                out[i] = Some(report);
+                continue;
+            }
+            Ok(Err(e)) => anyhow::Error::new(e).context(format!("node {} failed", i + 1)),
+            Err(e) => anyhow!("node {} failed: its task {e}", i + 1),
+        };
+        stop.cancel();
+        let drained = tokio::time::timeout(STOP_OTHERS_TIMEOUT, async {
+            while pending.join_next().await.is_some() {}
+        });
+        if drained.await.is_err() {
+            tracing::warn!("the other nodes did not stop within {STOP_OTHERS_TIMEOUT:?}");
+        }
+        return Err(failure);
+    }
+    Ok(out.into_iter().flatten().collect())
 }
 
 fn print_summary(label: &str, reports: &[NodeReport]) {
@@ -427,5 +459,62 @@ fn print_summary(label: &str, reports: &[NodeReport]) {
             r.counters.updates_received,
             r.counters.resyncs
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio_util::sync::CancellationToken;
+
+    /// Node 3 fails after 10 ms while nodes 1 and 2 would run for an hour: the failure is the
+    /// answer at once (not after node 1), it names node 3, and the others were stopped.
+    #[tokio::test]
+    async fn a_failed_node_is_reported_at_once_and_stops_the_others() {
+        let stop = CancellationToken::new();
+        let long = |token: CancellationToken| {
+            tokio::spawn(async move {
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_secs(3600)) => Ok(1u64),
+                    _ = token.cancelled() => Ok(2u64),
+                }
+            })
+        };
+        let failing = tokio::spawn(async {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            Err(diffusion_node::NodeError::NeighboursAbsent {
+                missing: vec![2, 4],
+                waited: Duration::from_secs(30),
+            })
+        });
+        let tasks = vec![long(stop.child_token()), long(stop.child_token()), failing];
+        let started = std::time::Instant::now();
+        let e = join_nodes(tasks, &stop).await.unwrap_err();
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "{:?}",
+            started.elapsed()
+        );
+        assert!(stop.is_cancelled());
+        let line = format!("{e:#}");
+        assert!(
+            line.starts_with("node 3 failed: neighbours [2, 4]"),
+            "{line}"
+        );
+    }
+
+    #[tokio::test]
+    async fn every_report_in_node_order_when_none_fails() {
+        let stop = CancellationToken::new();
+        let tasks: Vec<tokio::task::JoinHandle<Result<usize, diffusion_node::NodeError>>> = (0..4)
+            .map(|i| {
+                tokio::spawn(async move {
+                    tokio::time::sleep(Duration::from_millis(40 - 10 * i as u64)).await;
+                    Ok(i)
+                })
+            })
+            .collect();
+        assert_eq!(join_nodes(tasks, &stop).await.unwrap(), vec![0, 1, 2, 3]);
+        assert!(!stop.is_cancelled());
     }
 }
