@@ -57,6 +57,8 @@ def main():
     ap.add_argument("--expect-nothing", action="store_true",
                     help="succeed only if refused or nothing is heard")
     ap.add_argument("--forge-as", type=int, metavar="K", help="publish lies as node K")
+    ap.add_argument("--links", type=int, default=9,
+                    help="edges of the network's graph (the paper's: 9), for --forge-as")
     ap.add_argument("--config-version", type=int, default=0,
                     help="the version the network runs (--forge-as publishes the next one)")
     args = ap.parse_args()
@@ -151,7 +153,10 @@ def forge(pb, conf, args):
     config.mu.extend([0.01] * n)
     config.sigma.extend([0.0] * n)
     config.projection_std = 1.0
-    config.weights.extend([1.0 if i == j else 0.0 for i in range(n) for j in range(n)])
+    # no cooperation: every self weight 1, every link 0 (the links of a symmetric matrix once)
+    config.self_weights.extend([1.0] * n)
+    config.symmetric = True
+    config.link_weights.extend([0.0] * args.links)
     sent = 0
     deadline = time.time() + args.seconds
     while time.time() < deadline:

@@ -140,7 +140,6 @@ fn paper() -> Arc<Scenario> {
 fn config(version: u64, kind: SchemeKind) -> WireConfig {
     let s = Scenario::paper_fig3();
     let n = s.nodes();
-    let w = s.weights.matrix();
     WireConfig {
         version,
         nodes: n,
@@ -148,9 +147,7 @@ fn config(version: u64, kind: SchemeKind) -> WireConfig {
         mu: vec![0.05; n],
         sigma: vec![0.5; n],
         projection_std: 1.0,
-        weights: (0..n)
-            .flat_map(|i| (0..n).map(move |k| w[(i, k)]))
-            .collect(),
+        weights: diffusion_proto::LinkWeights::of(s.weights.matrix(), &s.topology),
     }
 }
 

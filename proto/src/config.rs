@@ -1,9 +1,12 @@
 //! The versioned network configuration on the wire (`NetworkConfig`), as a checked domain type.
 //!
-//! A `NetworkConfig` carries the dense `N x N` combination matrix, so it is the one message
-//! that grows with the network: it has its own size limit, [`MAX_CONFIG_BYTES`] (a network of
-//! up to [`MAX_CONFIG_NODES`] nodes), instead of [`MAX_MESSAGE_BYTES`](crate::MAX_MESSAGE_BYTES).
-//! [`WireConfig`] checks shapes and finiteness; whether the weights fit a node's graph is
+//! A `NetworkConfig` carries the combination weights on the graph's links only
+//! ([`LinkWeights`]: `N + E` values for a symmetric matrix, `N + 2E` otherwise, where the
+//! dense matrix took `N^2`: 8 MB at 1000 nodes, about 90 kB as links), since every receiver
+//! knows the graph. It is still the one message that grows with the network: it has its own
+//! size limit, [`MAX_CONFIG_BYTES`] (a network of up to [`MAX_CONFIG_NODES`] nodes), instead of
+//! [`MAX_MESSAGE_BYTES`](crate::MAX_MESSAGE_BYTES). [`WireConfig`] checks shapes and
+//! finiteness; whether the weights fit a node's graph (their count, stochastic rows) is
 //! checked when it becomes [`NodeParams`] ([`WireConfig::params`]).
 
 use diffusion_estimator::node::NodeParams;
@@ -18,10 +21,86 @@ use crate::{WireError, pb};
 /// Largest network a configuration message describes.
 pub const MAX_CONFIG_NODES: usize = 1024;
 
-/// Largest encoded `NetworkConfig` accepted, in bytes: the dense matrix of
-/// [`MAX_CONFIG_NODES`] nodes, their `mu` and `sigma`, and room for the framing.
+/// Largest encoded `NetworkConfig` accepted, in bytes: the weights of every link of a
+/// complete graph of [`MAX_CONFIG_NODES`] nodes (its worst case), their `mu` and `sigma`, and
+/// room for the framing.
 pub const MAX_CONFIG_BYTES: usize =
     (MAX_CONFIG_NODES * MAX_CONFIG_NODES + 2 * MAX_CONFIG_NODES) * 8 + 4096;
+
+/// The combination weights as the wire carries them: on the graph's links only.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkWeights {
+    /// `lambda_ii`, by node.
+    pub self_weights: Vec<f64>,
+    /// For each node `i` in order, `lambda_ij` for its graph neighbours `j` in increasing
+    /// order; when `symmetric`, only the `j > i`.
+    pub links: Vec<f64>,
+    pub symmetric: bool,
+}
+
+impl LinkWeights {
+    /// The links of `matrix` on `topology` (weights off the graph are left out: a matrix from
+    /// [`CombinationWeights`] has none); symmetric when the matrix is, exactly.
+    pub fn of(matrix: &DMatrix<f64>, topology: &Topology) -> Self {
+        let n = topology.len();
+        let symmetric = (0..n).all(|i| {
+            topology
+                .neighbours(i)
+                .iter()
+                .all(|&j| matrix[(i, j)] == matrix[(j, i)])
+        });
+        let links = (0..n)
+            .flat_map(|i| {
+                topology
+                    .neighbours(i)
+                    .iter()
+                    .filter(move |&&j| !symmetric || j > i)
+                    .map(move |&j| matrix[(i, j)])
+            })
+            .collect();
+        Self {
+            self_weights: (0..n).map(|i| matrix[(i, i)]).collect(),
+            links,
+            symmetric,
+        }
+    }
+
+    /// How many link values `topology` calls for.
+    pub fn expected_links(topology: &Topology, symmetric: bool) -> usize {
+        let directed: usize = (0..topology.len())
+            .map(|i| topology.neighbours(i).len())
+            .sum();
+        if symmetric { directed / 2 } else { directed }
+    }
+
+    /// The dense matrix on `topology` (zero off the graph), or a shape error.
+    pub fn matrix(&self, topology: &Topology) -> Result<DMatrix<f64>, WireError> {
+        let n = topology.len();
+        shape("self_weights", n, self.self_weights.len())?;
+        shape(
+            "link_weights",
+            Self::expected_links(topology, self.symmetric),
+            self.links.len(),
+        )?;
+        let mut dense =
+            DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&self.self_weights));
+        let mut values = self.links.iter();
+        for i in 0..n {
+            for &j in topology.neighbours(i) {
+                if self.symmetric && j < i {
+                    continue;
+                }
+                // the count was checked above
+                let w = values.next().copied().unwrap_or(f64::NAN);
+                dense[(i, j)] = w;
+                if self.symmetric {
+                    dense[(j, i)] = w;
+                }
+            }
+        }
+        Ok(dense)
+    }
+}
 
 /// A checked configuration version: every field present, lengths consistent with `nodes`,
 /// values finite.
@@ -33,8 +112,7 @@ pub struct WireConfig {
     pub mu: Vec<f64>,
     pub sigma: Vec<f64>,
     pub projection_std: f64,
-    /// Row-major `nodes x nodes`.
-    pub weights: Vec<f64>,
+    pub weights: LinkWeights,
 }
 
 fn shape(what: &'static str, expected: usize, got: usize) -> Result<(), WireError> {
@@ -120,11 +198,21 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
         let kind = scheme_kind(msg.scheme.as_ref().ok_or(WireError::MissingScheme)?)?;
         shape("mu", nodes, msg.mu.len())?;
         shape("sigma", nodes, msg.sigma.len())?;
-        shape("weights", nodes * nodes, msg.weights.len())?;
+        shape("self_weights", nodes, msg.self_weights.len())?;
+        // at most every other node a neighbour (the graph's own count is checked in `params`)
+        let most = nodes.saturating_mul(nodes - 1);
+        if msg.link_weights.len() > most {
+            return Err(WireError::Shape {
+                what: "link_weights",
+                expected: most,
+                got: msg.link_weights.len(),
+            });
+        }
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(&msg.mu)
             && finite(&msg.sigma)
-            && finite(&msg.weights)
+            && finite(&msg.self_weights)
+            && finite(&msg.link_weights)
             && msg.projection_std.is_finite())
         {
             return Err(WireError::NotFinite);
@@ -136,7 +224,11 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
             mu: msg.mu,
             sigma: msg.sigma,
             projection_std: msg.projection_std,
-            weights: msg.weights,
+            weights: LinkWeights {
+                self_weights: msg.self_weights,
+                links: msg.link_weights,
+                symmetric: msg.symmetric,
+            },
         })
     }
 }
@@ -150,7 +242,9 @@ impl From<&WireConfig> for pb::NetworkConfig {
             mu: c.mu.clone(),
             sigma: c.sigma.clone(),
             projection_std: c.projection_std,
-            weights: c.weights.clone(),
+            self_weights: c.weights.self_weights.clone(),
+            link_weights: c.weights.links.clone(),
+            symmetric: c.weights.symmetric,
         }
     }
 }
@@ -178,7 +272,8 @@ impl WireConfig {
     /// against the graph (stochastic rows, non-negative, no weight on a missing link), `mu`,
     /// `sigma` and `projection_std` positive.
     pub fn params(&self, topology: &Topology) -> Result<NodeParams, WireError> {
-        let dense = DMatrix::from_row_slice(self.nodes, self.nodes, &self.weights);
+        shape("nodes", topology.len(), self.nodes)?;
+        let dense = self.weights.matrix(topology)?;
         let weights = CombinationWeights::from_dense(dense, topology)
             .map_err(|e| WireError::Config(e.to_string()))?;
         NodeParams::new(
@@ -209,9 +304,7 @@ mod tests {
             mu: vec![0.05; n],
             sigma: vec![0.5; n],
             projection_std: 1.0,
-            weights: (0..n)
-                .flat_map(|i| (0..n).map(move |k| m[(i, k)]))
-                .collect(),
+            weights: LinkWeights::of(m, &s.topology),
         }
     }
 
@@ -265,10 +358,17 @@ mod tests {
         ));
         assert!(matches!(
             bad(&|m| {
-                m.weights.push(0.0);
+                m.self_weights.push(0.0);
             }),
             Err(WireError::Shape {
-                what: "weights",
+                what: "self_weights",
+                ..
+            })
+        ));
+        assert!(matches!(
+            bad(&|m| m.link_weights = vec![0.0; 43]),
+            Err(WireError::Shape {
+                what: "link_weights",
                 ..
             })
         ));
@@ -287,21 +387,55 @@ mod tests {
         ));
         // well-formed, but not for this graph or not positive
         let mut c = paper(1, SchemeKind::Full);
-        c.weights[1] += 0.5; // row 1 no longer stochastic
+        c.weights.links[0] += 0.5; // rows 1 and its neighbour's no longer stochastic
         assert!(matches!(c.params(&s.topology), Err(WireError::Config(_))));
+        let mut c = paper(1, SchemeKind::Full);
+        c.weights.links.push(0.0); // one link more than the graph has
+        assert!(matches!(
+            c.params(&s.topology),
+            Err(WireError::Shape {
+                what: "link_weights",
+                ..
+            })
+        ));
+        let other = diffusion_estimator::topology::Topology::random_geometric(9, 0.6, 1).unwrap();
+        assert!(matches!(
+            paper(1, SchemeKind::Full).params(&other),
+            Err(WireError::Shape { what: "nodes", .. })
+        ));
         let mut c = paper(1, SchemeKind::Full);
         c.mu[0] = -1.0;
         assert!(matches!(c.params(&s.topology), Err(WireError::Config(_))));
     }
 
-    /// A 1024-node configuration fits the limit (it would not fit the 64 KiB of the others).
+    /// The links of a non-symmetric matrix travel both ways; a symmetric one once: the paper
+    /// network's 7 + 10 values (of 49), and the matrix comes back exactly.
+    #[test]
+    fn link_weights_round_trip_exactly() {
+        let s = Scenario::paper_fig3();
+        let w = LinkWeights::of(s.weights.matrix(), &s.topology);
+        assert!(w.symmetric);
+        assert_eq!(
+            w.self_weights.len() + w.links.len(),
+            7 + s.topology.edges().len()
+        );
+        assert_eq!(&w.matrix(&s.topology).unwrap(), s.weights.matrix());
+        let uniform = CombinationWeights::new(
+            &diffusion_estimator::weights::CombinationRule::Uniform,
+            &s.topology,
+        )
+        .unwrap();
+        let w = LinkWeights::of(uniform.matrix(), &s.topology);
+        assert!(!w.symmetric);
+        assert_eq!(w.links.len(), 2 * s.topology.edges().len());
+        assert_eq!(&w.matrix(&s.topology).unwrap(), uniform.matrix());
+    }
+
+    /// A 1024-node complete graph's configuration fits the limit (it would not fit the 64 KiB
+    /// of the others).
     #[test]
     fn large_networks_fit() {
         let n = MAX_CONFIG_NODES;
-        let mut weights = vec![0.0; n * n];
-        for i in 0..n {
-            weights[i * n + i] = 1.0;
-        }
         let c = WireConfig {
             version: 1,
             nodes: n,
@@ -309,7 +443,11 @@ mod tests {
             mu: vec![0.01; n],
             sigma: vec![1.0; n],
             projection_std: 1.0,
-            weights,
+            weights: LinkWeights {
+                self_weights: vec![1.0 / n as f64; n],
+                links: vec![1.0 / n as f64; n * (n - 1)],
+                symmetric: false,
+            },
         };
         let bytes = c.encode_to_vec();
         assert!(bytes.len() > crate::MAX_MESSAGE_BYTES);

@@ -17,7 +17,9 @@ use diffusion_estimator::scheme::Payload;
 use prost::Message;
 use thiserror::Error;
 
-pub use config::{MAX_CONFIG_BYTES, MAX_CONFIG_NODES, WireConfig, scheme_kind, scheme_to_proto};
+pub use config::{
+    LinkWeights, MAX_CONFIG_BYTES, MAX_CONFIG_NODES, WireConfig, scheme_kind, scheme_to_proto,
+};
 
 /// The generated protobuf types.
 #[allow(clippy::all, missing_docs)]
@@ -574,7 +576,9 @@ mod tests {
             mu: vec![0.3, 0.3],
             sigma: vec![0.5, 0.5],
             projection_std: 0.5,
-            weights: vec![0.9, 0.1, 0.1, 0.9],
+            self_weights: vec![0.9, 0.9],
+            link_weights: vec![0.1],
+            symmetric: true,
         };
         assert_eq!(pb::NetworkConfig::decode(&*c.encode_to_vec()), Ok(c));
         let a = pb::ConfigAck {

@@ -16,7 +16,7 @@ use tokio_util::sync::CancellationToken;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
-use crate::config::{NetworkPatch, NodePatch};
+use crate::config::{Combination, NetworkPatch, NodePatch};
 use crate::error::{ApiError, ErrorBody, json_errors};
 use crate::extract::{ApiJson, Authorized, IfMatch, NodeIndex, etag};
 use crate::http::{ServeOptions, ServeStats, serve_bounded};
@@ -36,6 +36,7 @@ pub fn router(state: ControlState) -> Router {
     let request_timeout = state.options().request_timeout;
     Router::new()
         .route("/v1/network", get(get_network).patch(patch_network))
+        .route("/v1/network/matrix", get(get_matrix))
         .route("/v1/nodes/{k}", get(get_node).patch(patch_node))
         .route("/v1/analysis", get(get_analysis))
         .route("/healthz", get(healthz))
@@ -111,6 +112,30 @@ fn change_response(state: &ControlState, change: Change) -> Result<Response, Api
 pub async fn get_network(State(state): State<ControlState>) -> Response {
     let current = state.current();
     with_etag(current.version, axum::Json(NetworkView::of(&current)))
+}
+
+/// The combination weights as the dense `N x N` matrix, in the form a PATCH's `combination`
+/// takes (`GET /v1/network` gives them on the graph's links only: `N^2` values are 8 MB of
+/// JSON at 1000 nodes).
+#[utoipa::path(
+    get,
+    path = "/v1/network/matrix",
+    tag = "network",
+    responses(
+        (status = 200, description = "{\"rule\": \"matrix\", \"rows\": [[...]]}, row i for node i", body = Combination,
+            headers(("ETag" = String, description = "The version, quoted: \"3\""))),
+    )
+)]
+pub async fn get_matrix(State(state): State<ControlState>) -> Response {
+    let current = state.current();
+    let rows = current
+        .config
+        .weights()
+        .matrix()
+        .row_iter()
+        .map(|r| r.iter().copied().collect())
+        .collect();
+    with_etag(current.version, axum::Json(Combination::Matrix { rows }))
 }
 
 /// Changes the scheme, step sizes, projection std or combination of every node.

@@ -161,8 +161,10 @@ impl SchemeBody {
     }
 }
 
-/// The combination step's weights: a rule applied to the graph, or an explicit matrix. The
-/// same names and fields as `[combination]` in a scenario file.
+/// The combination step's weights: a rule applied to the graph, explicit weights on the
+/// graph's links (`links`: what `GET` shows when no rule rebuilds the matrix; `N + 2E`
+/// values), or an explicit dense matrix (`matrix`: `N^2` values). The rules have the same
+/// names and fields as `[combination]` in a scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Combination {
@@ -177,6 +179,21 @@ pub enum Combination {
     /// An explicit `N x N` matrix; row `i` holds node `i`'s weights (rows sum to 1,
     /// non-negative, zero outside the graph).
     Matrix { rows: Vec<Vec<f64>> },
+    /// Explicit weights on the graph's links: `self_weights[i - 1] = lambda_ii`, and every
+    /// link given a weight (a link not listed weighs 0); each node's weights sum to 1.
+    Links {
+        self_weights: Vec<f64>,
+        links: Vec<LinkWeight>,
+    },
+}
+
+/// `lambda_ik`: the weight node `node` gives its graph neighbour `neighbour` (ids from 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LinkWeight {
+    pub node: usize,
+    pub neighbour: usize,
+    pub weight: f64,
 }
 
 impl Combination {
@@ -188,10 +205,27 @@ impl Combination {
             Self::Uniform {} => CombinationRule::Uniform,
             Self::RelativeDegree {} => CombinationRule::RelativeDegree,
             Self::Matrix { rows } => CombinationRule::Matrix(rows.clone()),
+            Self::Links {
+                self_weights,
+                links,
+            } => CombinationRule::Links {
+                self_weights: self_weights.clone(),
+                // ids from 1; 0 (and anything past N) is refused by the graph check
+                links: links
+                    .iter()
+                    .map(|l| {
+                        (
+                            l.node.wrapping_sub(1),
+                            l.neighbour.wrapping_sub(1),
+                            l.weight,
+                        )
+                    })
+                    .collect(),
+            },
         }
     }
 
-    /// The named rule that builds exactly `weights` on `topology`, or the explicit matrix.
+    /// The named rule that builds exactly `weights` on `topology`, or the explicit links.
     ///
     /// A [`Scenario`] keeps only its checked matrix, not the rule it came from; recovering the
     /// rule lets `GET /v1/network` show `{"rule": "scaled-metropolis", "alpha": 0.1}` for the
@@ -220,13 +254,24 @@ impl Combination {
                 CombinationWeights::new(&c.rule(), topology)
                     .is_ok_and(|w| w.matrix() == weights.matrix())
             })
-            .unwrap_or_else(|| Self::Matrix {
-                rows: weights
-                    .matrix()
-                    .row_iter()
-                    .map(|row| row.iter().copied().collect())
-                    .collect(),
-            })
+            .unwrap_or_else(|| Self::links_of(weights, topology))
+    }
+
+    /// `weights` as explicit links (every graph link, both ways, zero weights included).
+    pub fn links_of(weights: &CombinationWeights, topology: &Topology) -> Self {
+        let m = weights.matrix();
+        Self::Links {
+            self_weights: (0..topology.len()).map(|i| m[(i, i)]).collect(),
+            links: (0..topology.len())
+                .flat_map(|i| {
+                    topology.neighbours(i).iter().map(move |&k| LinkWeight {
+                        node: i + 1,
+                        neighbour: k + 1,
+                        weight: m[(i, k)],
+                    })
+                })
+                .collect(),
+        }
     }
 }
 
@@ -661,8 +706,44 @@ mod tests {
             vec![0.0, 0.5, 0.5],
         ];
         let t = Topology::from_edges(3, &[[1, 2], [2, 3]]).unwrap();
-        let w = CombinationWeights::new(&CombinationRule::Matrix(rows.clone()), &t).unwrap();
-        assert_eq!(Combination::infer(&w, &t), Combination::Matrix { rows });
+        let w = CombinationWeights::new(&CombinationRule::Matrix(rows), &t).unwrap();
+        let links = Combination::infer(&w, &t);
+        let link = |node, neighbour, weight| LinkWeight {
+            node,
+            neighbour,
+            weight,
+        };
+        assert_eq!(
+            links,
+            Combination::Links {
+                self_weights: vec![0.5, 0.5, 0.5],
+                links: vec![
+                    link(1, 2, 0.5),
+                    link(2, 1, 0.25),
+                    link(2, 3, 0.25),
+                    link(3, 2, 0.5)
+                ],
+            }
+        );
+        // the links rebuild the matrix exactly; a link outside the graph or twice is refused
+        let back = CombinationWeights::new(&links.rule(), &t).unwrap();
+        assert_eq!(back.matrix(), w.matrix());
+        let outside = Combination::Links {
+            self_weights: vec![0.5, 0.5, 0.5],
+            links: vec![link(1, 3, 0.5), link(2, 1, 0.5), link(3, 2, 0.5)],
+        };
+        assert!(CombinationWeights::new(&outside.rule(), &t).is_err());
+        let zero = Combination::Links {
+            self_weights: vec![1.0, 1.0, 1.0],
+            links: vec![link(0, 1, 0.0)],
+        };
+        assert!(CombinationWeights::new(&zero.rule(), &t).is_err());
+        let twice = Combination::Links {
+            self_weights: vec![0.5, 0.5, 1.0],
+            links: vec![link(1, 2, 0.25), link(1, 2, 0.25), link(2, 1, 0.5)],
+        };
+        let e = CombinationWeights::new(&twice.rule(), &t).unwrap_err();
+        assert!(e.to_string().contains("(1, 2) twice"), "{e}");
         assert!(NetworkConfig::from_scenario(&s, 99).is_err());
     }
 

@@ -147,6 +147,7 @@ impl From<Invalid> for ApiError {
             Invalid::Config(_) => "invalid_config",
             Invalid::Stability(StabilityError::Unstable { .. }) => "mean_unstable",
             Invalid::Stability(StabilityError::MeanSquareUnstable { .. }) => "mean_square_unstable",
+            Invalid::Stability(StabilityError::Undecided { .. }) => "stability_undecided",
         };
         Self::unprocessable(code, e.to_string())
     }

@@ -39,8 +39,9 @@
 //! `malformed_json`, `bad_if_match`, `bad_node_id`, `bad_request` (400), `unauthorized` (401),
 //! `not_found`, `unknown_node` (404), `method_not_allowed` (405), `version_conflict` (409),
 //! `payload_too_large` (413), `unsupported_media_type` (415), `invalid_body`, `invalid_config`,
-//! `mean_unstable`, `mean_square_unstable`, `empty_patch`, `scheme_is_network_wide`, `analysis_timeout` (422),
-//! `request_timeout`, `state_unwritable` (503), `apply_timeout` (504); a refusal changes nothing.
+//! `mean_unstable`, `mean_square_unstable`, `stability_undecided`, `empty_patch`,
+//! `scheme_is_network_wide` (422), `request_timeout`, `analysis_timeout`, `state_unwritable`
+//! (503), `apply_timeout` (504); a refusal changes nothing.
 //!
 //! Wiring it up:
 //!

@@ -16,6 +16,7 @@ use crate::api;
     ),
     paths(
         api::get_network,
+        api::get_matrix,
         api::patch_network,
         api::get_node,
         api::patch_node,

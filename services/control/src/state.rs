@@ -230,25 +230,38 @@ impl ControlState {
             }
             let next = build(current.config.config())?;
             let scenario = Arc::clone(current.config.base());
-            // The analysis is numerical (eigenvalues, a fixed-point iteration): bounded here so
-            // that a pathological matrix cannot hold the writer lock for good.
+            // The analysis is numerical (eigenvalues, Stein solves): it has its own work bound,
+            // and it is also bounded in time here so that a slow machine cannot hold the writer
+            // lock for good. On a timeout it is cancelled and waited for (it stops at its next
+            // matrix product), so no CPU-bound work outlives the answer and the next change
+            // starts on an idle core.
             let limit = inner
                 .options
                 .request_timeout
                 .saturating_sub(inner.options.apply_timeout);
-            let analysis = tokio::task::spawn_blocking(move || validate::validate(next, &scenario));
-            let valid = tokio::time::timeout(limit, analysis)
-                .await
-                .map_err(|_| {
-                    ApiError::unprocessable(
+            let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let mut analysis = {
+                let cancel = Arc::clone(&cancel);
+                tokio::task::spawn_blocking(move || {
+                    validate::validate_within(next, &scenario, &cancel)
+                })
+            };
+            let valid = match tokio::time::timeout(limit, &mut analysis).await {
+                Ok(joined) => {
+                    joined.map_err(|e| ApiError::internal(format!("validation failed: {e}")))??
+                }
+                Err(_) => {
+                    cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    let _ = analysis.await;
+                    return Err(ApiError::unavailable(
                         "analysis_timeout",
                         format!(
-                            "the stability analysis of this configuration did not finish within {} s; refused",
+                            "the stability analysis of this configuration did not finish within {} s and was stopped; refused, nothing changed",
                             limit.as_secs_f64()
                         ),
-                    )
-                })?
-                .map_err(|e| ApiError::internal(format!("validation failed: {e}")))??;
+                    ));
+                }
+            };
             // Above anything a node runs too: after a restart of this service its own count
             // starts again at 0 while the nodes may run version 3; a new change must still be
             // newer for them (or they would ignore it while their telemetry "acknowledged" it).

@@ -10,8 +10,10 @@
 //! analysis is kept with the config, so `GET /v1/analysis` costs nothing.
 
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
-use diffusion_estimator::analysis::SchemeAnalysis;
+use diffusion_estimator::analysis::{SchemeAnalysis, THEORY_FLOPS, with_theory};
+use diffusion_estimator::mean_square::Budget;
 use diffusion_estimator::network::SchemeSpec;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::stability::{self, StabilityError};
@@ -118,6 +120,17 @@ impl ValidConfig {
 
 /// Checks `config` against `scenario`'s graph and data model.
 pub fn validate(config: NetworkConfig, scenario: &Arc<Scenario>) -> Result<ValidConfig, Invalid> {
+    validate_within(config, scenario, &AtomicBool::new(false))
+}
+
+/// [`validate`], stopped (a [`StabilityError::Undecided`] refusal) at the next step of the
+/// numerical work once `cancel` is set: a caller that gave up on the answer leaves no work
+/// running behind it.
+pub fn validate_within(
+    config: NetworkConfig,
+    scenario: &Arc<Scenario>,
+    cancel: &AtomicBool,
+) -> Result<ValidConfig, Invalid> {
     let n = scenario.nodes();
     let m = scenario.dimension();
     config.scheme.check(m)?;
@@ -128,7 +141,7 @@ pub fn validate(config: NetworkConfig, scenario: &Arc<Scenario>) -> Result<Valid
         return Err(ConfigError::out_of_range("projection_std", "positive and finite", std).into());
     }
     let weights = CombinationWeights::new(&config.combination.rule(), &scenario.topology)?;
-    finish(config, weights, scenario)
+    finish(config, weights, scenario, cancel)
 }
 
 /// The configuration scheme `scheme` of `scenario` starts with, with the scenario's weights
@@ -139,15 +152,27 @@ pub fn initial(scenario: &Arc<Scenario>, scheme: usize) -> Result<ValidConfig, I
     if valid.weights.matrix() == scenario.weights.matrix() {
         return Ok(valid);
     }
-    finish(valid.config, scenario.weights.clone(), scenario)
+    finish(
+        valid.config,
+        scenario.weights.clone(),
+        scenario,
+        &AtomicBool::new(false),
+    )
 }
 
+/// The stability check within its work bound, then the theory within its own (absent when it
+/// does not fit).
 fn finish(
     config: NetworkConfig,
     weights: CombinationWeights,
     scenario: &Arc<Scenario>,
+    cancel: &AtomicBool,
 ) -> Result<ValidConfig, Invalid> {
-    let analysis = stability::check(&weights, &scenario.data, &spec_of(&config))?;
+    let spec = spec_of(&config);
+    let mut budget = Budget::new(stability::CHECK_FLOPS).cancelled_by(cancel);
+    let analysis = stability::check_within(&weights, &scenario.data, &spec, &mut budget)?;
+    let mut budget = Budget::new(THEORY_FLOPS).cancelled_by(cancel);
+    let analysis = with_theory(analysis, &weights, &scenario.data, &spec, &mut budget);
     Ok(ValidConfig {
         config,
         weights,

@@ -24,16 +24,16 @@ pub struct NetworkView {
     /// `sigma_k`, node 1 first.
     pub sigma: Vec<f64>,
     pub projection_std: f64,
-    /// The rule (or matrix) as it was given.
+    /// The rule (or links, or matrix) as it was given.
     pub combination: Combination,
-    /// The resulting combination matrix, row `i` for node `i + 1`.
-    pub weights: Vec<Vec<f64>>,
+    /// The resulting weights on the graph's links (`{"rule": "links", ...}`, as a PATCH takes
+    /// them); the dense matrix is `GET /v1/network/matrix`.
+    pub weights: Combination,
 }
 
 impl NetworkView {
     pub fn of(v: &Versioned<ValidConfig>) -> Self {
         let c = &v.config;
-        let w = c.weights().matrix();
         Self {
             version: v.version,
             nodes: c.nodes(),
@@ -44,7 +44,7 @@ impl NetworkView {
             sigma: c.sigma().to_vec(),
             projection_std: c.projection_std(),
             combination: c.config().combination.clone(),
-            weights: w.row_iter().map(|r| r.iter().copied().collect()).collect(),
+            weights: Combination::links_of(c.weights(), &c.base().topology),
         }
     }
 }

@@ -117,6 +117,8 @@ pub enum ServeError {
 /// The wire form of a version, as published on and served from `config`.
 pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
     let c = &config.config;
+    // the weights on the graph's links only: every node has the graph
+    let links = diffusion_proto::LinkWeights::of(c.weights().matrix(), &c.base().topology);
     pb::NetworkConfig {
         version: config.version,
         nodes: u32::try_from(c.nodes()).unwrap_or(u32::MAX),
@@ -124,7 +126,9 @@ pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
         mu: c.mu().to_vec(),
         sigma: c.sigma().to_vec(),
         projection_std: c.projection_std(),
-        weights: c.weights_row_major(),
+        self_weights: links.self_weights,
+        link_weights: links.links,
+        symmetric: links.symmetric,
     }
 }
 
@@ -876,8 +880,12 @@ mod tests {
             assert_eq!(pb.mu, spec.mu);
             assert_eq!(pb.sigma, spec.sigma);
             assert_eq!(pb.projection_std, spec.projection_std);
-            assert_eq!(pb.weights, v.config.weights_row_major());
-            assert_eq!(pb.weights.len(), 49);
+            // the paper's matrix is symmetric: its 7 self weights and 9 links, of 49 entries
+            assert!(pb.symmetric);
+            assert_eq!(pb.self_weights.len() + pb.link_weights.len(), 16);
+            let wire = diffusion_proto::WireConfig::try_from(pb.clone()).unwrap();
+            let params = wire.params(&scenario.topology).unwrap();
+            assert_eq!(params.weights().matrix(), v.config.weights().matrix());
             let decoded = pb::NetworkConfig::decode(&*pb.encode_to_vec()).unwrap();
             assert_eq!(decoded, pb);
         }

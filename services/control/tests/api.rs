@@ -35,7 +35,22 @@ async fn scheme_switches_are_versioned_and_reach_every_node() {
         json!({"rule": "scaled-metropolis", "alpha": 0.1})
     );
     assert_eq!(body["mu"], json!(vec![0.3; 7]));
-    assert_eq!(body["weights"][0][1], 0.025);
+    // the weights on the graph's links (7 + 2 x 9 values), the matrix on its own path
+    assert_eq!(body["weights"]["rule"], "links");
+    assert_eq!(
+        body["weights"]["self_weights"].as_array().map(Vec::len),
+        Some(7)
+    );
+    assert_eq!(body["weights"]["links"].as_array().map(Vec::len), Some(18));
+    assert_eq!(
+        body["weights"]["links"][0],
+        json!({"node": 1, "neighbour": 2, "weight": 0.025})
+    );
+    let matrix = Call::get("/v1/network/matrix").send(&app).await;
+    assert_eq!(matrix.status, StatusCode::OK);
+    assert_eq!(matrix.etag(), Some("\"0\""));
+    assert_eq!(matrix.json()["rule"], "matrix");
+    assert_eq!(matrix.json()["rows"][0][1], 0.025);
 
     let reply = Call::patch(
         "/v1/network",
@@ -220,7 +235,8 @@ async fn step_sizes_and_weights_change_and_show() {
     let now = Call::get("/v1/network").send(&app).await.json();
     assert_eq!(now["combination"], json!({"rule": "metropolis"}));
     // node 1 (closed degree 3) and node 2 (closed degree 4): 1/4
-    assert_eq!(now["weights"][0][1], 0.25);
+    let matrix = Call::get("/v1/network/matrix").send(&app).await.json();
+    assert_eq!(matrix["rows"][0][1], 0.25);
 
     // an explicit matrix: the paper graph, each node keeps half and splits half
     let topology = &Scenario::paper_fig3().topology;
@@ -244,7 +260,10 @@ async fn step_sizes_and_weights_change_and_show() {
     let reply = Call::patch("/v1/network", &body).send(&app).await;
     assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
     let now = Call::get("/v1/network").send(&app).await.json();
-    assert_eq!(now["weights"], json!(rows));
+    assert_eq!(
+        Call::get("/v1/network/matrix").send(&app).await.json()["rows"],
+        json!(rows)
+    );
     assert_eq!(now["version"], 3);
     assert_eq!(
         nodes.distributed()[2].config.weights_row_major()[..7],
@@ -285,6 +304,46 @@ async fn step_sizes_and_weights_change_and_show() {
     assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
     assert_eq!(state.current().version, 5);
     assert_eq!(state.current().config.mu()[2], 0.06);
+}
+
+/// The links `GET /v1/network` shows are a combination a PATCH takes: a uniform matrix (not
+/// symmetric, so both directions of every link) goes out as links and comes back exactly.
+#[tokio::test(flavor = "multi_thread")]
+async fn links_round_trip_through_the_api() {
+    let (app, nodes, _) = app(FakeNodes::new(7), None);
+    let reply = Call::patch("/v1/network", r#"{"combination": {"rule": "uniform"}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let matrix = Call::get("/v1/network/matrix").send(&app).await.json();
+    let links = Call::get("/v1/network").send(&app).await.json()["weights"].clone();
+    assert_eq!(links["links"].as_array().map(Vec::len), Some(18));
+    let body = json!({"combination": links}).to_string();
+    let reply = Call::patch("/v1/network", &body).send(&app).await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(reply.json()["version"], 2);
+    assert_eq!(reply.json()["network"]["combination"]["rule"], "links");
+    assert_eq!(
+        Call::get("/v1/network/matrix").send(&app).await.json(),
+        matrix
+    );
+    let sent = nodes.distributed();
+    assert_eq!(
+        sent[sent.len() - 1].config.weights().matrix(),
+        sent[sent.len() - 2].config.weights().matrix()
+    );
+    // a link off the graph (nodes 1 and 7 are not neighbours) is refused, naming it
+    let bad = json!({"combination": {"rule": "links", "self_weights": vec![1.0; 7],
+        "links": [{"node": 1, "neighbour": 7, "weight": 0.0}]}})
+    .to_string();
+    let reply = Call::patch("/v1/network", &bad).send(&app).await;
+    assert_eq!(
+        reply.status,
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "{}",
+        reply.text
+    );
+    assert!(reply.text.contains("(1,7)"), "{}", reply.text);
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -457,6 +516,7 @@ async fn openapi_lists_every_path_and_schema() {
     let paths = doc["paths"].as_object().unwrap();
     for (path, methods) in [
         ("/v1/network", &["get", "patch"][..]),
+        ("/v1/network/matrix", &["get"]),
         ("/v1/nodes/{k}", &["get", "patch"]),
         ("/v1/analysis", &["get"]),
         ("/healthz", &["get"]),
@@ -470,7 +530,7 @@ async fn openapi_lists_every_path_and_schema() {
             );
         }
     }
-    assert_eq!(paths.len(), 6);
+    assert_eq!(paths.len(), 7);
     let schemas = doc["components"]["schemas"].as_object().unwrap();
     for schema in [
         "NetworkPatch",

@@ -30,8 +30,9 @@
 //! assumption `P = E[w~ w~^T]` obeys `P = B P B^T + Y + A M Q(P) M A^T` with
 //! `B = A (I - M R)`, `Y = A M S M A^T` (DESIGN §1), and the fourth-moment term
 //! `Q(P) = diag_k(E[u u^T P_kk u u^T] - R P_kk R) = diag_k(r_k^2 (m + 1) p_kk I)` for real
-//! Gaussian regressors. The fixed point has the form `P = P_N ⊗ I_m`, so we iterate the
-//! `N x N` recursion; network MSD = `m tr(P_N) / N`. Both the Gaussian result (what a simulation
+//! Gaussian regressors. The fixed point has the form `P = P_N ⊗ I_m`, so the `N x N`
+//! recursion is solved, directly and in bounded work ([`crate::mean_square`]: a Stein
+//! equation by doubling and one linear solve); network MSD = `m tr(P_N) / N`. Both the Gaussian result (what a simulation
 //! should match) and the second-order form of DESIGN §1 without `Q` are reported; at the paper's
 //! `mu = 0.3` the second-order form is about 0.2 dB optimistic. Noise variances are averaged
 //! over the `beta` draw, which is exact because `P` is linear in them.
@@ -40,6 +41,7 @@ use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::data::DataSpec;
+use crate::mean_square::{Budget, Recursion};
 use crate::network::SchemeSpec;
 use crate::scheme::SchemeKind;
 use crate::sim::db;
@@ -69,8 +71,62 @@ pub struct SchemeAnalysis {
     pub note: Option<&'static str>,
 }
 
-/// Analyzes one scheme on a network.
+/// Analyzes one scheme on a network: [`analyze_mean`], then the theory within
+/// [`THEORY_FLOPS`].
 pub fn analyze_scheme(
+    weights: &CombinationWeights,
+    data: &DataSpec,
+    spec: &SchemeSpec,
+) -> SchemeAnalysis {
+    let mut budget = Budget::new(THEORY_FLOPS);
+    with_theory(
+        analyze_mean(weights, data, spec),
+        weights,
+        data,
+        spec,
+        &mut budget,
+    )
+}
+
+/// The theoretical steady-state MSD added to `analysis` (both forms) where the theory covers
+/// the scheme and the network (`full` and `no-cooperation`, a constant `w_o`, at most
+/// [`THEORY_MAX_NODES`] nodes) and `budget` allows; otherwise unchanged.
+pub fn with_theory(
+    mut analysis: SchemeAnalysis,
+    weights: &CombinationWeights,
+    data: &DataSpec,
+    spec: &SchemeSpec,
+    budget: &mut Budget,
+) -> SchemeAnalysis {
+    let kind = spec.kind;
+    let n = weights.len();
+    // the theory is for a constant w_o: a random walk adds a tracking term it leaves out
+    if !(matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation)
+        && n <= THEORY_MAX_NODES
+        && data.drift == 0.0)
+    {
+        return analysis;
+    }
+    let lambda = if kind == SchemeKind::NoCooperation {
+        DMatrix::identity(n, n)
+    } else {
+        weights.matrix().clone()
+    };
+    let mut theory = |fourth: bool| {
+        Recursion::new(&lambda, data, &spec.mu, fourth)
+            .steady_state_msd(budget)
+            .ok()
+            .flatten()
+            .map(db)
+    };
+    analysis.theory_steady_state_msd_db = theory(true);
+    analysis.theory_steady_state_msd_db_second_order = theory(false);
+    analysis
+}
+
+/// Stability in the mean of one scheme on a network (no theory: see [`with_theory`]); what
+/// every configuration check runs.
+pub fn analyze_mean(
     weights: &CombinationWeights,
     data: &DataSpec,
     spec: &SchemeSpec,
@@ -133,15 +189,6 @@ pub fn analyze_scheme(
         .into_iter()
         .flatten()
         .fold(0.0, f64::max);
-    let theory = |fourth: bool| {
-        // the theory is for a constant w_o: a random walk adds a tracking term it leaves out
-        (matches!(kind, SchemeKind::Full | SchemeKind::NoCooperation)
-            && n <= THEORY_MAX_NODES
-            && data.drift == 0.0)
-            .then(|| steady_state_msd(&lambda, data, &spec.mu, fourth))
-            .flatten()
-            .map(db)
-    };
     SchemeAnalysis {
         scheme: kind.name(),
         spectral_radius: spectral,
@@ -149,15 +196,19 @@ pub fn analyze_scheme(
         reconstruction_spectral_radius: reconstruction,
         reconstruction_step_factor: step_factor,
         mean_stable: spectral < 1.0,
-        theory_steady_state_msd_db: theory(true),
-        theory_steady_state_msd_db_second_order: theory(false),
+        theory_steady_state_msd_db: None,
+        theory_steady_state_msd_db_second_order: None,
         note,
     }
 }
 
-/// Largest network for which the theoretical MSD is computed (the `N x N` fixed point costs
-/// `O(N^3)` per step); larger networks report none.
-pub const THEORY_MAX_NODES: usize = 200;
+/// Largest network for which the theoretical MSD is computed (the direct solve costs about
+/// `4 K N^4` operations, `K` the number of doublings: ~6e9 at 100 nodes); larger networks
+/// report none.
+pub const THEORY_MAX_NODES: usize = 100;
+
+/// Work bound of the theory of one scheme, in floating-point operations (a few seconds).
+pub const THEORY_FLOPS: f64 = 2e10;
 
 /// Largest network whose adaptation block is decomposed exactly (Schur); beyond, see
 /// [`adaptation_radius`].
@@ -210,46 +261,19 @@ pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
 }
 
 /// Steady-state network MSD (linear) of ATC LMS with combination matrix `lambda`, or `None`
-/// if the recursion does not converge (mean-square unstable). `fourth_moment` adds the
-/// Gaussian fourth-order term.
+/// if the recursion has no fixed point (mean-square unstable) or needs more than
+/// [`THEORY_FLOPS`]. `fourth_moment` adds the Gaussian fourth-order term. Solved directly
+/// ([`crate::mean_square`]).
 pub fn steady_state_msd(
     lambda: &DMatrix<f64>,
     data: &DataSpec,
     mu: &[f64],
     fourth_moment: bool,
 ) -> Option<f64> {
-    let n = lambda.nrows();
-    let m = data.dimension as f64;
-    let r = data.regressor_variance;
-    let noise = data.mean_noise_variances(n);
-    let b = DMatrix::from_fn(n, n, |i, k| lambda[(i, k)] * (1.0 - mu[k] * r));
-    let bt = b.transpose();
-    let lt = lambda.transpose();
-    let mut p = DMatrix::<f64>::zeros(n, n);
-    let mut previous = f64::INFINITY;
-    for _ in 0..2_000_000 {
-        let diag: Vec<f64> = (0..n)
-            .map(|k| {
-                let fourth = if fourth_moment {
-                    r * (m + 1.0) * p[(k, k)]
-                } else {
-                    0.0
-                };
-                mu[k] * mu[k] * r * (noise[k] + fourth)
-            })
-            .collect();
-        let inner = DMatrix::from_fn(n, n, |i, k| lambda[(i, k)] * diag[k]);
-        p = &b * &p * &bt + inner * &lt;
-        let trace = p.trace();
-        if !trace.is_finite() || trace > 1e12 {
-            return None;
-        }
-        if (trace - previous).abs() <= 1e-15 * trace.abs() {
-            return Some(m * trace / n as f64);
-        }
-        previous = trace;
-    }
-    None
+    Recursion::new(lambda, data, mu, fourth_moment)
+        .steady_state_msd(&mut Budget::new(THEORY_FLOPS))
+        .ok()
+        .flatten()
 }
 
 #[cfg(test)]

@@ -44,6 +44,7 @@ pub mod error;
 pub mod frontier;
 pub mod lanes;
 pub mod limits;
+pub mod mean_square;
 pub mod network;
 pub mod node;
 pub mod projection;

@@ -6,16 +6,18 @@
 //! `NetworkConfig` published by anyone else on the LAN with `mu = 5` never runs).
 //!
 //! Two conditions, in order:
-//! 1. **Mean stability** by the analysis `diffusion analyze` runs ([`analyze_scheme`]): a
+//! 1. **Mean stability** by the analysis `diffusion analyze` runs ([`analyze_mean`]): a
 //!    mean-unstable network diverges, so it is refused with the spectral radius in the message.
 //! 2. **Mean-square stability.** Mean stability is not enough: `mu` between the mean-square
 //!    and the mean bounds keeps the mean estimate stable while its MSD grows without bound (a
 //!    fuzzing run found `mu = 5` on one node of the paper network: +1200 dB within 3000
 //!    iterations). A configuration where every node meets the per-node sufficient condition
 //!    `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable) is accepted at once;
-//!    otherwise the second-order recursion of diffusion LMS with these step sizes and weights
-//!    ([`steady_state_msd`], Gaussian regressors, exact for `full`) must converge, for networks
-//!    up to [`THEORY_MAX_NODES`]; a larger one is refused.
+//!    otherwise [`crate::mean_square::Recursion::decide`] answers, by direct methods (a diagonal
+//!    bound in `O(E)`, then the exact condition through a Stein equation solved by doubling),
+//!    within a work bound ([`CHECK_FLOPS`], counted in operations so that the control service
+//!    and every node that re-checks the configuration reach the same answer). A configuration
+//!    that cannot be decided within it, or that sits at the edge, is refused and says so.
 //!
 //! The compressed schemes are all checked alike: the estimator's mean-stability analysis as it
 //! stands for the scheme (for `adaptive-single-bit`, `quantized-differential`,
@@ -25,8 +27,9 @@
 use nalgebra::DMatrix;
 use thiserror::Error;
 
-use crate::analysis::{SchemeAnalysis, THEORY_MAX_NODES, analyze_scheme, steady_state_msd};
+use crate::analysis::{SchemeAnalysis, analyze_mean};
 use crate::data::DataSpec;
+use crate::mean_square::{Budget, Recursion, Stop, Verdict};
 use crate::network::SchemeSpec;
 use crate::scheme::SchemeKind;
 use crate::weights::CombinationWeights;
@@ -53,19 +56,43 @@ pub enum StabilityError {
         /// The nodes above that bound, as text.
         nodes: String,
     },
+    #[error(
+        "refused: whether {scheme} is stable in the mean square could not be decided: {reason}; lower mu below {bound:.4} = 2 / ((m + 2) r_u) on node(s) {nodes}, where it is decided at once"
+    )]
+    Undecided {
+        scheme: String,
+        reason: Stop,
+        bound: f64,
+        nodes: String,
+    },
 }
 
-/// The check of the module docs: the analysis when the configuration is stable.
+/// Work bound of [`check`], in floating-point operations (a few seconds on one core; the
+/// exact test of a 100-node network takes a few percent of it).
+pub const CHECK_FLOPS: f64 = 2e10;
+
+/// The check of the module docs within [`CHECK_FLOPS`]: the mean analysis (no theory) when
+/// the configuration is stable.
 pub fn check(
     weights: &CombinationWeights,
     data: &DataSpec,
     spec: &SchemeSpec,
 ) -> Result<SchemeAnalysis, StabilityError> {
-    let analysis = analyze_scheme(weights, data, spec);
+    check_within(weights, data, spec, &mut Budget::new(CHECK_FLOPS))
+}
+
+/// [`check`] within `budget` (which a caller may cancel).
+pub fn check_within(
+    weights: &CombinationWeights,
+    data: &DataSpec,
+    spec: &SchemeSpec,
+    budget: &mut Budget,
+) -> Result<SchemeAnalysis, StabilityError> {
+    let analysis = analyze_mean(weights, data, spec);
     if !analysis.mean_stable {
         return Err(unstable(spec.kind, &analysis));
     }
-    mean_square(weights, data, spec)?;
+    mean_square(weights, data, spec, budget)?;
     Ok(analysis)
 }
 
@@ -78,6 +105,7 @@ fn mean_square(
     weights: &CombinationWeights,
     data: &DataSpec,
     spec: &SchemeSpec,
+    budget: &mut Budget,
 ) -> Result<(), StabilityError> {
     let n = weights.len();
     let bound = per_node_bound(data);
@@ -90,31 +118,35 @@ fn mean_square(
         .collect();
     if above.is_empty() {
         // every node's own LMS is mean-square stable: so is the diffusion network (a convex
-        // combination of stable nodes), and the recursion (slow for tiny mu) is not needed
+        // combination of stable nodes), and the recursion is not needed
         return Ok(());
-    }
-    let refuse = |detail: String| StabilityError::MeanSquareUnstable {
-        scheme: spec.kind.to_string(),
-        detail,
-        bound,
-        nodes: format!("; above it: node(s) {}", above.join(", ")),
-    };
-    if n > THEORY_MAX_NODES {
-        return Err(refuse(format!(
-            "{n} nodes is beyond the exact recursion ({THEORY_MAX_NODES}), and the per-node condition fails"
-        )));
     }
     let lambda = if spec.kind == SchemeKind::NoCooperation {
         DMatrix::identity(n, n)
     } else {
         weights.matrix().clone()
     };
-    if steady_state_msd(&lambda, data, &spec.mu, true).is_none() {
-        return Err(refuse(
-            "the MSD recursion of diffusion LMS with these step sizes and weights diverges".into(),
-        ));
+    let refuse = |detail: String| StabilityError::MeanSquareUnstable {
+        scheme: spec.kind.to_string(),
+        detail,
+        bound,
+        nodes: format!("; above it: node(s) {}", above.join(", ")),
+    };
+    match Recursion::new(&lambda, data, &spec.mu, true).decide(budget) {
+        Ok(Verdict::Stable { .. }) => Ok(()),
+        Ok(Verdict::Unstable { lower }) => Err(refuse(format!(
+            "the MSD recursion of diffusion LMS with these step sizes and weights diverges (its spectral radius is at least {lower:.6})"
+        ))),
+        Ok(Verdict::Edge { lower, upper }) => Err(refuse(format!(
+            "the MSD recursion of diffusion LMS with these step sizes and weights is at the edge of stability (spectral radius between {lower:.9} and {upper:.9})"
+        ))),
+        Err(reason) => Err(StabilityError::Undecided {
+            scheme: spec.kind.to_string(),
+            reason,
+            bound,
+            nodes: above.join(", "),
+        }),
     }
-    Ok(())
 }
 
 fn unstable(scheme: SchemeKind, a: &SchemeAnalysis) -> StabilityError {

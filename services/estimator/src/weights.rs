@@ -27,6 +27,12 @@ pub enum CombinationRule {
     RelativeDegree,
     /// An explicit `N x N` matrix, row `i` holding node `i`'s weights.
     Matrix(Vec<Vec<f64>>),
+    /// Explicit weights on the graph's links: `lambda_ii` by node, and `(i, k, lambda_ik)`
+    /// (0-based) for the links given a weight (a link not listed weighs 0; each at most once).
+    Links {
+        self_weights: Vec<f64>,
+        links: Vec<(usize, usize, f64)>,
+    },
 }
 
 /// A validated combination matrix, stored densely and as sparse rows for the hot path.
@@ -86,6 +92,39 @@ impl CombinationWeights {
                     for (k, &v) in row.iter().enumerate() {
                         dense[(i, k)] = v;
                     }
+                }
+            }
+            CombinationRule::Links {
+                self_weights,
+                links,
+            } => {
+                if self_weights.len() != n {
+                    return Err(ConfigError::WrongLength {
+                        what: "self weights".into(),
+                        expected: n,
+                        got: self_weights.len(),
+                    });
+                }
+                for (i, &v) in self_weights.iter().enumerate() {
+                    dense[(i, i)] = v;
+                }
+                let mut given = std::collections::HashSet::new();
+                for &(i, k, v) in links {
+                    if i >= n || k >= n || i == k || !topology.are_linked(i, k) {
+                        return Err(ConfigError::WeightOutsideGraph {
+                            row: i.saturating_add(1),
+                            col: k.saturating_add(1),
+                            value: v,
+                        });
+                    }
+                    if !given.insert((i, k)) {
+                        return Err(ConfigError::out_of_range(
+                            "links",
+                            "each link at most once",
+                            format!("({}, {}) twice", i + 1, k + 1),
+                        ));
+                    }
+                    dense[(i, k)] = v;
                 }
             }
         }
