@@ -112,15 +112,11 @@ pub fn with_theory(
     } else {
         weights.matrix().clone()
     };
-    let mut theory = |fourth: bool| {
-        Recursion::new(&lambda, data, &spec.mu, fourth)
-            .steady_state_msd(budget)
-            .ok()
-            .flatten()
-            .map(db)
-    };
-    analysis.theory_steady_state_msd_db = theory(true);
-    analysis.theory_steady_state_msd_db_second_order = theory(false);
+    // both forms from one Stein operator: B does not depend on the fourth-moment term
+    if let Ok(steady) = Recursion::new(&lambda, data, &spec.mu, true).steady_states(budget) {
+        analysis.theory_steady_state_msd_db = steady.gaussian.map(db);
+        analysis.theory_steady_state_msd_db_second_order = steady.second_order.map(db);
+    }
     analysis
 }
 
@@ -202,12 +198,13 @@ pub fn analyze_mean(
     }
 }
 
-/// Largest network for which the theoretical MSD is computed (the direct solve costs about
-/// `4 K N^4` operations, `K` the number of doublings: ~6e9 at 100 nodes); larger networks
-/// report none.
+/// Largest network for which the theoretical MSD is computed (a Stein solve costs `4 K N^3`
+/// operations, `K` the number of doublings, and the steady state takes up to `N` of them);
+/// larger networks report none.
 pub const THEORY_MAX_NODES: usize = 100;
 
-/// Work bound of the theory of one scheme, in floating-point operations (a few seconds).
+/// Work bound of the theory of one scheme, in floating-point operations (about 1 s here; see
+/// [`crate::stability::CHECK_FLOPS`]).
 pub const THEORY_FLOPS: f64 = 2e10;
 
 /// Largest network whose adaptation block is decomposed exactly (Schur); beyond, see

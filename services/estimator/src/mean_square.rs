@@ -13,7 +13,7 @@
 //! to its fixed point needs about `1 / (1 - rho)` steps: millions for small step sizes, an
 //! unbounded number near the edge. Instead:
 //!
-//! 1. **A sufficient condition in `O(E)`.** For `P ⪰ 0`, `|P_ij| <= sqrt(P_ii P_jj)` and
+//! 1. **A sufficient condition in `O(E)` per step** (after one `O(N^2)` read of the matrix). For `P ⪰ 0`, `|P_ij| <= sqrt(P_ii P_jj)` and
 //!    Cauchy–Schwarz over each (stochastic) row give `diag F(P) <= M diag P` entrywise with
 //!    `M_ij = s_i lambda_ij c_j^2 + lambda_ij^2 gamma_j` (`c_j = 1 - mu_j r_u`, `s_i` the row
 //!    sum). `F` is monotone on the cone, so `rho(M) < 1` implies `F^k(P) -> 0`. Without
@@ -113,6 +113,15 @@ impl<'a> Budget<'a> {
     }
 }
 
+/// The steady-state network MSD (linear) of both forms of the recursion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SteadyStates {
+    /// With the Gaussian fourth-moment term (what a simulation should match).
+    pub gaussian: Option<f64>,
+    /// The second-order form, without it.
+    pub second_order: Option<f64>,
+}
+
 /// What the checks found.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
@@ -186,23 +195,15 @@ impl Recursion {
             })
             .collect();
         budget.spend((n * n) as f64)?;
-        let mut v = DVector::from_element(n, 1.0);
-        for _ in 0..MAX_POWER_STEPS {
+        let bracket = perron_bracket(n, EDGE, budget, |v, budget| {
             budget.spend(2.0 * entries.len() as f64)?;
             let mut w = DVector::zeros(n);
             for &(i, j, x) in &entries {
                 w[i] += x * v[j];
             }
-            let (lower, upper) = collatz_wielandt(&v, &w);
-            if upper < 1.0 {
-                return Ok(true);
-            }
-            if lower >= 1.0 || upper - lower <= EDGE * upper {
-                return Ok(false);
-            }
-            v = normalized(w);
-        }
-        Ok(false)
+            Ok(w)
+        })?;
+        Ok(matches!(bracket, Bracket::Below))
     }
 
     /// Steps 1 and 2 of the module docs (the network is assumed mean stable: `rho(B) < 1`).
@@ -218,58 +219,63 @@ impl Recursion {
                 upper: 1.0,
             });
         };
-        let n = self.n();
-        let mut v = DVector::from_element(n, 1.0);
-        for _ in 0..MAX_POWER_STEPS {
-            let w = self.apply_t(&stein, &v, budget)?;
-            let (lower, upper) = collatz_wielandt(&v, &w);
-            if upper < 1.0 {
-                return Ok(Verdict::Stable {
-                    certificate: "exact: rho(T) < 1 (Stein equation by doubling)",
-                });
-            }
-            if lower >= 1.0 {
-                return Ok(Verdict::Unstable { lower });
-            }
-            if upper - lower <= EDGE {
-                return Ok(Verdict::Edge { lower, upper });
-            }
-            v = normalized(w);
-        }
-        Ok(Verdict::Edge {
-            lower: 0.0,
-            upper: f64::INFINITY,
+        let bracket = perron_bracket(self.n(), EDGE, budget, |v, budget| {
+            self.apply_t(&stein, v, budget)
+        })?;
+        Ok(match bracket {
+            Bracket::Below => Verdict::Stable {
+                certificate: "exact: rho(T) < 1 (Stein equation by doubling)",
+            },
+            Bracket::AtLeast(lower) => Verdict::Unstable { lower },
+            Bracket::Around(lower, upper) => Verdict::Edge { lower, upper },
         })
     }
 
-    /// Step 3: the steady-state network MSD (linear), `None` when the recursion has no
-    /// non-negative fixed point (mean-square unstable, or `B` too close to the edge).
-    pub fn steady_state_msd(&self, budget: &mut Budget) -> Result<Option<f64>, Stop> {
-        let n = self.n();
+    /// Step 3: the steady-state network MSD (linear) with the fourth-moment term (when this
+    /// recursion has it) and without it, from one Stein operator; each `None` when the
+    /// recursion has no non-negative fixed point (mean-square unstable, or `B` too close to
+    /// the edge).
+    pub fn steady_states(&self, budget: &mut Budget) -> Result<SteadyStates, Stop> {
+        let none = SteadyStates {
+            gaussian: None,
+            second_order: None,
+        };
         let Some(stein) = Stein::new(&self.b, budget)? else {
-            return Ok(None);
+            return Ok(none);
         };
         let c = self.congruence(&DVector::from_column_slice(&self.noise), budget)?;
+        // without the fourth-moment term T = 0: p = p0
         let p0 = stein.solve(c, budget)?.diagonal();
-        let p = if self.gamma.iter().all(|&g| g == 0.0) {
-            p0
+        let second_order = self.msd(&p0);
+        let gaussian = if self.gamma.iter().all(|&g| g == 0.0) {
+            second_order
         } else if let Some(p) = self.neumann(&stein, &p0, budget)? {
-            p
+            self.msd(&p)
         } else {
-            let Some(p) = self.explicit(&stein, &p0, budget)? else {
-                return Ok(None);
-            };
-            p
+            self.explicit(&stein, &p0, budget)?
+                .and_then(|p| self.msd(&p))
         };
+        Ok(SteadyStates {
+            gaussian,
+            second_order,
+        })
+    }
+
+    /// [`steady_states`](Self::steady_states): the form this recursion was built for.
+    pub fn steady_state_msd(&self, budget: &mut Budget) -> Result<Option<f64>, Stop> {
+        Ok(self.steady_states(budget)?.gaussian)
+    }
+
+    /// `m sum(p) / N`, or `None` for an impossible `p = diag P`.
+    fn msd(&self, p: &DVector<f64>) -> Option<f64> {
         if p.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Ok(None);
+            return None;
         }
-        Ok(Some(self.dimension * p.sum() / n as f64))
+        Some(self.dimension * p.sum() / self.n() as f64)
     }
 
     /// `p = sum_k T^k p0` while it converges fast (the fourth-moment coupling is usually a small
-    /// perturbation: `rho(T)` about 0.1 at the paper's step sizes, 15 terms), one Stein solve a
-    /// term; `None` after [`NEUMANN_TERMS`] terms (or `N`, if fewer), when the explicit `T`
+    /// perturbation), one Stein solve a term; `None` after [`NEUMANN_TERMS`] terms (or `N`, if fewer), when the explicit `T`
     /// (`N` solves) is cheaper.
     fn neumann(
         &self,
@@ -370,6 +376,45 @@ impl Stein {
         }
         Ok(x)
     }
+}
+
+/// Where a power iteration left the Perron root of a non-negative operator.
+enum Bracket {
+    /// Certified below 1.
+    Below,
+    /// Certified at least this, which is at least 1.
+    AtLeast(f64),
+    /// Still around 1 when the bracket closed (within `edge`) or the steps ran out.
+    Around(f64, f64),
+}
+
+/// Power iteration of `apply` (a non-negative operator on `R^n`) from the ones vector, with
+/// the Collatz–Wielandt bracket of its spectral radius after each step: stops as soon as the
+/// bracket excludes 1, closes within `edge` of it, or after [`MAX_POWER_STEPS`].
+fn perron_bracket(
+    n: usize,
+    edge: f64,
+    budget: &mut Budget,
+    mut apply: impl FnMut(&DVector<f64>, &mut Budget) -> Result<DVector<f64>, Stop>,
+) -> Result<Bracket, Stop> {
+    let mut v = DVector::from_element(n, 1.0);
+    let mut last = (0.0, f64::INFINITY);
+    for _ in 0..MAX_POWER_STEPS {
+        let w = apply(&v, budget)?;
+        let (lower, upper) = collatz_wielandt(&v, &w);
+        if upper < 1.0 {
+            return Ok(Bracket::Below);
+        }
+        if lower >= 1.0 {
+            return Ok(Bracket::AtLeast(lower));
+        }
+        if upper - lower <= edge * upper.max(1.0) {
+            return Ok(Bracket::Around(lower, upper));
+        }
+        last = (lower, upper);
+        v = normalized(w);
+    }
+    Ok(Bracket::Around(last.0, last.1))
 }
 
 /// `(min_i w_i / v_i, max_i w_i / v_i)` for `w = A v`, `A >= 0`, `v > 0`: the bracket of

@@ -14,7 +14,7 @@
 //!    iterations). A configuration where every node meets the per-node sufficient condition
 //!    `mu_k < 2 / ((m + 2) r_u)` (each node's own LMS mean-square stable) is accepted at once;
 //!    otherwise [`crate::mean_square::Recursion::decide`] answers, by direct methods (a diagonal
-//!    bound in `O(E)`, then the exact condition through a Stein equation solved by doubling),
+//!    bound, `O(E)` per power step, then the exact condition through a Stein equation solved by doubling),
 //!    within a work bound ([`CHECK_FLOPS`], counted in operations so that the control service
 //!    and every node that re-checks the configuration reach the same answer). A configuration
 //!    that cannot be decided within it, or that sits at the edge, is refused and says so.
@@ -67,8 +67,9 @@ pub enum StabilityError {
     },
 }
 
-/// Work bound of [`check`], in floating-point operations (a few seconds on one core; the
-/// exact test of a 100-node network takes a few percent of it).
+/// Work bound of [`check`], in floating-point operations: about 1 s on one core of the 2-core
+/// machine here (`controlbench`'s 1000-node refusal spends it in 1.05 s); the exact test of the
+/// 100-node frontier network is decided in 32 ms.
 pub const CHECK_FLOPS: f64 = 2e10;
 
 /// The check of the module docs within [`CHECK_FLOPS`]: the mean analysis (no theory) when

@@ -21,9 +21,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use diffusion_control::{NetworkConfig, Versioned, validate};
+use diffusion_control::{Invalid, NetworkConfig, Versioned, validate};
 use diffusion_estimator::Scenario;
-use diffusion_estimator::stability::per_node_bound;
+use diffusion_estimator::stability::{StabilityError, per_node_bound};
 use nalgebra::DMatrix;
 use prost::Message;
 
@@ -92,7 +92,7 @@ fn main() -> Result<()> {
             let (time, verdict) = median(args.repeat, || {
                 match validate::validate(config.clone(), &scenario) {
                     Ok(_) => "accepted".to_string(),
-                    Err(e) => refusal(&e.to_string()),
+                    Err(e) => refusal(&e),
                 }
             });
             let cap = Duration::from_secs_f64(args.baseline_secs);
@@ -112,14 +112,17 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// The error's code-like gist.
-fn refusal(message: &str) -> String {
-    if message.contains("could not be decided") {
-        "refused: undecided within the work bound".into()
-    } else if message.contains("mean square") {
-        "refused: mean-square unstable".into()
-    } else {
-        format!("refused: {}", message.chars().take(60).collect::<String>())
+/// What kind of refusal `e` is.
+fn refusal(e: &Invalid) -> String {
+    match e {
+        Invalid::Stability(StabilityError::Undecided { .. }) => {
+            "refused: undecided within the work bound".into()
+        }
+        Invalid::Stability(StabilityError::MeanSquareUnstable { .. }) => {
+            "refused: mean-square unstable".into()
+        }
+        Invalid::Stability(StabilityError::Unstable { .. }) => "refused: mean unstable".into(),
+        Invalid::Config(e) => format!("refused: {e}"),
     }
 }
 
