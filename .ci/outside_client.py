@@ -9,7 +9,11 @@ deployment's `observer`, say). --expect-nothing turns it into the stranger's tes
 only if the session is refused or hears no message at all. --forge-as K publishes well-formed
 lies for --seconds instead of listening: updates claiming node K on node/K/update (a seq far
 ahead, values near the sanity bound) and a plausible, stable configuration one version ahead
-of --config-version; the caller checks that nothing changed.
+of --config-version; the caller checks that nothing changed. --budget B counts every message
+payload byte under diffusion/<network>/** instead, per node, over the iterations between its
+first and last telemetry report heard, and exits non-zero if a node published more than B
+bytes per iteration (the wire budget of `diffusion run`: 16 for adaptive-single-bit, 4 for
+batched-single-bit-x16).
 
     pip install -r .ci/requirements-compose.txt
     python3 .ci/outside_client.py --connect tcp/127.0.0.1:7447 --network paper --nodes 7
@@ -50,7 +54,11 @@ def main():
     ap.add_argument("--network", default="paper")
     ap.add_argument("--nodes", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--min", type=int, default=50, help="messages of each kind per node")
+    ap.add_argument("--min", type=int, default=50, help="updates per node")
+    ap.add_argument("--min-telemetry", type=int, default=3,
+                    help="telemetry reports per node (a node reports twice per second)")
+    ap.add_argument("--budget", type=float, metavar="B",
+                    help="count every byte instead: at most B bytes per node-iteration")
     ap.add_argument("--ca", help="the deployment's CA certificate (PEM)")
     ap.add_argument("--cert", help="this client's certificate (PEM), for mutual TLS")
     ap.add_argument("--key", help="this client's private key (PEM)")
@@ -77,6 +85,8 @@ def main():
         conf.insert_json5(f"{tls}/enable_mtls", "true")
     if args.forge_as:
         return forge(pb, conf, args)
+    if args.budget is not None:
+        return budget(pb, conf, args)
     counts = collections.Counter()
     failures = []
     lock = threading.Lock()
@@ -133,11 +143,69 @@ def main():
         if heard:
             sys.exit(f"a client that should hear nothing heard {heard} messages")
         return
-    missing = [name for name, c in report.items() if c < args.min]
+    missing = [name for name, c in report.items()
+               if c < (args.min if name.startswith("update") else args.min_telemetry)]
     if bad:
         sys.exit(f"{len(bad)} messages did not decode, e.g. {bad[:3]}")
     if missing:
-        sys.exit(f"fewer than {args.min} messages from: {missing}")
+        sys.exit(f"fewer than {args.min} updates or {args.min_telemetry} reports from: {missing}")
+
+
+def budget(pb, conf, args):
+    """Every payload byte under the network's prefix, per node and kind; iterations from the
+    nodes' own telemetry: the bytes after a node's first report and up to its last are what it
+    published for the iterations between them."""
+    lock = threading.Lock()
+    nodes = {k: {"bytes": collections.Counter(), "first": None, "last": None}
+             for k in range(1, args.nodes + 1)}
+    others = collections.Counter()
+
+    def on_sample(sample):
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        parts = key.split("/")
+        with lock:
+            node = None
+            if len(parts) >= 5 and parts[2] == "node" and parts[3].isdigit():
+                node = nodes.get(int(parts[3]))
+            if node is None:
+                others[parts[-1]] += len(payload)
+                return
+            kind = parts[4]
+            node["bytes"][kind] += len(payload)
+            if kind == "telemetry":
+                t = pb.Telemetry()
+                t.ParseFromString(payload)
+                mark = (t.seq, dict(node["bytes"]))
+                if node["first"] is None:
+                    node["first"] = mark
+                if node["last"] is None or t.seq > node["last"][0]:
+                    node["last"] = mark
+
+    session = zenoh.open(conf)
+    sub = session.declare_subscriber(f"diffusion/{args.network}/**", on_sample)
+    time.sleep(args.seconds)
+    sub.undeclare()
+    session.close()
+    report, over, silent = {}, [], []
+    with lock:
+        for k, node in nodes.items():
+            if node["first"] is None or node["last"][0] <= node["first"][0]:
+                silent.append(k)
+                continue
+            (a, before), (b, after) = node["first"], node["last"]
+            per = {kind: (after.get(kind, 0) - before.get(kind, 0)) / (b - a) for kind in after}
+            total = sum(per.values())
+            report[f"node {k}"] = {"iterations": b - a, "bytes_per_iteration": round(total, 3),
+                                   **{kind: round(v, 3) for kind, v in per.items()}}
+            if total > args.budget:
+                over.append((k, round(total, 3)))
+        rest = dict(others)
+    print(json.dumps({"budget": args.budget, "nodes": report, "not_a_node": rest}))
+    if silent:
+        sys.exit(f"nodes without two telemetry reports: {silent}")
+    if over:
+        sys.exit(f"over the budget of {args.budget} bytes per node-iteration: {over}")
 
 
 def forge(pb, conf, args):

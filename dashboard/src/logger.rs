@@ -7,8 +7,10 @@
 //! drives it from its logging thread.
 //!
 //! What it logs (entity paths in [`crate::entities`]):
-//! - per report that is not thinned ([`Policy::node_every`]): `nodes/<k>/msd_db` (when the
-//!   report carries an MSD) and `nodes/<k>/estimate` (m scalars), at `iteration = seq`;
+//! - per report that is not thinned ([`Policy::node_every`]): `nodes/<k>/msd_db` at every
+//!   iteration its MSD trace covers (a node reports a few times per second, with the MSD of
+//!   each iteration since its previous report; thinned to every `node_every`-th) and
+//!   `nodes/<k>/estimate` (m scalars) at `iteration = seq`;
 //! - `nodes/<k>/payload_bits`, `…/updates_dropped`, `…/updates_rejected`, `…/resyncs`: step
 //!   series (`StepAfter`), logged on the node's first report, whenever the value changes, and
 //!   at least every [`Policy::topology_every`] of its iterations so the line reaches the
@@ -69,6 +71,9 @@ pub enum Refusal {
     Dimension,
     /// A NaN or infinite estimate value, or an MSD that is not a finite non-negative number.
     NotFinite,
+    /// An MSD trace that does not check ([`diffusion_proto::telemetry::msd_series`]): too
+    /// long, not ending at the report's iteration, or beyond the dB range.
+    Trace,
 }
 
 /// What the logger did so far.
@@ -324,6 +329,10 @@ impl Logger {
         {
             return Outcome::Refused(Refusal::NotFinite);
         }
+        // the MSD of every iteration since the node's previous report
+        let Ok(series) = diffusion_proto::telemetry::msd_series(t) else {
+            return Outcome::Refused(Refusal::Trace);
+        };
         let seq = t.seq;
         let node = &self.nodes[k - 1];
         let mut events = Vec::new();
@@ -346,7 +355,12 @@ impl Logger {
         if restarted {
             self.network.restart(k);
         }
-        self.network.report(k, seq, t.msd);
+        if series.is_empty() {
+            self.network.report(k, seq, None);
+        }
+        for &(s, msd) in &series {
+            self.network.report(k, s, Some(msd));
+        }
         let node = &mut self.nodes[k - 1];
         if restarted {
             node.last_logged = None;
@@ -371,7 +385,7 @@ impl Logger {
             self.check(r);
         }
         let outcome = if due {
-            self.log_node(k, t);
+            self.log_node(k, t, &series, wall);
             Outcome::Logged
         } else {
             Outcome::Thinned
@@ -381,10 +395,23 @@ impl Logger {
         outcome
     }
 
-    fn log_node(&mut self, k: usize, t: &pb::Telemetry) {
+    fn log_node(&mut self, k: usize, t: &pb::Telemetry, series: &[(u64, f64)], wall: f64) {
         let seq = t.seq;
         let node = &self.nodes[k - 1];
         let p = node.paths.clone();
+        // the trace before this report's own iteration: one point per iteration (thinned
+        // to every `node_every`-th, counted from the last logged point)
+        let mut result = Ok(());
+        let mut at = node.last_logged.map(|(s, _)| s);
+        let every = self.policy.node_every;
+        for &(s, msd) in series.iter().filter(|(s, _)| *s < seq) {
+            if at.is_none_or(|a| s >= a.saturating_add(every)) {
+                self.set_time(s, Some(wall));
+                result = result.and(self.rec.log(p.msd_db.clone(), &Scalars::new([db(msd)])));
+                at = Some(s);
+            }
+        }
+        self.set_time(seq, Some(wall));
         let bits = match node.last_logged {
             Some((s0, b0)) if seq > s0 && t.payload_bits_sent >= b0 => {
                 Some((t.payload_bits_sent - b0) as f64 / (seq - s0) as f64)
@@ -392,9 +419,8 @@ impl Logger {
             _ => None,
         };
         let previous = node.steps;
-        let mut result = Ok(());
         if let Some(msd) = t.msd {
-            result = self.rec.log(p.msd_db, &Scalars::new([db(msd)]));
+            result = result.and(self.rec.log(p.msd_db, &Scalars::new([db(msd)])));
         }
         let r = self
             .rec

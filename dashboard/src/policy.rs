@@ -1,8 +1,10 @@
 //! How the dashboard keeps up with the network, and what it gives up when it cannot.
 //!
-//! Nodes publish telemetry every iteration: up to ~1000 reports/s per node, ~7000/s for the
-//! paper network, 100 000/s for 100 nodes. The path is zenoh callback → bounded queue → one
-//! logging thread (see [`crate::inbox`]). The policy, in order:
+//! Nodes publish telemetry at the network's telemetry rate (2 reports/s per node by default,
+//! at most 1000), each report carrying the MSD of every iteration since the previous one; a
+//! node iterating at 1000 Hz thus hands the logger 1000 MSD points per second in a few
+//! messages. The path is zenoh callback → bounded queue → one logging thread (see
+//! [`crate::inbox`]). The policy, in order:
 //!
 //! 1. **Queue overflow coalesces per node.** The queue holds [`Policy::queue_capacity`]
 //!    reports. When it is full, a node's newest report waits in a one-report slot of its own

@@ -148,6 +148,7 @@ fn config(version: u64, kind: SchemeKind) -> WireConfig {
         sigma: vec![0.5; n],
         projection_std: 1.0,
         weights: diffusion_proto::LinkWeights::of(s.weights.matrix(), &s.topology),
+        telemetry_hz: None,
     }
 }
 
@@ -180,6 +181,7 @@ fn telemetry(k: u32, t: u64) -> pb::Telemetry {
         updates_rejected: 0,
         resyncs: if k == 5 { t / 250 } else { 0 },
         updates_sent: t,
+        ..Default::default()
     }
 }
 

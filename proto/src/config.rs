@@ -113,6 +113,8 @@ pub struct WireConfig {
     pub sigma: Vec<f64>,
     pub projection_std: f64,
     pub weights: LinkWeights,
+    /// Telemetry reports per second per node (`None`: the network file's rate).
+    pub telemetry_hz: Option<f64>,
 }
 
 fn shape(what: &'static str, expected: usize, got: usize) -> Result<(), WireError> {
@@ -217,6 +219,12 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
         {
             return Err(WireError::NotFinite);
         }
+        // 0 (absent): the rate of the network file
+        let telemetry_hz = if msg.telemetry_hz == 0.0 {
+            None
+        } else {
+            Some(crate::telemetry::check_telemetry_hz(msg.telemetry_hz)?)
+        };
         Ok(Self {
             version: msg.version,
             nodes,
@@ -229,6 +237,7 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
                 links: msg.link_weights,
                 symmetric: msg.symmetric,
             },
+            telemetry_hz,
         })
     }
 }
@@ -245,6 +254,7 @@ impl From<&WireConfig> for pb::NetworkConfig {
             self_weights: c.weights.self_weights.clone(),
             link_weights: c.weights.links.clone(),
             symmetric: c.weights.symmetric,
+            telemetry_hz: c.telemetry_hz.unwrap_or(0.0),
         }
     }
 }
@@ -305,6 +315,7 @@ mod tests {
             sigma: vec![0.5; n],
             projection_std: 1.0,
             weights: LinkWeights::of(m, &s.topology),
+            telemetry_hz: Some(5.0),
         }
     }
 
@@ -448,6 +459,7 @@ mod tests {
                 links: vec![1.0 / n as f64; n * (n - 1)],
                 symmetric: false,
             },
+            telemetry_hz: None,
         };
         let bytes = c.encode_to_vec();
         assert!(bytes.len() > crate::MAX_MESSAGE_BYTES);

@@ -11,6 +11,7 @@
 //! ([`Decoder::apply`](diffusion_estimator::scheme::Decoder::apply)).
 
 mod config;
+pub mod telemetry;
 
 use diffusion_estimator::frontier::{MAX_BATCH, MAX_QUANT_BITS, MIN_QUANT_BITS};
 use diffusion_estimator::scheme::Payload;
@@ -67,6 +68,10 @@ pub enum WireError {
     },
     #[error("configuration does not fit the network: {0}")]
     Config(String),
+    #[error("telemetry trace refused: {0}")]
+    Trace(String),
+    #[error("telemetry rate {0} Hz is out of range (0.1..=1000 reports per second)")]
+    TelemetryRate(String),
 }
 
 /// A checked update: node `sender` (1-based) encoded `payload` at its iteration `seq` under
@@ -579,6 +584,7 @@ mod tests {
             self_weights: vec![0.9, 0.9],
             link_weights: vec![0.1],
             symmetric: true,
+            telemetry_hz: 5.0,
         };
         assert_eq!(pb::NetworkConfig::decode(&*c.encode_to_vec()), Ok(c));
         let a = pb::ConfigAck {

@@ -103,7 +103,13 @@ use zenoh::sample::SampleKind;
 pub use axum::http::{Method, StatusCode};
 pub use diffusion_control::ApiOptions;
 
+pub mod wire;
+
 /// How many times opening a session on a fresh port is tried.
+/// The harness's telemetry rate: faster than a deployment's default (2 Hz), so that tests
+/// that wait for a node's next report wait 50 ms, not 500.
+pub const HARNESS_TELEMETRY_HZ: f64 = 20.0;
+
 const OPEN_ATTEMPTS: usize = 10;
 /// How many times a restarted node tries its old endpoint (the old listener may linger).
 const REOPEN_ATTEMPTS: usize = 20;
@@ -180,7 +186,9 @@ pub struct HarnessConfig {
     /// Each node stops after this many iterations (`None`: when stopped).
     pub iterations: Option<u64>,
     pub keyframe_every: u64,
-    pub telemetry_every: u64,
+    /// Telemetry reports per second per node (version 0's rate; the control service, when
+    /// there is one, starts with it too).
+    pub telemetry_hz: f64,
     pub round_timeout: Duration,
     /// How long a node waits for its neighbours, and the harness for every node, at start.
     pub startup_timeout: Duration,
@@ -205,8 +213,9 @@ pub struct HarnessConfig {
 }
 
 impl HarnessConfig {
-    /// Free-running at 1000 Hz (unlimited), keyframes every 100 updates, telemetry every
-    /// iteration, a clique, 8192 telemetry samples kept per node.
+    /// Free-running at 1000 Hz (unlimited), keyframes every 100 updates, telemetry at
+    /// [`HARNESS_TELEMETRY_HZ`] (each report with the MSD of every iteration since the one
+    /// before), a clique, the MSD of 8192 iterations kept per node.
     pub fn new(
         network: impl Into<String>,
         scenario: Arc<Scenario>,
@@ -223,7 +232,7 @@ impl HarnessConfig {
             },
             iterations: None,
             keyframe_every: 100,
-            telemetry_every: 1,
+            telemetry_hz: HARNESS_TELEMETRY_HZ,
             round_timeout: Duration::from_secs(2),
             startup_timeout: Duration::from_secs(20),
             stale_after: Duration::from_secs(2),
@@ -322,11 +331,18 @@ impl Observed {
         if view.latest.as_ref().is_some_and(|l| t.seq < l.seq) {
             view.history.clear();
         }
-        if let Some(msd) = t.msd {
+        // every iteration since the previous report (a trace that does not check is a lie:
+        // the report's own (seq, msd) still counts)
+        let series = diffusion_proto::telemetry::msd_series(&t)
+            .unwrap_or_else(|_| t.msd.map(|m| vec![(t.seq, m)]).unwrap_or_default());
+        for point in series {
+            if view.history.back().is_some_and(|&(s, _)| point.0 <= s) {
+                continue;
+            }
             if view.history.len() >= self.capacity {
                 view.history.pop_front();
             }
-            view.history.push_back((t.seq, msd));
+            view.history.push_back(point);
         }
         view.latest = Some(t);
     }
@@ -561,6 +577,10 @@ async fn open_control(
     config: &HarnessConfig,
     options: ApiOptions,
 ) -> Result<Control, HarnessError> {
+    let options = ApiOptions {
+        telemetry_hz: config.telemetry_hz,
+        ..options
+    };
     let (state, nodes) = diffusion_control::zenoh_state(
         session,
         &config.network,
@@ -734,7 +754,7 @@ impl Harness {
         spec.iterations = c.iterations;
         spec.mode = c.mode;
         spec.keyframe_every = c.keyframe_every;
-        spec.telemetry_every = c.telemetry_every;
+        spec.telemetry_hz = c.telemetry_hz;
         spec.round_timeout = c.round_timeout;
         spec.startup_timeout = c.startup_timeout;
         spec.stale_after = c.stale_after;

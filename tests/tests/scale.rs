@@ -62,7 +62,6 @@ async fn a_hundred_node_network_runs_in_one_process() {
     };
     config.iterations = Some(ITERATIONS);
     config.links = LinkPlan::Neighbours;
-    config.telemetry_every = 1;
     config.history = ITERATIONS as usize;
     config.startup_timeout = Duration::from_secs(60);
     let rss_before = rss_bytes();

@@ -79,7 +79,9 @@ pub async fn run(
                 }
                 let mut m = marks.lock().unwrap_or_else(|e| e.into_inner());
                 let mark = &mut m[k - 1];
-                if t.seq == 1 && mark.first.is_none() {
+                // the node's first report: it covers round 1 (a report carries the rounds
+                // since the previous one; at 1000 reports/s it comes within a millisecond)
+                if mark.first.is_none() {
                     mark.first = Some(now);
                 }
                 if t.seq == rounds {
@@ -100,6 +102,8 @@ pub async fn run(
         spec.mode = Mode::Lockstep;
         spec.iterations = Some(rounds);
         spec.startup_timeout = Duration::from_secs(20);
+        // the fastest telemetry a configuration allows: the marks above come from it
+        spec.telemetry_hz = *diffusion_proto::telemetry::TELEMETRY_HZ_RANGE.end();
         let (session, shutdown) = (session.clone(), shutdown.clone());
         tasks.push(tokio::spawn(async move {
             run_node(&session, spec, shutdown).await

@@ -342,6 +342,8 @@ pub struct NetworkConfig {
     /// Standard deviation of the entries of the projections `C(t)`, `c(t)`.
     pub projection_std: f64,
     pub combination: Combination,
+    /// Telemetry reports per second per node (the network's telemetry rate; 0.1..=1000).
+    pub telemetry_hz: f64,
 }
 
 impl NetworkConfig {
@@ -361,6 +363,7 @@ impl NetworkConfig {
             sigma: spec.sigma.clone(),
             projection_std: spec.projection_std,
             combination: Combination::infer(&scenario.weights, &scenario.topology),
+            telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
         })
     }
 
@@ -399,6 +402,9 @@ impl NetworkConfig {
         }
         if let Some(combination) = &patch.combination {
             next.combination = combination.clone();
+        }
+        if let Some(hz) = patch.telemetry_hz {
+            next.telemetry_hz = hz;
         }
         Ok(next)
     }
@@ -457,6 +463,10 @@ pub struct NetworkPatch {
     pub projection_std: Option<f64>,
     #[serde(default, deserialize_with = "optional_object")]
     pub combination: Option<Combination>,
+    /// Telemetry reports per second per node (0.1..=1000): how often each node tells its
+    /// estimate, counters and the MSD of every iteration since its previous report.
+    #[serde(default)]
+    pub telemetry_hz: Option<f64>,
 }
 
 impl NetworkPatch {

@@ -30,7 +30,7 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
     );
     sample(&mut out, "diffusion_nodes", None, nodes as f64);
     type Field = fn(&NodeLive) -> Option<f64>;
-    let per_node: [(&str, &str, &str, Field); 12] = [
+    let per_node: [(&str, &str, &str, Field); 14] = [
         ("diffusion_node_up", "gauge", "1 if the node is up.", |n| {
             Some(if n.alive { 1.0 } else { 0.0 })
         }),
@@ -61,8 +61,20 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
         (
             "diffusion_node_encoded_bytes_sent_total",
             "counter",
-            "Encoded wire bytes sent.",
+            "Update message bytes published (keyframes included).",
             |n| Some(n.encoded_bytes_sent as f64),
+        ),
+        (
+            "diffusion_node_published_bytes_total",
+            "counter",
+            "Message payload bytes published: updates, keyframes, telemetry, acks.",
+            |n| Some(n.published_bytes as f64),
+        ),
+        (
+            "diffusion_node_published_bytes_per_iteration",
+            "gauge",
+            "Message payload bytes published per iteration of the node, in total.",
+            |n| n.published_bytes_per_iteration,
         ),
         (
             "diffusion_node_updates_sent_total",

@@ -72,6 +72,13 @@ pub struct NodeLive {
     /// Totals since the node started.
     pub payload_bits_sent: u64,
     pub encoded_bytes_sent: u64,
+    /// Every message payload byte it published: updates (keyframes included), telemetry and
+    /// configuration acks, what a subscriber to `diffusion/**` receives of it.
+    pub published_bytes: u64,
+    /// `published_bytes / seq`: what the node costs the network per iteration, beside its
+    /// payload bits (absent before its first iteration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub published_bytes_per_iteration: Option<f64>,
     /// Update messages published (fewer than `seq` when the scheme batches its bits).
     pub updates_sent: u64,
     pub updates_received: u64,
@@ -99,6 +106,8 @@ impl NodeLive {
             msd: None,
             payload_bits_sent: 0,
             encoded_bytes_sent: 0,
+            published_bytes: 0,
+            published_bytes_per_iteration: None,
             updates_sent: 0,
             updates_received: 0,
             updates_dropped: 0,

@@ -15,7 +15,7 @@ use crate::state::StartError;
 pub const DEFAULT_LISTEN: &str = "127.0.0.1:8080";
 
 /// How the API runs.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ApiOptions {
     /// When set, every mutation needs `Authorization: Bearer <token>`.
     pub token: Option<String>,
@@ -26,6 +26,9 @@ pub struct ApiOptions {
     /// Where every accepted version is kept ([`crate::state_file`]); `None`: nowhere (a
     /// restart starts again from the network file's version 0).
     pub state_file: Option<crate::state_file::StateFile>,
+    /// Version 0's telemetry rate, in reports per second per node: what the nodes run before
+    /// any change (the network file's `[node] telemetry_hz`).
+    pub telemetry_hz: f64,
 }
 
 impl Default for ApiOptions {
@@ -35,6 +38,7 @@ impl Default for ApiOptions {
             apply_timeout: Duration::from_secs(5),
             request_timeout: Duration::from_secs(30),
             state_file: None,
+            telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
         }
     }
 }
@@ -114,6 +118,8 @@ impl ControlSection {
             // the file's path here, the network name from the network file: see
             // `diffusion control`, which joins them into a `StateFile`
             state_file: None,
+            // the network file's `[node] telemetry_hz`: `diffusion control` sets it
+            ..ApiOptions::default()
         })
     }
 }

@@ -66,7 +66,7 @@ pub fn initial_version(
     }
     let initial = Versioned {
         version: 0,
-        config: validate::initial(scenario, scheme)?,
+        config: validate::initial(scenario, scheme)?.with_telemetry_hz(options.telemetry_hz)?,
     };
     persist(&initial, options)?;
     Ok(initial)

@@ -79,6 +79,13 @@ struct OnDisk {
     sigma: Vec<f64>,
     projection_std: f64,
     combination: Combination,
+    /// Absent in files written before the telemetry rate was part of a version.
+    #[serde(default = "default_telemetry_hz")]
+    telemetry_hz: f64,
+}
+
+fn default_telemetry_hz() -> f64 {
+    diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ
 }
 
 /// Where the control service keeps its configuration, and for which network.
@@ -143,6 +150,7 @@ impl StateFile {
             sigma: disk.sigma,
             projection_std: disk.projection_std,
             combination: disk.combination,
+            telemetry_hz: disk.telemetry_hz,
         };
         let config = validate::validate(config, scenario)
             .map_err(|e| corrupt(format!("version {}: {e}", disk.version)))?;
@@ -165,6 +173,7 @@ impl StateFile {
             sigma: c.sigma.clone(),
             projection_std: c.projection_std,
             combination: c.combination.clone(),
+            telemetry_hz: c.telemetry_hz,
         };
         let mut text = serde_json::to_string_pretty(&disk).map_err(|e| StateFileError::Write {
             path: self.path.clone(),

@@ -65,6 +65,19 @@ impl ValidConfig {
         self.config.projection_std
     }
 
+    /// Telemetry reports per second per node.
+    pub fn telemetry_hz(&self) -> f64 {
+        self.config.telemetry_hz
+    }
+
+    /// This configuration at another telemetry rate (checked; the rate does not change
+    /// stability).
+    pub fn with_telemetry_hz(mut self, hz: f64) -> Result<Self, Invalid> {
+        check_telemetry_hz(hz)?;
+        self.config.telemetry_hz = hz;
+        Ok(self)
+    }
+
     /// The checked combination matrix.
     pub fn weights(&self) -> &CombinationWeights {
         &self.weights
@@ -140,8 +153,16 @@ pub fn validate_within(
     if !(std.is_finite() && std > 0.0) {
         return Err(ConfigError::out_of_range("projection_std", "positive and finite", std).into());
     }
+    check_telemetry_hz(config.telemetry_hz)?;
     let weights = CombinationWeights::new(&config.combination.rule(), &scenario.topology)?;
     finish(config, weights, scenario, cancel)
+}
+
+/// A telemetry rate within [`TELEMETRY_HZ_RANGE`](diffusion_proto::telemetry::TELEMETRY_HZ_RANGE).
+fn check_telemetry_hz(hz: f64) -> Result<(), ConfigError> {
+    diffusion_proto::telemetry::check_telemetry_hz(hz)
+        .map(|_| ())
+        .map_err(|_| ConfigError::out_of_range("telemetry_hz", "0.1..=1000 reports per second", hz))
 }
 
 /// The configuration scheme `scheme` of `scenario` starts with, with the scenario's weights

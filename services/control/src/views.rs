@@ -29,6 +29,8 @@ pub struct NetworkView {
     /// The resulting weights on the graph's links (`{"rule": "links", ...}`, as a PATCH takes
     /// them); the dense matrix is `GET /v1/network/matrix`.
     pub weights: Combination,
+    /// Telemetry reports per second per node.
+    pub telemetry_hz: f64,
 }
 
 impl NetworkView {
@@ -45,6 +47,7 @@ impl NetworkView {
             projection_std: c.projection_std(),
             combination: c.config().combination.clone(),
             weights: Combination::links_of(c.weights(), &c.base().topology),
+            telemetry_hz: c.telemetry_hz(),
         }
     }
 }

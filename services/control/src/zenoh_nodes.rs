@@ -129,6 +129,7 @@ pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
         self_weights: links.self_weights,
         link_weights: links.links,
         symmetric: links.symmetric,
+        telemetry_hz: c.telemetry_hz(),
     }
 }
 
@@ -642,6 +643,12 @@ impl Nodes for ZenohNodes {
                     live.msd = t.msd;
                     live.payload_bits_sent = t.payload_bits_sent;
                     live.encoded_bytes_sent = t.encoded_bytes_sent;
+                    live.published_bytes = t
+                        .encoded_bytes_sent
+                        .saturating_add(t.telemetry_bytes_sent)
+                        .saturating_add(t.ack_bytes_sent);
+                    live.published_bytes_per_iteration = (t.seq > 0)
+                        .then(|| live.published_bytes as f64 / t.seq as f64);
                     live.updates_received = t.updates_received;
                     live.updates_dropped = t.updates_dropped;
                     live.updates_rejected = t.updates_rejected;
@@ -773,6 +780,10 @@ fn decode_running(
         sigma: params.sigma().to_vec(),
         projection_std: params.projection_std(),
         combination: crate::config::Combination::infer(params.weights(), &scenario.topology),
+        // a node that runs the file's rate got no rate from a control service
+        telemetry_hz: wire
+            .telemetry_hz
+            .unwrap_or(diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ),
     };
     let valid = crate::validate::validate(config, scenario).map_err(|e| e.to_string())?;
     Ok(Versioned {

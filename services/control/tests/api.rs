@@ -619,6 +619,7 @@ async fn the_request_timeout_answers_in_json() {
         apply_timeout: Duration::from_millis(50),
         request_timeout: Duration::from_millis(300),
         state_file: None,
+        ..ApiOptions::default()
     };
     let state = ControlState::from_scenario(
         Arc::new(Scenario::paper_fig3()),

@@ -36,6 +36,7 @@ fn start(path: &Path) -> Result<(Router, Arc<FakeNodes>), String> {
         apply_timeout: Duration::from_millis(150),
         request_timeout: Duration::from_secs(10),
         state_file: Some(StateFile::new(path, "paper")),
+        ..ApiOptions::default()
     };
     let state = ControlState::from_scenario(
         Arc::new(Scenario::paper_fig3()),

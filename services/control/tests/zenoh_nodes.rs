@@ -462,6 +462,9 @@ async fn live_reflects_telemetry_and_liveliness_and_ignores_garbage() {
         updates_rejected: 1,
         resyncs: 2,
         updates_sent: 42,
+        telemetry_bytes_sent: 378,
+        ack_bytes_sent: 42,
+        ..Default::default()
     };
     // garbage, a sender that disagrees with its key, an id out of range: all ignored
     session
@@ -514,6 +517,8 @@ async fn live_reflects_telemetry_and_liveliness_and_ignores_garbage() {
     assert_eq!(l.msd, Some(0.125));
     assert_eq!(l.payload_bits_sent, 42 * 64);
     assert_eq!(l.encoded_bytes_sent, 42 * 80);
+    assert_eq!(l.published_bytes, 42 * 80 + 378 + 42);
+    assert_eq!(l.published_bytes_per_iteration, Some(90.0));
     assert_eq!(l.updates_sent, 42);
     assert_eq!(
         (
@@ -553,6 +558,7 @@ async fn a_patch_answers_200_once_every_live_node_acked_and_504_naming_the_lagga
         apply_timeout: Duration::from_millis(1000),
         request_timeout: Duration::from_secs(10),
         state_file: None,
+        ..ApiOptions::default()
     };
     let (state, nodes) = zenoh_state(&control, net, paper(), 1, options)
         .await
@@ -731,6 +737,7 @@ async fn without_a_state_file_the_service_adopts_what_most_nodes_run() {
         apply_timeout: Duration::from_millis(500),
         request_timeout: Duration::from_secs(10),
         state_file: None,
+        ..ApiOptions::default()
     };
     let (state, _nodes) = zenoh_state(&control, net, paper(), 1, options)
         .await

@@ -74,6 +74,8 @@ pub fn run(args: Args) -> Result<()> {
     options.state_file = state_path
         .as_ref()
         .map(|p| diffusion_control::StateFile::new(p, file.network.clone()));
+    // version 0 is what the nodes of this file run before any change
+    options.telemetry_hz = file.node.telemetry_hz;
     let addr = args.api.clone().unwrap_or_else(|| section.listen.clone());
     let scenario = Arc::new(file.scenario()?);
     let scheme = file.scheme_index(&scenario)?;

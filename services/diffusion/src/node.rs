@@ -98,6 +98,12 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "msd": r.msd,
         "payload_bits_sent": r.counters.payload_bits_sent,
         "encoded_bytes_sent": r.encoded_bytes_sent,
+        "telemetry_bytes_sent": r.sent.telemetry,
+        "ack_bytes_sent": r.sent.acks,
+        "reply_bytes_sent": r.sent.replies,
+        "published_bytes": r.published_bytes(),
+        "published_bytes_per_iteration": (r.iterations > 0)
+            .then(|| r.published_bytes() as f64 / r.iterations as f64),
         "updates_sent": r.counters.updates_sent,
         "updates_received": r.counters.updates_received,
         "updates_dropped": r.counters.updates_dropped,

@@ -427,6 +427,8 @@ fn print_summary(label: &str, reports: &[NodeReport]) {
     let iterations: u64 = reports.iter().map(|r| r.iterations).sum();
     let bits: u64 = reports.iter().map(|r| r.counters.payload_bits_sent).sum();
     let bytes: u64 = reports.iter().map(|r| r.encoded_bytes_sent).sum();
+    let published: u64 = reports.iter().map(|r| r.published_bytes()).sum();
+    let telemetry: u64 = reports.iter().map(|r| r.sent.telemetry).sum();
     let messages: u64 = reports.iter().map(|r| r.counters.updates_sent).sum();
     let resyncs: u64 = reports.iter().map(|r| r.counters.resyncs).sum();
     let dropped: u64 = reports.iter().map(|r| r.counters.updates_dropped).sum();
@@ -439,12 +441,15 @@ fn print_summary(label: &str, reports: &[NodeReport]) {
     };
     if !msds.is_empty() {
         println!(
-            "{label}: network MSD {:.2} dB after {} iterations per node (min {}), {:.1} payload bits, {:.1} wire bytes and {:.3} update messages per node-iteration, {dropped} updates lost, {resyncs} resyncs",
+            "{label}: network MSD {:.2} dB after {} iterations per node (min {}), {:.1} payload bits and {:.2} bytes published per node-iteration (updates and keyframes {:.2}, telemetry {:.2}, acks {:.3}), {:.3} update messages per node-iteration, {dropped} updates lost, {resyncs} resyncs",
             db(msds.iter().sum::<f64>() / msds.len() as f64),
             iterations / reports.len().max(1) as u64,
             reports.iter().map(|r| r.iterations).min().unwrap_or(0),
             per(bits),
+            per(published),
             per(bytes),
+            per(telemetry),
+            per(published - bytes - telemetry),
             per(messages),
         );
     }

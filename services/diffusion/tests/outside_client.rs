@@ -1,12 +1,15 @@
 //! DESIGN §3: the network of `diffusion run` is reachable at its `--zenoh-listen` endpoint by
 //! any zenoh session that connects there (peer mode, multicast off): it sees every node's
-//! updates and telemetry, and they decode. SIGTERM stops it cleanly.
+//! updates and telemetry, and they decode (telemetry at its default 2 reports per second, each
+//! with an MSD trace that checks and follows on from the previous report's). SIGTERM stops it
+//! cleanly.
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use diffusion_proto::telemetry::msd_series;
 use diffusion_proto::{WireUpdate, pb};
 use prost::Message;
 
@@ -53,13 +56,26 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         )
         .await
         .unwrap();
-    let (t, b) = (telemetry.clone(), bad.clone());
+    // per node: the last iteration reported, and reports whose trace does not follow on
+    let last: Arc<Vec<AtomicU64>> = Arc::new((0..8).map(|_| AtomicU64::new(0)).collect());
+    let gaps = Arc::new(AtomicU64::new(0));
+    let (t, b, l, g) = (telemetry.clone(), bad.clone(), last.clone(), gaps.clone());
     let _telemetry = session
         .declare_subscriber("diffusion/paper/node/*/telemetry")
         .callback(
             move |sample| match pb::Telemetry::decode(&*sample.payload().to_bytes()) {
-                Ok(m) if (1..=7).contains(&m.sender) && m.estimate.len() == 6 => {
-                    t[m.sender as usize].fetch_add(1, Ordering::Relaxed);
+                Ok(m)
+                    if (1..=7).contains(&m.sender)
+                        && m.estimate.len() == 6
+                        && msd_series(&m).is_ok_and(|s| !s.is_empty()) =>
+                {
+                    let k = m.sender as usize;
+                    let previous = l[k].swap(m.seq, Ordering::Relaxed);
+                    // (a report with no iteration since the previous one has no trace)
+                    if previous != 0 && !m.msd_trace.is_empty() && m.first_seq != previous + 1 {
+                        g.fetch_add(1, Ordering::Relaxed);
+                    }
+                    t[k].fetch_add(1, Ordering::Relaxed);
                 }
                 _ => {
                     b.fetch_add(1, Ordering::Relaxed);
@@ -69,8 +85,9 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         .await
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
-    let everyone = |v: &[AtomicU64]| (1..=7).all(|k| v[k].load(Ordering::Relaxed) >= 50);
-    while !(everyone(&senders) && everyone(&telemetry)) && Instant::now() < deadline {
+    let everyone = |v: &[AtomicU64], min: u64| (1..=7).all(|k| v[k].load(Ordering::Relaxed) >= min);
+    // 50 updates (50 ms at 1000 Hz), 5 reports (2.5 s at 2 per second)
+    while !(everyone(&senders, 50) && everyone(&telemetry, 5)) && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     // SIGTERM stops every node cleanly: exit 0 and the summary.
@@ -92,12 +109,12 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         v[1..].iter().map(|c| c.load(Ordering::Relaxed)).collect()
     };
     assert!(
-        everyone(&senders),
+        everyone(&senders, 50),
         "updates per node: {:?}",
         counts(&senders)
     );
     assert!(
-        everyone(&telemetry),
+        everyone(&telemetry, 5),
         "telemetry per node: {:?}",
         counts(&telemetry)
     );
@@ -105,6 +122,11 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         bad.load(Ordering::Relaxed),
         0,
         "messages that did not decode"
+    );
+    assert_eq!(
+        gaps.load(Ordering::Relaxed),
+        0,
+        "reports whose MSD trace does not start after the previous report"
     );
     assert!(stopped.is_some_and(|s| s.success()), "SIGTERM: {stopped:?}");
     assert!(

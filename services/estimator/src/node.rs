@@ -531,6 +531,9 @@ pub struct NodeCore {
     walk: TargetWalk,
     projections: ProjectionCache,
     t: u64,
+    /// The iteration the node started after (0, or the round it joined a running lockstep
+    /// network at, [`start_at`](Self::start_at)): at `t == started_at` it has sent nothing.
+    started_at: u64,
     last_error_sq: f64,
     counters: NodeCounters,
     limits: InputLimits,
@@ -591,6 +594,7 @@ impl NodeCore {
             target: Some(draw.target),
             projections: ProjectionCache::new(seed),
             t: 0,
+            started_at: 0,
             last_error_sq: 0.0,
             counters: NodeCounters::default(),
             limits: InputLimits::default(),
@@ -829,7 +833,7 @@ impl NodeCore {
         let start = carried_replica(
             boundary.kind,
             &boundary.held,
-            self.t == 0,
+            self.t == self.started_at,
             next.kind,
             self.m,
         );
@@ -1243,6 +1247,22 @@ impl NodeCore {
         }
     }
 
+    /// A node that starts inside a running lockstep network: its next iteration is
+    /// `round + 1`, the network's. Only before its first iteration (`false`, and nothing
+    /// changes, otherwise or beyond [`MAX_SEQ`](crate::limits::MAX_SEQ)). The data source,
+    /// the drifting target and the projections are random access, so they seek there; the
+    /// estimate and the replicas start from zero as at any start (the neighbours reset theirs
+    /// of this node when they see it come back, [`rejoin`](Self::rejoin), and its first
+    /// update, at `round + 1`, is a gap to them: they take its snapshot).
+    pub fn start_at(&mut self, round: u64) -> bool {
+        if self.t != 0 || round > crate::limits::MAX_SEQ {
+            return false;
+        }
+        self.t = round;
+        self.started_at = round;
+        true
+    }
+
     /// The combination step of the current iteration: `w_i` from `phi_i` and the replicas of
     /// the live neighbours. With every neighbour live the weights are exactly the
     /// configuration's; otherwise they are renormalized to sum to one over the live ones.
@@ -1300,6 +1320,29 @@ impl NodeCore {
 mod tests {
     use super::*;
     use crate::sim::Trial;
+
+    /// A node that joins a running lockstep network at round `R` draws the observation of
+    /// iteration `R + 1` (the simulator's), its first update is `R + 1`, and it starts from a
+    /// zero estimate (its a-priori error is `d(R + 1)` itself); it can do so only before its
+    /// first iteration, and not past the bound on sequence numbers.
+    #[test]
+    fn a_node_joining_at_a_round_draws_that_rounds_observation() {
+        let scenario = Scenario::paper_fig3();
+        let (index, seed, round) = (2, 7, 500);
+        let mut node = NodeCore::new(&scenario, 0, index, seed);
+        assert!(!node.start_at(crate::limits::MAX_SEQ + 1));
+        assert!(node.start_at(round));
+        let (seq, _) = node.adapt_and_encode();
+        assert_eq!(seq, round + 1);
+        assert_eq!(node.iteration(), round + 1);
+        let draw = scenario.data.draw_trial(scenario.nodes(), seed);
+        let mut source = NodeSource::new(seed, index, &scenario.data, draw.noise_variance[index]);
+        let mut u = vec![0.0; scenario.dimension()];
+        let d = source.sample(round + 1, &draw.target, &mut u);
+        assert_eq!(node.squared_error(), d * d);
+        assert!(!node.start_at(10), "only before the first iteration");
+        assert_eq!(node.iteration(), round + 1);
+    }
 
     /// Runs the nodes of `scheme` in lockstep for `iterations`, delivering `deliver(t, from, to)`.
     #[allow(clippy::needless_range_loop)] // nodes address each other by index

@@ -100,7 +100,8 @@ pub struct NodeSection {
     /// Free-running pace of the synthetic and CSV sources; 0: as fast as possible.
     pub rate_hz: f64,
     pub keyframe_every: u64,
-    pub telemetry_every: u64,
+    /// Telemetry reports per second (version 0's rate; the control service may change it).
+    pub telemetry_hz: f64,
     pub round_timeout_ms: u64,
     pub startup_timeout_ms: u64,
     pub stale_after_ms: u64,
@@ -112,7 +113,7 @@ impl Default for NodeSection {
             mode: ModeName::FreeRunning,
             rate_hz: 1000.0,
             keyframe_every: 100,
-            telemetry_every: 1,
+            telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
             round_timeout_ms: 2000,
             startup_timeout_ms: 10_000,
             stale_after_ms: 2000,
@@ -321,7 +322,8 @@ impl NetworkFile {
         };
         spec.target = self.source.target.clone();
         spec.keyframe_every = n.keyframe_every;
-        spec.telemetry_every = n.telemetry_every.max(1);
+        spec.telemetry_hz = diffusion_proto::telemetry::check_telemetry_hz(n.telemetry_hz)
+            .map_err(|e| ConfigFileError::Invalid(format!("node.telemetry_hz: {e}")))?;
         spec.round_timeout = Duration::from_millis(n.round_timeout_ms);
         spec.startup_timeout = Duration::from_millis(n.startup_timeout_ms);
         spec.stale_after = Duration::from_millis(n.stale_after_ms.max(1));

@@ -126,16 +126,14 @@ pub(crate) async fn run(
                             (session.clone(), shell.links.keys.clone(), resync_tx.clone());
                         let timeout = spec.round_timeout;
                         let wanted = shell.resync_seq(slot);
+                        let alive = shell.links.alive_probe(slot);
                         tokio::spawn(async move {
-                            let s = fetch_state(&session, &keys, k, wanted, timeout).await;
+                            let s = fetch_state(&session, &keys, k, wanted, timeout, alive).await;
                             let _ = tx.send((k, s)).await;
                         });
                     }
                 }
-                let last = spec.iterations == Some(t);
-                if last || t.is_multiple_of(spec.telemetry_every.max(1)) {
-                    shell.links.publish_telemetry(&shell.telemetry()).await?;
-                }
+                shell.report_iteration(spec.iterations == Some(t)).await?;
                 if ticker.is_none() {
                     // unpaced: let the rest of the runtime in between iterations
                     tokio::task::yield_now().await;
@@ -143,8 +141,8 @@ pub(crate) async fn run(
             }
         }
     }
-    if shell.core.iteration() > 0 {
-        shell.links.publish_telemetry(&shell.telemetry()).await?;
+    if shell.core.iteration() > 0 && spec.iterations != Some(shell.core.iteration()) {
+        shell.report_now().await?;
     }
     Ok(shell.report())
 }

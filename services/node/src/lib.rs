@@ -42,6 +42,7 @@ mod keys;
 mod links;
 mod lockstep;
 mod progress;
+mod reporting;
 pub mod security;
 mod shell;
 mod source;
@@ -61,6 +62,7 @@ pub use config::{ConfigFileError, NetworkFile, SecuritySection, ZenohSection};
 pub use faults::Faults;
 pub use inspect::{Inspection, Inspector, ReplicaState};
 pub use keys::Keys;
+pub use links::SentBytes;
 pub use progress::{Progress, ProgressSnapshot};
 pub use source::{Observation, SourceError, SourceSpec, csv_path_for, load_csv};
 
@@ -115,8 +117,9 @@ pub struct NodeSpec {
     pub target: Option<Vec<f64>>,
     /// A keyframe every this many updates of a stateful scheme (0: never).
     pub keyframe_every: u64,
-    /// Telemetry every this many iterations (and after the last).
-    pub telemetry_every: u64,
+    /// Telemetry reports per second under version 0 (and after the last iteration); a
+    /// configuration from the control service may give another rate.
+    pub telemetry_hz: f64,
     /// How long a lockstep round waits for the neighbours' updates and resyncs.
     pub round_timeout: Duration,
     /// How long to wait for every neighbour to come alive before starting (lockstep: an
@@ -157,7 +160,7 @@ impl NodeSpec {
             source: SourceSpec::Synthetic,
             target: None,
             keyframe_every: 100,
-            telemetry_every: 1,
+            telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
             round_timeout: Duration::from_secs(2),
             startup_timeout: Duration::from_secs(10),
             stale_after: Duration::from_secs(2),
@@ -186,11 +189,25 @@ pub struct NodeReport {
     pub forged: u64,
     /// Observations refused or lost (wrong dimension, not finite, queue full).
     pub bad_samples: u64,
+    /// Update messages published, keyframes included, in bytes.
     pub encoded_bytes_sent: u64,
+    /// What else it published (telemetry, acks) and answered (state, configuration).
+    pub sent: SentBytes,
     /// Configuration messages refused (malformed, or not fitting this node).
     pub bad_configs: u64,
     /// The configuration version it ran last.
     pub config_version: u64,
+    /// Lockstep: rounds that ended without the update or state of a neighbour that was still
+    /// live (the round timeout ran out; a neighbour that left meanwhile does not count).
+    pub rounds_timed_out: u64,
+}
+
+impl NodeReport {
+    /// Every message payload byte the node published: updates (keyframes included),
+    /// telemetry and acks (what a subscriber to `diffusion/**` receives of it).
+    pub fn published_bytes(&self) -> u64 {
+        self.encoded_bytes_sent + self.sent.telemetry + self.sent.acks
+    }
 }
 
 /// Runs one node until its iterations are done, its data ends, or `shutdown`.
@@ -246,6 +263,7 @@ pub async fn run_node(
         spec.scenario.clone(),
         spec.faults.clone(),
         spec.keyframe_every,
+        spec.telemetry_hz,
     );
     shell.inspector = spec.inspector.clone();
     shell.progress = spec.progress.clone();

@@ -88,6 +88,9 @@ pub(crate) struct Presence {
     pub alive: AtomicBool,
     /// How many times its token appeared: more than once means it restarted.
     pub arrivals: AtomicU64,
+    /// How many times its token went away: a node that starts while its neighbours saw it
+    /// leave is rejoining a running network (see [`latest_rounds`]).
+    pub departures: AtomicU64,
 }
 
 /// What a neighbour's telemetry tells besides its iteration.
@@ -97,6 +100,24 @@ pub(crate) struct Heard {
     pub reports: AtomicU64,
     /// The configuration version its latest telemetry names.
     pub version: AtomicU64,
+}
+
+/// Message payload bytes a node put on the network besides its updates (totals since start).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SentBytes {
+    /// Telemetry reports published.
+    pub telemetry: u64,
+    /// Configuration acknowledgements published.
+    pub acks: u64,
+    /// Answers on its queryables: state snapshots (resync) and its running configuration.
+    pub replies: u64,
+}
+
+#[derive(Debug, Default)]
+struct SentCounters {
+    telemetry: AtomicU64,
+    acks: AtomicU64,
+    replies: AtomicU64,
 }
 
 /// A bounded queue fed by a zenoh callback; `overflow` counts what did not fit.
@@ -144,6 +165,7 @@ pub(crate) struct Links {
     telemetry: Publisher<'static>,
     acks: Publisher<'static>,
     history: Arc<Mutex<VecDeque<Recorded>>>,
+    sent: Arc<SentCounters>,
     serve: JoinHandle<()>,
     /// The `NetworkConfig` bytes of the version this node runs (none under version 0, the
     /// network file's), served on `node/<k>/config`.
@@ -275,7 +297,11 @@ impl Links {
                                     p.arrivals.fetch_add(1, Ordering::Relaxed);
                                 }
                             }
-                            SampleKind::Delete => p.alive.store(false, Ordering::Relaxed),
+                            SampleKind::Delete => {
+                                if p.alive.swap(false, Ordering::Relaxed) {
+                                    p.departures.fetch_add(1, Ordering::Relaxed);
+                                }
+                            }
                         }
                     })
                     .await
@@ -295,26 +321,47 @@ impl Links {
             .await
             .map_err(zenoh_err)?;
         let history = Arc::new(Mutex::new(VecDeque::with_capacity(SNAPSHOT_HISTORY)));
+        let sent = Arc::new(SentCounters::default());
         let queryable = session
             .declare_queryable(keys.state(id))
             .await
             .map_err(zenoh_err)?;
         let serve = {
-            let history = history.clone();
+            let (history, sent) = (history.clone(), sent.clone());
+            let (presence, neighbours) = (presence.clone(), neighbours.clone());
             let key = keys.state(id);
             tokio::spawn(async move {
                 while let Ok(query) = queryable.recv_async().await {
                     let wanted: Option<u64> =
                         query.parameters().get("seq").and_then(|s| s.parse().ok());
+                    // `?rejoin=j`: neighbour j starting asks whether it restarted; only a node
+                    // that saw j's token go away answers (with its latest snapshot)
+                    if let Some(j) = query.parameters().get("rejoin") {
+                        let left = j
+                            .parse::<usize>()
+                            .ok()
+                            .and_then(|j| neighbours.iter().position(|&n| n + 1 == j))
+                            .is_some_and(|slot| {
+                                presence[slot].departures.load(Ordering::Relaxed) > 0
+                            });
+                        if !left {
+                            continue;
+                        }
+                    }
                     let snapshot = {
                         let h: std::sync::MutexGuard<'_, VecDeque<Recorded>> =
                             history.lock().unwrap_or_else(|e| e.into_inner());
                         recorded(&h, wanted)
                     };
-                    if let Some(s) = snapshot
-                        && let Err(e) = query.reply(key.as_str(), s.encode_to_vec()).await
-                    {
-                        debug!("state reply failed: {e}");
+                    if let Some(s) = snapshot {
+                        let bytes = s.encode_to_vec();
+                        let len = bytes.len() as u64;
+                        match query.reply(key.as_str(), bytes).await {
+                            Ok(()) => {
+                                sent.replies.fetch_add(len, Ordering::Relaxed);
+                            }
+                            Err(e) => debug!("state reply failed: {e}"),
+                        }
                     }
                 }
             })
@@ -325,15 +372,19 @@ impl Links {
             .await
             .map_err(zenoh_err)?;
         let serve_config = {
-            let running = running_config.clone();
+            let (running, sent) = (running_config.clone(), sent.clone());
             let key = keys.node_config(id);
             tokio::spawn(async move {
                 while let Ok(query) = config_queryable.recv_async().await {
                     let bytes = running.lock().unwrap_or_else(|e| e.into_inner()).clone();
-                    if let Some(bytes) = bytes
-                        && let Err(e) = query.reply(key.as_str(), bytes).await
-                    {
-                        debug!("config reply failed: {e}");
+                    if let Some(bytes) = bytes {
+                        let len = bytes.len() as u64;
+                        match query.reply(key.as_str(), bytes).await {
+                            Ok(()) => {
+                                sent.replies.fetch_add(len, Ordering::Relaxed);
+                            }
+                            Err(e) => debug!("config reply failed: {e}"),
+                        }
                     }
                 }
             })
@@ -357,6 +408,7 @@ impl Links {
             telemetry,
             acks,
             history,
+            sent,
             serve,
             running_config,
             serve_config,
@@ -393,10 +445,20 @@ impl Links {
     }
 
     pub async fn publish_telemetry(&self, msg: &pb::Telemetry) -> Result<(), NodeError> {
-        self.telemetry
-            .put(msg.encode_to_vec())
-            .await
-            .map_err(zenoh_err)
+        let bytes = msg.encode_to_vec();
+        self.sent
+            .telemetry
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        self.telemetry.put(bytes).await.map_err(zenoh_err)
+    }
+
+    /// What this node published besides its updates, so far.
+    pub fn sent(&self) -> SentBytes {
+        SentBytes {
+            telemetry: self.sent.telemetry.load(Ordering::Relaxed),
+            acks: self.sent.acks.load(Ordering::Relaxed),
+            replies: self.sent.replies.load(Ordering::Relaxed),
+        }
     }
 
     /// The configuration this node now runs, as received (served on `node/<k>/config`).
@@ -415,12 +477,22 @@ impl Links {
             version,
             seq,
         };
-        self.acks.put(ack.encode_to_vec()).await.map_err(zenoh_err)
+        let bytes = ack.encode_to_vec();
+        self.sent
+            .acks
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        self.acks.put(bytes).await.map_err(zenoh_err)
     }
 
     /// Whether neighbour slot `slot` has its liveliness token.
     pub fn alive(&self, slot: usize) -> bool {
         self.presence[slot].alive.load(Ordering::Relaxed)
+    }
+
+    /// A test of [`alive`](Self::alive) for slot `slot` that a task can own.
+    pub fn alive_probe(&self, slot: usize) -> impl Fn() -> bool + Send + 'static {
+        let presence = self.presence.clone();
+        move || presence[slot].alive.load(Ordering::Relaxed)
     }
 
     /// Waits until every neighbour's liveliness token is visible; the ids still missing at
@@ -448,13 +520,15 @@ impl Links {
 /// from it), or its latest (`None`: nothing held). Every reply is looked at (no consolidation:
 /// another queryable on the same key must not hide the real one); only a snapshot that names
 /// `k` and, when asked for, exactly `seq` is taken, so an answer cannot move the replica past
-/// what its sender was heard to send.
+/// what its sender was heard to send. Gives up when `alive` turns false (the neighbour's
+/// liveliness token went away: it will not get there).
 pub(crate) async fn fetch_state(
     session: &Session,
     keys: &Keys,
     k: usize,
     seq: Option<u64>,
     timeout: Duration,
+    alive: impl Fn() -> bool,
 ) -> Option<Snapshot> {
     let selector = match seq {
         Some(seq) => format!("{}?seq={seq}", keys.state(k + 1)),
@@ -463,7 +537,7 @@ pub(crate) async fn fetch_state(
     let deadline = tokio::time::Instant::now() + timeout;
     loop {
         let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-        if left.is_zero() {
+        if left.is_zero() || !alive() {
             return None;
         }
         if let Ok(replies) = session
@@ -485,6 +559,45 @@ pub(crate) async fn fetch_state(
         // the neighbour has not reached `seq` yet, or did not answer
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+}
+
+/// Node `me` (1-based) starting: the latest rounds of those of its neighbours `ks` (0-based)
+/// that saw it leave before (`state?rejoin=<me>`: a neighbour answers with its latest
+/// snapshot only if it saw `me`'s liveliness token go away, so at a network's first start
+/// nobody answers), one query each, all at once, within `timeout`. Empty: `me` is not
+/// rejoining a running network.
+pub(crate) async fn latest_rounds(
+    session: &Session,
+    keys: &Keys,
+    me: usize,
+    ks: &[usize],
+    timeout: Duration,
+) -> Vec<u64> {
+    let mut queries = tokio::task::JoinSet::new();
+    for &k in ks {
+        let (session, key) = (
+            session.clone(),
+            format!("{}?rejoin={me}", keys.state(k + 1)),
+        );
+        queries.spawn(async move {
+            let replies = session
+                .get(key)
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(timeout)
+                .await
+                .ok()?;
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.into_result()
+                    && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
+                    && s.sender as usize == k + 1
+                {
+                    return Some(s.seq);
+                }
+            }
+            None
+        });
+    }
+    queries.join_all().await.into_iter().flatten().collect()
 }
 
 /// Asks the control service for the current configuration (`None` when none answers within

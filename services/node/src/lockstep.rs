@@ -4,6 +4,15 @@
 //! `state` queryables (`?seq=t`, which answers once that neighbour has done round `t`),
 //! combine. A lost update and a slow neighbour end the same way, exactly, so the run equals
 //! the simulator's trial.
+//!
+//! **Rejoining.** A starting node asks its neighbours' `state` queryables whether it is
+//! rejoining (`?rejoin=<k>`: only a neighbour that saw its liveliness token go away answers,
+//! with its latest snapshot); if any answer, it restarted, and it starts at the median of
+//! their rounds ([`NodeCore::start_at`](diffusion_estimator::node::NodeCore::start_at)): its
+//! data source seeks there, its first update is a gap to its neighbours (who reset their
+//! replica of it when its liveliness token came back, and do not wait for it until it sent
+//! something), and its own replicas of them are gaps too, repaired from their snapshots. So
+//! the network's rounds go on, none waiting for the restarted node's past updates.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
@@ -13,7 +22,7 @@ use diffusion_proto::{Sample, WireUpdate};
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-use crate::links::{Queues, fetch_state};
+use crate::links::{Queues, fetch_state, latest_rounds};
 use crate::shell::Shell;
 use crate::{Feed, NodeError, NodeReport, NodeSpec};
 
@@ -48,6 +57,23 @@ fn take(
     shell.deliver(slot, update);
 }
 
+/// How long a starting node waits for its neighbours' latest snapshots.
+const JOIN_QUERY: Duration = Duration::from_secs(1);
+
+/// The round a restarted node joins at: the median of the latest rounds of the live
+/// neighbours that saw it leave (`None`: none did, the network is starting with it). The
+/// median, so that one neighbour claiming a far round cannot move the node there.
+async fn join_round(session: &Session, shell: &Shell) -> Option<u64> {
+    let live: Vec<usize> = (0..shell.links.neighbours.len())
+        .filter(|&s| shell.links.alive(s))
+        .map(|s| shell.links.neighbours[s])
+        .collect();
+    let me = shell.links.id;
+    let mut rounds = latest_rounds(session, &shell.links.keys, me, &live, JOIN_QUERY).await;
+    rounds.sort_unstable();
+    rounds.get(rounds.len() / 2).copied()
+}
+
 pub(crate) async fn run(
     session: &Session,
     spec: &NodeSpec,
@@ -61,6 +87,15 @@ pub(crate) async fn run(
             missing,
             waited: spec.startup_timeout,
         });
+    }
+    if let Some(round) = join_round(session, &shell).await
+        && shell.core.start_at(round)
+    {
+        tracing::info!(
+            "node {}: joins the running network at round {}",
+            shell.links.id,
+            round + 1
+        );
     }
     shell.start_config(session, &mut queues.configs).await?;
     let slots = shell.links.neighbours.len();
@@ -114,11 +149,7 @@ pub(crate) async fn run(
         shell.send(t, payload).await?;
 
         // Collect the live neighbours' updates of round t that are due.
-        let mut missing: Vec<usize> = (0..slots)
-            .filter(|&s| {
-                shell.links.alive(s) && shell.core.expects_update(shell.links.neighbours[s], t)
-            })
-            .collect();
+        let mut missing: Vec<usize> = (0..slots).filter(|&s| shell.waits_for(s, t)).collect();
         // (an update is held only ahead of its round, and its round takes it)
         for (slot, held) in early.iter_mut().enumerate() {
             if let Some(u) = held.remove(&t) {
@@ -152,15 +183,20 @@ pub(crate) async fn run(
         behind.extend((0..slots).filter(|&s| shell.core.is_behind(shell.links.neighbours[s])));
         behind.sort_unstable();
         behind.dedup();
+        let mut timed_out = false;
         for slot in behind {
             let k = shell.links.neighbours[slot];
             if !shell.links.alive(slot) || shell.faults.is_cut(me, k) {
                 continue;
             }
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-            match fetch_state(session, &shell.links.keys, k, Some(t), left).await {
+            let alive = shell.links.alive_probe(slot);
+            match fetch_state(session, &shell.links.keys, k, Some(t), left, alive).await {
                 Some(s) => shell.resynced(k, s.seq, s.config_version, &s.replica),
                 None => {
+                    // a timeout, unless the neighbour left meanwhile (its token went) or
+                    // this node is stopping
+                    timed_out |= shell.links.alive(slot) && !shutdown.is_cancelled();
                     shell.warnings.warn(Some(slot), "no state", || {
                         format!(
                             "node {}: no state of node {} for round {t}: its replica stays behind",
@@ -171,19 +207,24 @@ pub(crate) async fn run(
                 }
             }
         }
+        if timed_out {
+            shell.rounds_timed_out += 1;
+        }
         shell.core.combine();
         shell.note_progress();
         shell.serve_inspection();
-        let last = spec.iterations == Some(t);
-        if last || t.is_multiple_of(spec.telemetry_every.max(1)) {
-            shell.links.publish_telemetry(&shell.telemetry()).await?;
-        }
+        shell.report_iteration(spec.iterations == Some(t)).await?;
     }
-    // Keep serving resync queries until every live neighbour reported our last round (their
-    // telemetry), so a slower neighbour can still resync from us; bounded by the round timeout.
     let done = shell.core.iteration();
-    if shell.core.iteration() > 0 && spec.iterations.is_none_or(|n| n != done) {
-        shell.links.publish_telemetry(&shell.telemetry()).await?;
+    if done > 0 && spec.iterations.is_none_or(|n| n != done) {
+        shell.report_now().await?;
+    }
+    // After the last round: keep serving resync queries until every live neighbour reported
+    // our last round (their telemetry), so a slower neighbour can still resync from us;
+    // bounded by the round timeout. Not when stopped: the neighbours go on, and the sooner
+    // our liveliness token goes, the sooner they stop waiting for us.
+    if shutdown.is_cancelled() {
+        return Ok(shell.report());
     }
     let linger = tokio::time::Instant::now() + spec.round_timeout;
     while (0..slots)

@@ -18,6 +18,7 @@ use tracing::info;
 use crate::faults::Faults;
 use crate::inspect::{Inspection, Inspector, ReplicaState};
 use crate::links::Links;
+use crate::reporting::Reporting;
 use crate::warnings::Warnings;
 
 /// How long a starting node waits for the control service's current configuration.
@@ -39,8 +40,13 @@ pub(crate) struct Shell {
     /// The newest configuration version received and added to the core; the node switches to
     /// it at its next iteration boundary.
     wanted_version: u64,
-    /// `(version, NetworkConfig bytes)` of the versions received and not yet run (bounded).
-    received_configs: VecDeque<(u64, Vec<u8>)>,
+    /// `(version, NetworkConfig bytes, telemetry rate)` of the versions received and not yet
+    /// run (bounded).
+    received_configs: VecDeque<(u64, Vec<u8>, Option<f64>)>,
+    /// The telemetry rate of version 0 (the network file's).
+    file_telemetry_hz: f64,
+    /// When the next telemetry report goes, and the MSD trace since the last one.
+    reporting: Reporting,
     /// Configuration messages refused (malformed, or not fitting this node).
     pub bad_configs: u64,
     pub keyframe_every: u64,
@@ -59,11 +65,15 @@ pub(crate) struct Shell {
     pub last_heard: Vec<Instant>,
     /// Per neighbour slot: the telemetry messages of it seen so far.
     seen_reports: Vec<u64>,
-    /// Our last published update (a keyframe goes with the first one published after each
-    /// multiple of `keyframe_every`).
-    last_published: u64,
+    /// Updates published (every `keyframe_every`-th of a stateful scheme carries a keyframe).
+    published: u64,
     /// Per neighbour slot: updates held while its replica is behind.
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
+    /// Per neighbour slot: it restarted and has sent nothing since (it joins a lockstep
+    /// network at the round the network is at, so its past updates are not waited for).
+    joining: Vec<bool>,
+    /// Lockstep rounds that ended without a live neighbour's update or state.
+    pub rounds_timed_out: u64,
     /// Answers in-process inspection requests between steps.
     pub inspector: Option<Arc<Inspector>>,
     /// Told the node's progress every iteration.
@@ -79,11 +89,14 @@ impl Shell {
         scenario: Arc<Scenario>,
         faults: Arc<Faults>,
         keyframe_every: u64,
+        telemetry_hz: f64,
     ) -> Self {
         let n = links.neighbours.len();
         Self {
             wanted_version: core.config_version(),
             received_configs: VecDeque::with_capacity(RECEIVED_CONFIGS),
+            file_telemetry_hz: telemetry_hz,
+            reporting: Reporting::new(telemetry_hz, std::time::Instant::now()),
             core,
             links,
             faults,
@@ -97,8 +110,10 @@ impl Shell {
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
             seen_reports: vec![0; n],
-            last_published: 0,
+            published: 0,
             pending: vec![BTreeMap::new(); n],
+            joining: vec![false; n],
+            rounds_timed_out: 0,
             inspector: None,
             progress: None,
             warnings: Warnings::default(),
@@ -152,6 +167,18 @@ impl Shell {
         });
     }
 
+    /// Whether a lockstep round waits for neighbour slot `slot`'s update of round `t`: it is
+    /// counted live (liveliness, as of the last [`refresh_presence`](Self::refresh_presence)),
+    /// its scheme sends at `t`, and it is not a restarted neighbour that has sent nothing yet
+    /// (it starts at the round the network is at, not at `t`).
+    pub fn waits_for(&self, slot: usize, t: u64) -> bool {
+        let k = self.links.neighbours[slot];
+        self.links.alive(slot)
+            && self.core.is_live(k)
+            && !self.joining[slot]
+            && self.core.expects_update(k, t)
+    }
+
     fn slot(&self, k: usize) -> Option<usize> {
         self.links.neighbours.iter().position(|&n| n == k)
     }
@@ -170,6 +197,7 @@ impl Shell {
                     info!("node {}: neighbour {} restarted", self.links.id, k + 1);
                     self.core.rejoin(k);
                     self.pending[slot].clear();
+                    self.joining[slot] = true;
                 }
                 self.seen_arrivals[slot] = arrivals;
                 self.last_heard[slot] = now;
@@ -261,6 +289,7 @@ impl Shell {
             return None;
         }
         self.last_heard[slot] = Instant::now();
+        self.joining[slot] = false;
         Some(update)
     }
 
@@ -365,8 +394,9 @@ impl Shell {
     /// is counted and logged (rate-limited); nothing changes.
     pub fn on_config(&mut self, bytes: &[u8]) {
         let id = self.links.id;
-        let params = match WireConfig::decode(bytes).and_then(|c| c.params(&self.scenario.topology))
-        {
+        let decoded = WireConfig::decode(bytes)
+            .and_then(|c| Ok((c.params(&self.scenario.topology)?, c.telemetry_hz)));
+        let (params, telemetry_hz) = match decoded {
             Ok(p) => p,
             Err(e) => {
                 self.bad_configs += 1;
@@ -404,7 +434,8 @@ impl Shell {
         if self.received_configs.len() >= RECEIVED_CONFIGS {
             self.received_configs.pop_front();
         }
-        self.received_configs.push_back((version, bytes.to_vec()));
+        self.received_configs
+            .push_back((version, bytes.to_vec(), telemetry_hz));
         if version > self.wanted_version {
             self.wanted_version = version;
         }
@@ -445,11 +476,15 @@ impl Shell {
                 if let Some(at) = self
                     .received_configs
                     .iter()
-                    .position(|(v, _)| *v == version)
+                    .position(|(v, _, _)| *v == version)
+                    && let Some((_, bytes, hz)) = self.received_configs.remove(at)
                 {
-                    let (_, bytes) = self.received_configs.remove(at).unwrap_or_default();
-                    self.received_configs.retain(|(v, _)| *v > version);
+                    self.received_configs.retain(|(v, _, _)| *v > version);
                     self.links.set_running_config(bytes);
+                    self.reporting.set_rate(
+                        hz.unwrap_or(self.file_telemetry_hz),
+                        std::time::Instant::now(),
+                    );
                 }
                 info!(
                     "node {id}: runs configuration {version} from iteration {seq} ({})",
@@ -479,9 +514,9 @@ impl Shell {
     }
 
     /// Records the snapshot after our update `seq` and publishes the update, unless it is
-    /// held (`batched-single-bit` between batches: nothing goes on the wire). A stateful
-    /// scheme's update carries a keyframe when a multiple of `keyframe_every` passed since the
-    /// last one published.
+    /// held (`batched-single-bit` between batches: nothing goes on the wire). Every
+    /// `keyframe_every`-th update published of a stateful scheme carries a keyframe (counted in
+    /// updates, not iterations: a batched node's keyframes cost the same per message).
     pub async fn send(&mut self, seq: u64, payload: Payload) -> Result<(), crate::NodeError> {
         let (s, replica) = self.core.snapshot();
         debug_assert_eq!(s, seq);
@@ -490,11 +525,10 @@ impl Shell {
             self.links.record(seq, config_version, replica);
             return Ok(());
         }
+        self.published += 1;
         let every = self.keyframe_every;
-        let keyframe =
-            (every > 0 && self.core.stateful() && seq / every > self.last_published / every)
-                .then(|| replica.clone());
-        self.last_published = seq;
+        let keyframe = (every > 0 && self.core.stateful() && self.published.is_multiple_of(every))
+            .then(|| replica.clone());
         self.links.record(seq, config_version, replica);
         // no-cooperation sends an empty payload: a heartbeat that keeps lockstep rounds and
         // runtime scheme switches uniform
@@ -510,8 +544,28 @@ impl Shell {
         self.links.publish_update(bytes).await
     }
 
+    /// After an iteration: its MSD goes into the trace of the next report, and the report goes
+    /// if it is due (or `last`: the node's last iteration).
+    pub async fn report_iteration(&mut self, last: bool) -> Result<(), crate::NodeError> {
+        self.reporting
+            .record(self.core.iteration(), self.core.msd());
+        if last || self.reporting.due(std::time::Instant::now()) {
+            self.report_now().await?;
+        }
+        Ok(())
+    }
+
+    /// Publishes a telemetry report now (with the trace since the previous one).
+    pub async fn report_now(&mut self) -> Result<(), crate::NodeError> {
+        let mut t = self.telemetry();
+        self.reporting.take_into(&mut t, std::time::Instant::now());
+        self.links.publish_telemetry(&t).await
+    }
+
+    /// What the node tells of itself (without the trace: [`Self::report_now`] adds it).
     pub fn telemetry(&self) -> pb::Telemetry {
         let c = self.core.counters();
+        let sent = self.links.sent();
         pb::Telemetry {
             sender: self.links.id as u32,
             seq: self.core.iteration(),
@@ -527,6 +581,11 @@ impl Shell {
             updates_rejected: c.updates_rejected + self.malformed + self.forged,
             resyncs: c.resyncs,
             updates_sent: c.updates_sent,
+            first_seq: 0,
+            msd_trace: Vec::new(),
+            telemetry_bytes_sent: sent.telemetry,
+            ack_bytes_sent: sent.acks,
+            reply_bytes_sent: sent.replies,
         }
     }
 
@@ -541,8 +600,10 @@ impl Shell {
             forged: self.forged,
             bad_samples: self.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
             encoded_bytes_sent: self.encoded_bytes_sent,
+            sent: self.links.sent(),
             bad_configs: self.bad_configs + self.links.configs_overflow.load(Ordering::Relaxed),
             config_version: self.core.config_version(),
+            rounds_timed_out: self.rounds_timed_out,
         }
     }
 }

@@ -23,6 +23,7 @@ pub fn app(nodes: FakeNodes, token: Option<&str>) -> (Router, Arc<FakeNodes>, Co
         apply_timeout: Duration::from_millis(150),
         request_timeout: Duration::from_secs(10),
         state_file: None,
+        ..ApiOptions::default()
     };
     let state = ControlState::from_scenario(
         Arc::new(Scenario::paper_fig3()),
