@@ -25,6 +25,7 @@
 //! | [`sim`] | Monte-Carlo trials in parallel, deterministic whatever the thread count |
 //! | [`analysis`] | mean stability (paper §IV) and theoretical steady-state MSD |
 //! | [`stability`] | the one stability check (mean and mean square) every configuration path runs |
+//! | [`resilience`] | R-DLMS: each node's sliding cost of its neighbours' reconstructions, the worst left out |
 //!
 //! ## Reproducing the random numbers elsewhere
 //!
@@ -48,6 +49,7 @@ pub mod mean_square;
 pub mod network;
 pub mod node;
 pub mod projection;
+pub mod resilience;
 pub mod rng;
 pub mod scenario;
 pub mod scheme;
