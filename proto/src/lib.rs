@@ -70,7 +70,7 @@ pub enum WireError {
     Config(String),
     #[error("telemetry trace refused: {0}")]
     Trace(String),
-    #[error("telemetry rate {0} Hz is out of range (0.1..=1000 reports per second)")]
+    #[error("telemetry rate {0} Hz is out of range (1..=1000 reports per second)")]
     TelemetryRate(String),
 }
 

@@ -18,8 +18,10 @@ use crate::pb;
 /// The telemetry rate of a network whose configuration does not give one, in reports per
 /// second per node.
 pub const DEFAULT_TELEMETRY_HZ: f64 = 2.0;
-/// The telemetry rates a configuration may give, in reports per second.
-pub const TELEMETRY_HZ_RANGE: std::ops::RangeInclusive<f64> = 0.1..=1000.0;
+/// The telemetry rates a configuration may give, in reports per second: at least one per
+/// second, so that a report comes well within the 2 s after which the dashboard and a
+/// neighbour (for a batched node) take a silent node for gone.
+pub const TELEMETRY_HZ_RANGE: std::ops::RangeInclusive<f64> = 1.0..=1000.0;
 /// The resolution of the MSD trace, in dB.
 pub const TRACE_STEP_DB: f64 = 0.05;
 /// Iterations one report covers at most: a node that iterates faster than its telemetry rate
@@ -265,7 +267,7 @@ mod tests {
     #[test]
     fn telemetry_rates_are_bounded() {
         assert!(check_telemetry_hz(DEFAULT_TELEMETRY_HZ).is_ok());
-        for bad in [0.0, 0.05, 1000.5, f64::NAN, f64::INFINITY, -1.0] {
+        for bad in [0.0, 0.5, 1000.5, f64::NAN, f64::INFINITY, -1.0] {
             assert!(check_telemetry_hz(bad).is_err(), "{bad}");
         }
     }

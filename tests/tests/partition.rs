@@ -87,6 +87,15 @@ async fn a_cut_link_is_survived_and_resynced_after_healing() {
         checks.iter().all(|c| c.agrees()),
         "after healing: {checks:?}"
     );
+    // the resyncs as the ends' telemetry tells them: a report may come up to a telemetry
+    // period after the resync itself
+    let resynced = |h: &Harness| {
+        [A, B]
+            .iter()
+            .zip(&resyncs_at_cut)
+            .all(|(&k, &at_cut)| h.telemetry(k).is_some_and(|t| t.resyncs > at_cut))
+    };
+    let _ = harness.wait_until(resynced, Duration::from_secs(5)).await;
     let resyncs_after: Vec<u64> = [A, B]
         .iter()
         .map(|&k| harness.telemetry(k).map_or(0, |t| t.resyncs))

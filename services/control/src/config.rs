@@ -342,7 +342,7 @@ pub struct NetworkConfig {
     /// Standard deviation of the entries of the projections `C(t)`, `c(t)`.
     pub projection_std: f64,
     pub combination: Combination,
-    /// Telemetry reports per second per node (the network's telemetry rate; 0.1..=1000).
+    /// Telemetry reports per second per node (the network's telemetry rate; 1..=1000).
     pub telemetry_hz: f64,
 }
 
@@ -463,7 +463,7 @@ pub struct NetworkPatch {
     pub projection_std: Option<f64>,
     #[serde(default, deserialize_with = "optional_object")]
     pub combination: Option<Combination>,
-    /// Telemetry reports per second per node (0.1..=1000): how often each node tells its
+    /// Telemetry reports per second per node (1..=1000): how often each node tells its
     /// estimate, counters and the MSD of every iteration since its previous report.
     #[serde(default)]
     pub telemetry_hz: Option<f64>,

@@ -81,7 +81,7 @@ pub fn stored_version(
         return Ok(None);
     };
     let stored = file
-        .load(scenario)
+        .load(scenario, options.telemetry_hz)
         .map_err(|e| StartError::State(e.to_string()))?;
     if let Some(v) = &stored {
         tracing::info!(

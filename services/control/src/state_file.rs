@@ -79,13 +79,10 @@ struct OnDisk {
     sigma: Vec<f64>,
     projection_std: f64,
     combination: Combination,
-    /// Absent in files written before the telemetry rate was part of a version.
-    #[serde(default = "default_telemetry_hz")]
-    telemetry_hz: f64,
-}
-
-fn default_telemetry_hz() -> f64 {
-    diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ
+    /// Absent in files written before the telemetry rate was part of a version (then the
+    /// network file's rate, which those versions ran).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    telemetry_hz: Option<f64>,
 }
 
 /// Where the control service keeps its configuration, and for which network.
@@ -108,10 +105,13 @@ impl StateFile {
         &self.path
     }
 
-    /// The stored version, validated against `scenario`; `None` when there is no file.
+    /// The stored version, validated against `scenario`; `None` when there is no file. A file
+    /// written before the telemetry rate was part of a version runs `file_telemetry_hz`, the
+    /// network file's.
     pub fn load(
         &self,
         scenario: &Arc<Scenario>,
+        file_telemetry_hz: f64,
     ) -> Result<Option<Versioned<ValidConfig>>, StateFileError> {
         let text = match fs::read_to_string(&self.path) {
             Ok(t) => t,
@@ -150,7 +150,7 @@ impl StateFile {
             sigma: disk.sigma,
             projection_std: disk.projection_std,
             combination: disk.combination,
-            telemetry_hz: disk.telemetry_hz,
+            telemetry_hz: disk.telemetry_hz.unwrap_or(file_telemetry_hz),
         };
         let config = validate::validate(config, scenario)
             .map_err(|e| corrupt(format!("version {}: {e}", disk.version)))?;
@@ -173,7 +173,7 @@ impl StateFile {
             sigma: c.sigma.clone(),
             projection_std: c.projection_std,
             combination: c.combination.clone(),
-            telemetry_hz: c.telemetry_hz,
+            telemetry_hz: Some(c.telemetry_hz),
         };
         let mut text = serde_json::to_string_pretty(&disk).map_err(|e| StateFileError::Write {
             path: self.path.clone(),
@@ -236,7 +236,11 @@ mod tests {
         let d = dir("roundtrip");
         let (scenario, v0) = paper();
         let file = StateFile::new(d.join("control.json"), "paper");
-        assert!(file.load(&scenario).unwrap().is_none());
+        assert!(
+            file.load(&scenario, diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ)
+                .unwrap()
+                .is_none()
+        );
         let mut c = v0.config.config().clone();
         c.scheme = SchemeKind::ReducedDim { r: 2 };
         c.mu[2] = 0.05;
@@ -245,7 +249,10 @@ mod tests {
             config: validate::validate(c.clone(), &scenario).unwrap(),
         };
         file.save(&v7).unwrap();
-        let back = file.load(&scenario).unwrap().expect("stored");
+        let back = file
+            .load(&scenario, diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ)
+            .unwrap()
+            .expect("stored");
         assert_eq!(back.version, 7);
         assert_eq!(back.config.config(), &c);
         assert_eq!(back.config.weights().matrix(), v7.config.weights().matrix());
@@ -285,7 +292,10 @@ mod tests {
         ];
         for (text, expected) in cases {
             fs::write(&path, &text).unwrap();
-            let e = file.load(&scenario).expect_err(expected).to_string();
+            let e = file
+                .load(&scenario, diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ)
+                .expect_err(expected)
+                .to_string();
             assert!(e.contains(expected), "{expected}: {e}");
             assert!(e.contains(&path.display().to_string()), "{e}");
             assert_eq!(fs::read_to_string(&path).unwrap(), text, "overwritten");

@@ -162,7 +162,7 @@ pub fn validate_within(
 fn check_telemetry_hz(hz: f64) -> Result<(), ConfigError> {
     diffusion_proto::telemetry::check_telemetry_hz(hz)
         .map(|_| ())
-        .map_err(|_| ConfigError::out_of_range("telemetry_hz", "0.1..=1000 reports per second", hz))
+        .map_err(|_| ConfigError::out_of_range("telemetry_hz", "1..=1000 reports per second", hz))
 }
 
 /// The configuration scheme `scheme` of `scenario` starts with, with the scenario's weights

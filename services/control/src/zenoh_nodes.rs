@@ -676,14 +676,16 @@ pub async fn zenoh_state(
     let initial = match crate::state::stored_version(&scenario, &options)? {
         Some(stored) => stored,
         None => {
-            let initial = match adopt_running(session, network, &scenario).await {
-                Some(running) => running,
-                None => Versioned {
-                    version: 0,
-                    config: crate::validate::initial(&scenario, scheme)
-                        .map_err(StartError::from)?,
-                },
-            };
+            let initial =
+                match adopt_running(session, network, &scenario, options.telemetry_hz).await {
+                    Some(running) => running,
+                    None => Versioned {
+                        version: 0,
+                        config: crate::validate::initial(&scenario, scheme)
+                            .and_then(|c| c.with_telemetry_hz(options.telemetry_hz))
+                            .map_err(StartError::from)?,
+                    },
+                };
             crate::state::persist(&initial, &options)?;
             initial
         }
@@ -708,11 +710,13 @@ const ADOPT_TIMEOUT: Duration = Duration::from_secs(2);
 /// `NetworkConfig` it switched to; none under version 0): the one most of the answering nodes
 /// run, byte for byte (the newer on a tie), so that one node answering with a lie cannot
 /// take the numbering over; checked like a PATCH. `None` when no node runs anything but
-/// version 0 (or nothing answers, or nothing answers validly).
+/// version 0 (or nothing answers, or nothing answers validly). A configuration that gives no
+/// telemetry rate runs the network file's, `file_telemetry_hz`.
 pub async fn adopt_running(
     session: &Session,
     network: &str,
     scenario: &Arc<Scenario>,
+    file_telemetry_hz: f64,
 ) -> Option<Versioned<ValidConfig>> {
     let keys = Keys::new(network);
     // one query per node: the router's ACL lets a query reach node k only on node k's own
@@ -745,13 +749,15 @@ pub async fn adopt_running(
     }
     let mut candidates: Vec<(usize, Versioned<ValidConfig>)> = groups
         .into_iter()
-        .filter_map(|(bytes, count)| match decode_running(bytes, scenario) {
-            Ok(v) => Some((count, v)),
-            Err(e) => {
-                tracing::warn!("a node's running configuration is refused: {e}");
-                None
-            }
-        })
+        .filter_map(
+            |(bytes, count)| match decode_running(bytes, scenario, file_telemetry_hz) {
+                Ok(v) => Some((count, v)),
+                Err(e) => {
+                    tracing::warn!("a node's running configuration is refused: {e}");
+                    None
+                }
+            },
+        )
         .collect();
     candidates.sort_by_key(|(count, v)| (*count, v.version));
     let (count, adopted) = candidates.pop()?;
@@ -771,6 +777,7 @@ pub async fn adopt_running(
 fn decode_running(
     bytes: &[u8],
     scenario: &Arc<Scenario>,
+    file_telemetry_hz: f64,
 ) -> Result<Versioned<ValidConfig>, String> {
     let wire = diffusion_proto::WireConfig::decode(bytes).map_err(|e| e.to_string())?;
     let params = wire.params(&scenario.topology).map_err(|e| e.to_string())?;
@@ -781,9 +788,7 @@ fn decode_running(
         projection_std: params.projection_std(),
         combination: crate::config::Combination::infer(params.weights(), &scenario.topology),
         // a node that runs the file's rate got no rate from a control service
-        telemetry_hz: wire
-            .telemetry_hz
-            .unwrap_or(diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ),
+        telemetry_hz: wire.telemetry_hz.unwrap_or(file_telemetry_hz),
     };
     let valid = crate::validate::validate(config, scenario).map_err(|e| e.to_string())?;
     Ok(Versioned {

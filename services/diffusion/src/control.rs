@@ -83,7 +83,7 @@ pub fn run(args: Args) -> Result<()> {
     // loads it again once its zenoh session is open)
     if let Some(state) = &options.state_file {
         state
-            .load(&scenario)
+            .load(&scenario, options.telemetry_hz)
             .map_err(|e| UsageError(e.to_string()))?;
     }
     let who = diffusion_security::Identity::Control;

@@ -102,8 +102,10 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "ack_bytes_sent": r.sent.acks,
         "reply_bytes_sent": r.sent.replies,
         "published_bytes": r.published_bytes(),
-        "published_bytes_per_iteration": (r.iterations > 0)
-            .then(|| r.published_bytes() as f64 / r.iterations as f64),
+        "published_bytes_per_iteration": (r.iterations_run() > 0)
+            .then(|| r.published_bytes() as f64 / r.iterations_run() as f64),
+        "joined_at": r.joined_at,
+        "rounds_timed_out": r.rounds_timed_out,
         "updates_sent": r.counters.updates_sent,
         "updates_received": r.counters.updates_received,
         "updates_dropped": r.counters.updates_dropped,

@@ -424,7 +424,9 @@ where
 
 fn print_summary(label: &str, reports: &[NodeReport]) {
     let msds: Vec<f64> = reports.iter().filter_map(|r| r.msd).collect();
-    let iterations: u64 = reports.iter().map(|r| r.iterations).sum();
+    // the iterations each node ran (a node that joined a running network ran fewer than its
+    // last iteration's number)
+    let iterations: u64 = reports.iter().map(|r| r.iterations_run()).sum();
     let bits: u64 = reports.iter().map(|r| r.counters.payload_bits_sent).sum();
     let bytes: u64 = reports.iter().map(|r| r.encoded_bytes_sent).sum();
     let published: u64 = reports.iter().map(|r| r.published_bytes()).sum();

@@ -1263,6 +1263,13 @@ impl NodeCore {
         true
     }
 
+    /// The iteration the node started after: 0, or the round it joined a running lockstep
+    /// network at ([`start_at`](Self::start_at)); it ran `iteration() - started_at()`
+    /// iterations.
+    pub fn started_at(&self) -> u64 {
+        self.started_at
+    }
+
     /// The combination step of the current iteration: `w_i` from `phi_i` and the replicas of
     /// the live neighbours. With every neighbour live the weights are exactly the
     /// configuration's; otherwise they are renormalized to sum to one over the live ones.

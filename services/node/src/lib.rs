@@ -197,6 +197,9 @@ pub struct NodeReport {
     pub bad_configs: u64,
     /// The configuration version it ran last.
     pub config_version: u64,
+    /// 0, or the round it joined a running lockstep network at: it ran `iterations - joined_at`
+    /// iterations (the per-iteration figures divide by that).
+    pub joined_at: u64,
     /// Lockstep: rounds that ended without the update or state of a neighbour that was still
     /// live (the round timeout ran out; a neighbour that left meanwhile does not count).
     pub rounds_timed_out: u64,
@@ -207,6 +210,11 @@ impl NodeReport {
     /// telemetry and acks (what a subscriber to `diffusion/**` receives of it).
     pub fn published_bytes(&self) -> u64 {
         self.encoded_bytes_sent + self.sent.telemetry + self.sent.acks
+    }
+
+    /// Iterations it ran (fewer than `iterations` when it joined a running network).
+    pub fn iterations_run(&self) -> u64 {
+        self.iterations.saturating_sub(self.joined_at)
     }
 }
 

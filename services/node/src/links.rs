@@ -446,10 +446,10 @@ impl Links {
 
     pub async fn publish_telemetry(&self, msg: &pb::Telemetry) -> Result<(), NodeError> {
         let bytes = msg.encode_to_vec();
-        self.sent
-            .telemetry
-            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-        self.telemetry.put(bytes).await.map_err(zenoh_err)
+        let len = bytes.len() as u64;
+        self.telemetry.put(bytes).await.map_err(zenoh_err)?;
+        self.sent.telemetry.fetch_add(len, Ordering::Relaxed);
+        Ok(())
     }
 
     /// What this node published besides its updates, so far.
@@ -478,10 +478,10 @@ impl Links {
             seq,
         };
         let bytes = ack.encode_to_vec();
-        self.sent
-            .acks
-            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
-        self.acks.put(bytes).await.map_err(zenoh_err)
+        let len = bytes.len() as u64;
+        self.acks.put(bytes).await.map_err(zenoh_err)?;
+        self.sent.acks.fetch_add(len, Ordering::Relaxed);
+        Ok(())
     }
 
     /// Whether neighbour slot `slot` has its liveliness token.

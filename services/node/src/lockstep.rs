@@ -7,7 +7,7 @@
 //!
 //! **Rejoining.** A starting node asks its neighbours' `state` queryables whether it is
 //! rejoining (`?rejoin=<k>`: only a neighbour that saw its liveliness token go away answers,
-//! with its latest snapshot); if any answer, it restarted, and it starts at the median of
+//! with its latest snapshot); if any answer, it restarted, and it starts at the lower median of
 //! their rounds ([`NodeCore::start_at`](diffusion_estimator::node::NodeCore::start_at)): its
 //! data source seeks there, its first update is a gap to its neighbours (who reset their
 //! replica of it when its liveliness token came back, and do not wait for it until it sent
@@ -60,9 +60,10 @@ fn take(
 /// How long a starting node waits for its neighbours' latest snapshots.
 const JOIN_QUERY: Duration = Duration::from_secs(1);
 
-/// The round a restarted node joins at: the median of the latest rounds of the live
+/// The round a restarted node joins at: the lower median of the latest rounds of the live
 /// neighbours that saw it leave (`None`: none did, the network is starting with it). The
-/// median, so that one neighbour claiming a far round cannot move the node there.
+/// median, so that with three answers or more one neighbour claiming a far round cannot move
+/// the node there; the lower one, so that with two a far claim is not taken.
 async fn join_round(session: &Session, shell: &Shell) -> Option<u64> {
     let live: Vec<usize> = (0..shell.links.neighbours.len())
         .filter(|&s| shell.links.alive(s))
@@ -71,7 +72,8 @@ async fn join_round(session: &Session, shell: &Shell) -> Option<u64> {
     let me = shell.links.id;
     let mut rounds = latest_rounds(session, &shell.links.keys, me, &live, JOIN_QUERY).await;
     rounds.sort_unstable();
-    rounds.get(rounds.len() / 2).copied()
+    // the lower median: with two answers the smaller, so a far claim is not taken
+    rounds.get(rounds.len().saturating_sub(1) / 2).copied()
 }
 
 pub(crate) async fn run(
@@ -88,16 +90,21 @@ pub(crate) async fn run(
             waited: spec.startup_timeout,
         });
     }
+    shell.start_config(session, &mut queues.configs).await?;
+    // right before the first round, so that the network has not moved on meanwhile
     if let Some(round) = join_round(session, &shell).await
         && shell.core.start_at(round)
     {
+        if let Feed::Csv { next, .. } = &mut feed {
+            // row t - 1 is iteration t's
+            *next = usize::try_from(round).unwrap_or(usize::MAX);
+        }
         tracing::info!(
             "node {}: joins the running network at round {}",
             shell.links.id,
             round + 1
         );
     }
-    shell.start_config(session, &mut queues.configs).await?;
     let slots = shell.links.neighbours.len();
     let mut early: Vec<BTreeMap<u64, WireUpdate>> = vec![BTreeMap::new(); slots];
     loop {
@@ -186,12 +193,22 @@ pub(crate) async fn run(
         let mut timed_out = false;
         for slot in behind {
             let k = shell.links.neighbours[slot];
-            if !shell.links.alive(slot) || shell.faults.is_cut(me, k) {
+            if !shell.links.alive(slot) || shell.faults.is_cut(me, k) || shutdown.is_cancelled() {
                 continue;
             }
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-            let alive = shell.links.alive_probe(slot);
-            match fetch_state(session, &shell.links.keys, k, Some(t), left, alive).await {
+            let alive = {
+                let (probe, stop) = (shell.links.alive_probe(slot), shutdown.clone());
+                move || probe() && !stop.is_cancelled()
+            };
+            // a rejoined neighbour's state is taken at its first update held, whatever this
+            // node's round (its life before that is not served)
+            let at = if shell.is_joining(slot) {
+                shell.resync_seq(slot)
+            } else {
+                Some(t)
+            };
+            match fetch_state(session, &shell.links.keys, k, at, left, alive).await {
                 Some(s) => shell.resynced(k, s.seq, s.config_version, &s.replica),
                 None => {
                     // a timeout, unless the neighbour left meanwhile (its token went) or

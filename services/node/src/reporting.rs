@@ -105,7 +105,7 @@ mod tests {
     #[test]
     fn a_full_trace_is_reported_early() {
         let now = Instant::now();
-        let mut r = Reporting::new(0.1, now);
+        let mut r = Reporting::new(1.0, now);
         for t in 1..MAX_TRACE as u64 {
             r.record(t, Some(1.0));
             assert!(!r.due(now));

@@ -169,14 +169,23 @@ impl Shell {
 
     /// Whether a lockstep round waits for neighbour slot `slot`'s update of round `t`: it is
     /// counted live (liveliness, as of the last [`refresh_presence`](Self::refresh_presence)),
-    /// its scheme sends at `t`, and it is not a restarted neighbour that has sent nothing yet
-    /// (it starts at the round the network is at, not at `t`).
+    /// its scheme sends at `t`, its replica is not already past `t` (a rejoined neighbour's
+    /// first snapshot may be ahead of this node's round), and it is not a restarted neighbour
+    /// whose replica holds nothing of its new life yet (it starts at the round the network is
+    /// at, not at `t`).
     pub fn waits_for(&self, slot: usize, t: u64) -> bool {
         let k = self.links.neighbours[slot];
         self.links.alive(slot)
             && self.core.is_live(k)
             && !self.joining[slot]
+            && self.core.applied(k).is_none_or(|a| a < t)
             && self.core.expects_update(k, t)
+    }
+
+    /// Whether neighbour slot `slot` restarted and its replica holds nothing of its new life
+    /// yet.
+    pub fn is_joining(&self, slot: usize) -> bool {
+        self.joining[slot]
     }
 
     fn slot(&self, k: usize) -> Option<usize> {
@@ -186,7 +195,8 @@ impl Shell {
     /// Follows liveliness: a neighbour whose token went away (or, when `stale_after` is set,
     /// that has not been heard of for that long) is left out of the combination and the
     /// weights renormalize; one whose token came back after a restart is expected from
-    /// update 1 again.
+    /// update 1 again (or from the round it joins a lockstep network at), and counts again
+    /// once an update of it arrived.
     pub fn refresh_presence(&mut self, stale_after: Option<Duration>) {
         let now = Instant::now();
         for slot in 0..self.links.neighbours.len() {
@@ -223,7 +233,15 @@ impl Shell {
                 }
             }
             let fresh = stale_after.is_none_or(|d| now.duration_since(self.last_heard[slot]) < d);
-            let live = self.links.alive(slot) && fresh;
+            // a restarted neighbour counts again once its replica holds something of its new
+            // life (an update applied, or its snapshot): until then it is the reset one
+            if self.joining[slot]
+                && self.core.applied(k).is_some_and(|a| a > 0)
+                && !self.core.is_behind(k)
+            {
+                self.joining[slot] = false;
+            }
+            let live = self.links.alive(slot) && fresh && !self.joining[slot];
             if live != self.core.is_live(k) {
                 info!(
                     "node {}: neighbour {} is {}",
@@ -289,7 +307,6 @@ impl Shell {
             return None;
         }
         self.last_heard[slot] = Instant::now();
-        self.joining[slot] = false;
         Some(update)
     }
 
@@ -604,6 +621,7 @@ impl Shell {
             bad_configs: self.bad_configs + self.links.configs_overflow.load(Ordering::Relaxed),
             config_version: self.core.config_version(),
             rounds_timed_out: self.rounds_timed_out,
+            joined_at: self.core.started_at(),
         }
     }
 }
