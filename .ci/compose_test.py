@@ -192,6 +192,9 @@ def main():
     status, body = request("PATCH", "/v1/network", {"scheme": {"name": "single-bit-sign"}})
     if status != 200 or body["outcome"]["applied"] != list(range(1, 8)):
         sys.exit(f"PATCH single-bit-sign: {status} {body}")
+    # every node switched before the PATCH was answered; its telemetry (2 reports per
+    # second) tells it within two periods: the window starts after that
+    time.sleep(1.5)
     a = live()
     time.sleep(3)
     b = live()
