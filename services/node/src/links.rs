@@ -540,25 +540,40 @@ pub(crate) async fn fetch_state(
         if left.is_zero() || !alive() {
             return None;
         }
-        if let Ok(replies) = session
-            .get(&selector)
-            .consolidation(zenoh::query::ConsolidationMode::None)
-            .timeout(left)
-            .await
-        {
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.into_result()
-                    && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
-                    && s.sender as usize == k + 1
-                    && seq.is_none_or(|seq| s.seq == seq)
-                {
-                    return Some(s);
-                }
-            }
+        if let Some(s) = query_snapshot(session, &selector, k, seq, left).await {
+            return Some(s);
         }
         // the neighbour has not reached `seq` yet, or did not answer
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
+}
+
+/// One query of `selector` (a `state` key of neighbour `k`, 0-based): the first reply that
+/// decodes, names `k` and, when `seq` is given, is exactly at `seq`. Every reply is looked at
+/// (no consolidation: another queryable on the same key must not hide the real one).
+async fn query_snapshot(
+    session: &Session,
+    selector: &str,
+    k: usize,
+    seq: Option<u64>,
+    timeout: Duration,
+) -> Option<Snapshot> {
+    let replies = session
+        .get(selector)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .await
+        .ok()?;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.into_result()
+            && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
+            && s.sender as usize == k + 1
+            && seq.is_none_or(|seq| s.seq == seq)
+        {
+            return Some(s);
+        }
+    }
+    None
 }
 
 /// Node `me` (1-based) starting: the latest rounds of those of its neighbours `ks` (0-based)
@@ -580,21 +595,9 @@ pub(crate) async fn latest_rounds(
             format!("{}?rejoin={me}", keys.state(k + 1)),
         );
         queries.spawn(async move {
-            let replies = session
-                .get(key)
-                .consolidation(zenoh::query::ConsolidationMode::None)
-                .timeout(timeout)
+            query_snapshot(&session, &key, k, None, timeout)
                 .await
-                .ok()?;
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.into_result()
-                    && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
-                    && s.sender as usize == k + 1
-                {
-                    return Some(s.seq);
-                }
-            }
-            None
+                .map(|s| s.seq)
         });
     }
     queries.join_all().await.into_iter().flatten().collect()

@@ -65,8 +65,6 @@ pub(crate) struct Shell {
     pub last_heard: Vec<Instant>,
     /// Per neighbour slot: the telemetry messages of it seen so far.
     seen_reports: Vec<u64>,
-    /// Updates published (every `keyframe_every`-th of a stateful scheme carries a keyframe).
-    published: u64,
     /// Per neighbour slot: updates held while its replica is behind.
     pub pending: Vec<BTreeMap<u64, WireUpdate>>,
     /// Per neighbour slot: it restarted and has sent nothing since (it joins a lockstep
@@ -110,7 +108,6 @@ impl Shell {
             seen_arrivals: vec![0; n],
             last_heard: vec![Instant::now(); n],
             seen_reports: vec![0; n],
-            published: 0,
             pending: vec![BTreeMap::new(); n],
             joining: vec![false; n],
             rounds_timed_out: 0,
@@ -542,9 +539,10 @@ impl Shell {
             self.links.record(seq, config_version, replica);
             return Ok(());
         }
-        self.published += 1;
+        // the core counted this update among those sent
+        let published = self.core.counters().updates_sent;
         let every = self.keyframe_every;
-        let keyframe = (every > 0 && self.core.stateful() && self.published.is_multiple_of(every))
+        let keyframe = (every > 0 && self.core.stateful() && published.is_multiple_of(every))
             .then(|| replica.clone());
         self.links.record(seq, config_version, replica);
         // no-cooperation sends an empty payload: a heartbeat that keeps lockstep rounds and
