@@ -149,6 +149,7 @@ fn config(version: u64, kind: SchemeKind) -> WireConfig {
         projection_std: 1.0,
         weights: diffusion_proto::LinkWeights::of(s.weights.matrix(), &s.topology),
         telemetry_hz: None,
+        resilience: Default::default(),
     }
 }
 

@@ -10,6 +10,7 @@
 //! checked when it becomes [`NodeParams`] ([`WireConfig::params`]).
 
 use diffusion_estimator::node::NodeParams;
+use diffusion_estimator::resilience::Resilience;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::topology::Topology;
 use diffusion_estimator::weights::CombinationWeights;
@@ -20,6 +21,11 @@ use crate::{WireError, pb};
 
 /// Largest network a configuration message describes.
 pub const MAX_CONFIG_NODES: usize = 1024;
+
+/// Largest resilience window a configuration asks for: a node keeps `W` squared errors per
+/// neighbour, so this bounds its memory (`(neighbours + 1) * W` values: 352 kB at 10
+/// neighbours).
+pub const MAX_RESILIENCE_WINDOW: usize = 4096;
 
 /// Largest encoded `NetworkConfig` accepted, in bytes: the weights of every link of a
 /// complete graph of [`MAX_CONFIG_NODES`] nodes (its worst case), their `mu` and `sigma`, and
@@ -115,6 +121,9 @@ pub struct WireConfig {
     pub weights: LinkWeights,
     /// Telemetry reports per second per node (`None`: the network file's rate).
     pub telemetry_hz: Option<f64>,
+    /// The resilient combination (off by default; `F` is checked against the graph in
+    /// [`params`](Self::params)).
+    pub resilience: Resilience,
 }
 
 fn shape(what: &'static str, expected: usize, got: usize) -> Result<(), WireError> {
@@ -225,6 +234,24 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
         } else {
             Some(crate::telemetry::check_telemetry_hz(msg.telemetry_hz)?)
         };
+        let resilience = match msg.resilience {
+            None => Resilience::default(),
+            Some(r) => {
+                let exclude = r.exclude as usize;
+                if exclude >= nodes {
+                    return Err(WireError::Resilience(format!(
+                        "exclude = {exclude} is not below the node count {nodes}"
+                    )));
+                }
+                let window = r.window as usize;
+                if !(1..=MAX_RESILIENCE_WINDOW).contains(&window) {
+                    return Err(WireError::Resilience(format!(
+                        "window = {window} is not in 1..={MAX_RESILIENCE_WINDOW}"
+                    )));
+                }
+                Resilience { exclude, window }
+            }
+        };
         Ok(Self {
             version: msg.version,
             nodes,
@@ -238,6 +265,7 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
                 symmetric: msg.symmetric,
             },
             telemetry_hz,
+            resilience,
         })
     }
 }
@@ -255,6 +283,10 @@ impl From<&WireConfig> for pb::NetworkConfig {
             link_weights: c.weights.links.clone(),
             symmetric: c.weights.symmetric,
             telemetry_hz: c.telemetry_hz.unwrap_or(0.0),
+            resilience: c.resilience.is_on().then(|| pb::Resilience {
+                exclude: u32::try_from(c.resilience.exclude).unwrap_or(u32::MAX),
+                window: u32::try_from(c.resilience.window).unwrap_or(u32::MAX),
+            }),
         }
     }
 }
@@ -280,9 +312,13 @@ impl WireConfig {
 
     /// What a node of graph `topology` runs under this version: the weights are checked
     /// against the graph (stochastic rows, non-negative, no weight on a missing link), `mu`,
-    /// `sigma` and `projection_std` positive.
+    /// `sigma` and `projection_std` positive, the resilience's `F` below every node's
+    /// neighbour count.
     pub fn params(&self, topology: &Topology) -> Result<NodeParams, WireError> {
         shape("nodes", topology.len(), self.nodes)?;
+        self.resilience
+            .check((0..topology.len()).map(|k| (k, topology.neighbours(k).len())))
+            .map_err(|e| WireError::Resilience(e.to_string()))?;
         let dense = self.weights.matrix(topology)?;
         let weights = CombinationWeights::from_dense(dense, topology)
             .map_err(|e| WireError::Config(e.to_string()))?;
@@ -294,6 +330,7 @@ impl WireConfig {
             self.projection_std,
             weights,
         )
+        .map(|p| p.with_resilience(self.resilience))
         .map_err(|e| WireError::Config(e.to_string()))
     }
 }
@@ -316,6 +353,7 @@ mod tests {
             projection_std: 1.0,
             weights: LinkWeights::of(m, &s.topology),
             telemetry_hz: Some(5.0),
+            resilience: Resilience::default(),
         }
     }
 
@@ -460,6 +498,10 @@ mod tests {
                 symmetric: false,
             },
             telemetry_hz: None,
+            resilience: Resilience {
+                exclude: n - 1,
+                window: MAX_RESILIENCE_WINDOW,
+            },
         };
         let bytes = c.encode_to_vec();
         assert!(bytes.len() > crate::MAX_MESSAGE_BYTES);

@@ -19,7 +19,8 @@ use prost::Message;
 use thiserror::Error;
 
 pub use config::{
-    LinkWeights, MAX_CONFIG_BYTES, MAX_CONFIG_NODES, WireConfig, scheme_kind, scheme_to_proto,
+    LinkWeights, MAX_CONFIG_BYTES, MAX_CONFIG_NODES, MAX_RESILIENCE_WINDOW, WireConfig,
+    scheme_kind, scheme_to_proto,
 };
 
 /// The generated protobuf types.
@@ -72,6 +73,8 @@ pub enum WireError {
     Trace(String),
     #[error("telemetry rate {0} Hz is out of range (1..=1000 reports per second)")]
     TelemetryRate(String),
+    #[error("resilience refused: {0}")]
+    Resilience(String),
 }
 
 /// A checked update: node `sender` (1-based) encoded `payload` at its iteration `seq` under
@@ -585,6 +588,10 @@ mod tests {
             link_weights: vec![0.1],
             symmetric: true,
             telemetry_hz: 5.0,
+            resilience: Some(pb::Resilience {
+                exclude: 1,
+                window: 100,
+            }),
         };
         assert_eq!(pb::NetworkConfig::decode(&*c.encode_to_vec()), Ok(c));
         let a = pb::ConfigAck {

@@ -16,6 +16,7 @@
 use std::fmt;
 use std::marker::PhantomData;
 
+use diffusion_estimator::resilience::{DEFAULT_WINDOW, Resilience};
 use diffusion_estimator::scheme::{SchemeKind, SchemeLevel};
 use diffusion_estimator::topology::Topology;
 use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
@@ -344,6 +345,8 @@ pub struct NetworkConfig {
     pub combination: Combination,
     /// Telemetry reports per second per node (the network's telemetry rate; 1..=1000).
     pub telemetry_hz: f64,
+    /// The resilient combination (off: `exclude = 0`).
+    pub resilience: Resilience,
 }
 
 impl NetworkConfig {
@@ -364,6 +367,7 @@ impl NetworkConfig {
             projection_std: spec.projection_std,
             combination: Combination::infer(&scenario.weights, &scenario.topology),
             telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
+            resilience: spec.resilience,
         })
     }
 
@@ -405,6 +409,9 @@ impl NetworkConfig {
         }
         if let Some(hz) = patch.telemetry_hz {
             next.telemetry_hz = hz;
+        }
+        if let Some(r) = &patch.resilience {
+            next.resilience = r.resilience();
         }
         Ok(next)
     }
@@ -467,6 +474,39 @@ pub struct NetworkPatch {
     /// estimate, counters and the MSD of every iteration since its previous report.
     #[serde(default)]
     pub telemetry_hz: Option<f64>,
+    /// The resilient combination: `{"exclude": F, "window": W}` (`exclude` 0 is off; `window`
+    /// defaults to 100).
+    #[serde(default, deserialize_with = "optional_object")]
+    pub resilience: Option<ResilienceBody>,
+}
+
+/// The resilient combination as the API takes and shows it: every node leaves out of its
+/// combination up to `exclude` neighbours that score clearly worse than its own estimate on
+/// its own last `window` samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ResilienceBody {
+    /// `F`: neighbours left out at most (below every node's neighbour count; 0: off).
+    pub exclude: usize,
+    /// `W`: samples a neighbour is scored over (1..=4096; default 100).
+    #[serde(default)]
+    pub window: Option<usize>,
+}
+
+impl ResilienceBody {
+    pub fn of(r: Resilience) -> Self {
+        Self {
+            exclude: r.exclude,
+            window: Some(r.window),
+        }
+    }
+
+    pub fn resilience(&self) -> Resilience {
+        Resilience {
+            exclude: self.exclude,
+            window: self.window.unwrap_or(DEFAULT_WINDOW),
+        }
+    }
 }
 
 impl NetworkPatch {

@@ -30,7 +30,7 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
     );
     sample(&mut out, "diffusion_nodes", None, nodes as f64);
     type Field = fn(&NodeLive) -> Option<f64>;
-    let per_node: [(&str, &str, &str, Field); 14] = [
+    let per_node: [(&str, &str, &str, Field); 16] = [
         ("diffusion_node_up", "gauge", "1 if the node is up.", |n| {
             Some(if n.alive { 1.0 } else { 0.0 })
         }),
@@ -75,6 +75,18 @@ pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
             "gauge",
             "Message payload bytes published per iteration of the node, in total.",
             |n| n.published_bytes_per_iteration,
+        ),
+        (
+            "diffusion_node_exclusions_total",
+            "counter",
+            "Neighbours the node's resilient combination left out, summed over its iterations.",
+            |n| Some(n.exclusions as f64),
+        ),
+        (
+            "diffusion_node_excluded",
+            "gauge",
+            "Neighbours the node's last combination left out.",
+            |n| Some(n.excluded.len() as f64),
         ),
         (
             "diffusion_node_updates_sent_total",

@@ -85,6 +85,11 @@ pub struct NodeLive {
     pub updates_dropped: u64,
     pub updates_rejected: u64,
     pub resyncs: u64,
+    /// The neighbours (ids) its last combination left out, by the resilient combination
+    /// (only ids of its own neighbours are shown; anything else is a problem).
+    pub excluded: Vec<usize>,
+    /// Neighbours it left out in all, summed over its iterations.
+    pub exclusions: u64,
     /// The configuration version the node runs.
     pub config_version: u64,
     /// Seconds since the node was last heard of.
@@ -113,6 +118,8 @@ impl NodeLive {
             updates_dropped: 0,
             updates_rejected: 0,
             resyncs: 0,
+            excluded: Vec::new(),
+            exclusions: 0,
             config_version: 0,
             last_seen_secs: 0.0,
             problems: Vec::new(),

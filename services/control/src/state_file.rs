@@ -31,7 +31,7 @@ use diffusion_estimator::Scenario;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::config::{Combination, NetworkConfig, SchemeBody, Versioned};
+use crate::config::{Combination, NetworkConfig, ResilienceBody, SchemeBody, Versioned};
 use crate::validate::{self, ValidConfig};
 
 /// The format written; a file of another format is refused.
@@ -83,6 +83,9 @@ struct OnDisk {
     /// network file's rate, which those versions ran).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     telemetry_hz: Option<f64>,
+    /// Absent in files written before the resilient combination (then off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    resilience: Option<ResilienceBody>,
 }
 
 /// Where the control service keeps its configuration, and for which network.
@@ -151,6 +154,9 @@ impl StateFile {
             projection_std: disk.projection_std,
             combination: disk.combination,
             telemetry_hz: disk.telemetry_hz.unwrap_or(file_telemetry_hz),
+            resilience: disk
+                .resilience
+                .map_or_else(Default::default, |r| r.resilience()),
         };
         let config = validate::validate(config, scenario)
             .map_err(|e| corrupt(format!("version {}: {e}", disk.version)))?;
@@ -174,6 +180,10 @@ impl StateFile {
             projection_std: c.projection_std,
             combination: c.combination.clone(),
             telemetry_hz: Some(c.telemetry_hz),
+            resilience: c
+                .resilience
+                .is_on()
+                .then(|| ResilienceBody::of(c.resilience)),
         };
         let mut text = serde_json::to_string_pretty(&disk).map_err(|e| StateFileError::Write {
             path: self.path.clone(),

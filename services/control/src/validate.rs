@@ -15,6 +15,7 @@ use std::sync::atomic::AtomicBool;
 use diffusion_estimator::analysis::{SchemeAnalysis, THEORY_FLOPS, with_theory};
 use diffusion_estimator::mean_square::Budget;
 use diffusion_estimator::network::SchemeSpec;
+use diffusion_estimator::resilience::Resilience;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::stability::{self, StabilityError};
 use diffusion_estimator::weights::CombinationWeights;
@@ -154,8 +155,29 @@ pub fn validate_within(
         return Err(ConfigError::out_of_range("projection_std", "positive and finite", std).into());
     }
     check_telemetry_hz(config.telemetry_hz)?;
+    check_resilience(config.resilience, scenario)?;
     let weights = CombinationWeights::new(&config.combination.rule(), &scenario.topology)?;
     finish(config, weights, scenario, cancel)
+}
+
+/// A resilience that every node can run: `F` below each node's neighbour count (the API
+/// cannot know which nodes are honest, so it protects them all), `W` in
+/// `1..=`[`MAX_RESILIENCE_WINDOW`](diffusion_proto::MAX_RESILIENCE_WINDOW).
+fn check_resilience(r: Resilience, scenario: &Scenario) -> Result<(), ConfigError> {
+    let max = diffusion_proto::MAX_RESILIENCE_WINDOW;
+    if r.window > max {
+        return Err(ConfigError::out_of_range(
+            "resilience.window",
+            "in 1..=4096 samples",
+            r.window,
+        ));
+    }
+    let t = &scenario.topology;
+    r.check((0..t.len()).map(|k| (k, t.neighbours(k).len())))
+        .map_err(|e| ConfigError::Resilience {
+            label: "the network".into(),
+            reason: e.to_string(),
+        })
 }
 
 /// A telemetry rate within [`TELEMETRY_HZ_RANGE`](diffusion_proto::telemetry::TELEMETRY_HZ_RANGE).
@@ -209,6 +231,7 @@ fn spec_of(config: &NetworkConfig) -> SchemeSpec {
         mu: config.mu.clone(),
         sigma: config.sigma.clone(),
         projection_std: config.projection_std,
+        resilience: config.resilience,
     }
 }
 

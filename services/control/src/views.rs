@@ -3,7 +3,7 @@
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use crate::config::{Combination, SchemeBody, Versioned};
+use crate::config::{Combination, ResilienceBody, SchemeBody, Versioned};
 use crate::nodes::{ApplyOutcome, NodeLive};
 use crate::validate::ValidConfig;
 
@@ -31,6 +31,8 @@ pub struct NetworkView {
     pub weights: Combination,
     /// Telemetry reports per second per node.
     pub telemetry_hz: f64,
+    /// The resilient combination (`exclude` 0: off).
+    pub resilience: ResilienceBody,
 }
 
 impl NetworkView {
@@ -48,6 +50,7 @@ impl NetworkView {
             combination: c.config().combination.clone(),
             weights: Combination::links_of(c.weights(), &c.base().topology),
             telemetry_hz: c.telemetry_hz(),
+            resilience: ResilienceBody::of(c.config().resilience),
         }
     }
 }

@@ -130,6 +130,10 @@ pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
         link_weights: links.links,
         symmetric: links.symmetric,
         telemetry_hz: c.telemetry_hz(),
+        resilience: c.config().resilience.is_on().then(|| pb::Resilience {
+            exclude: u32::try_from(c.config().resilience.exclude).unwrap_or(u32::MAX),
+            window: u32::try_from(c.config().resilience.window).unwrap_or(u32::MAX),
+        }),
     }
 }
 
@@ -619,7 +623,10 @@ impl Nodes for ZenohNodes {
     fn live(&self) -> Vec<NodeLive> {
         let now = Instant::now();
         let issued = self.shared.issued();
+        let current = self.current();
+        let topology = &current.config.base().topology;
         let nodes = self.shared.lock();
+        let n = nodes.len().min(topology.len());
         nodes
             .iter()
             .enumerate()
@@ -654,6 +661,18 @@ impl Nodes for ZenohNodes {
                     live.updates_rejected = t.updates_rejected;
                     live.resyncs = t.resyncs;
                     live.updates_sent = t.updates_sent;
+                    live.exclusions = t.exclusions;
+                    for &k in t.excluded.iter().take(n) {
+                        let k = k as usize;
+                        if (1..=n).contains(&k) && topology.are_linked(i, k - 1) {
+                            live.excluded.push(k);
+                        } else {
+                            live.problems.push(format!(
+                                "reports leaving out node {k}, which is not its neighbour"
+                            ));
+                            break;
+                        }
+                    }
                 }
                 live
             })
@@ -789,6 +808,7 @@ fn decode_running(
         combination: crate::config::Combination::infer(params.weights(), &scenario.topology),
         // a node that runs the file's rate got no rate from a control service
         telemetry_hz: wire.telemetry_hz.unwrap_or(file_telemetry_hz),
+        resilience: params.resilience(),
     };
     let valid = crate::validate::validate(config, scenario).map_err(|e| e.to_string())?;
     Ok(Versioned {

@@ -7,7 +7,8 @@ use serde_json::{Map, Value, json};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg) or
+    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg,
+    /// resilience) or
     /// a scenario TOML file.
     #[arg(long, default_value = "paper-fig3")]
     scenario: String,

@@ -28,7 +28,8 @@ const SETTLE_TIMEOUT: Duration = Duration::from_secs(3);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg) or
+    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg,
+    /// resilience) or
     /// a scenario TOML file.
     #[arg(long, default_value = "paper-fig3")]
     scenario: String,
@@ -87,6 +88,15 @@ pub fn run(args: Args) -> Result<()> {
         return Err(UsageError("--iterations must be at least 1".into()).into());
     }
     let scenario = Arc::new(Scenario::load(&args.scenario)?);
+    // the networked nodes do not run attacks or the resilient combination yet: refuse rather
+    // than run something other than the file says
+    if scenario.attack.is_some() || scenario.schemes.iter().any(|s| s.resilience.is_on()) {
+        return Err(UsageError(format!(
+            "scenario `{}` has an [attack] table or a scheme with resilience: the networked run does not support them yet; `diffusion simulate --scenario {}` runs them",
+            scenario.name, args.scenario
+        ))
+        .into());
+    }
     let scheme = match &args.scheme {
         Some(label) => scenario
             .schemes

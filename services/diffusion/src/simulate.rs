@@ -2,7 +2,9 @@
 //! output files of the contract (DESIGN §3): `msd.csv`, `summary.json`, `msd.png`, plus
 //! `msd_vs_bits.png` (MSD against the payload bits a node sent: the frontier). When the
 //! scenario has a `full` scheme, every scheme's summary also says how many iterations and bits
-//! it needs to come within 1 dB of `full`'s steady state.
+//! it needs to come within 1 dB of `full`'s steady state. Under an `[attack]`, the curves,
+//! the plots and the frontier are the honest nodes' (the compromised nodes' own estimates say
+//! nothing of the defence), and the summary gives both.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -20,8 +22,8 @@ use serde_json::{Map, Value, json};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg) or
-    /// a scenario TOML file.
+    /// Built-in scenario (paper-fig3, paper-fig4, frontier, frontier-tracking, frontier-rgg,
+    /// resilience) or a scenario TOML file.
     #[arg(long, default_value = "paper-fig3")]
     scenario: String,
     /// Iterations per trial (default: the scenario's).
@@ -105,15 +107,20 @@ pub fn run(args: Args) -> Result<()> {
     let output = pool.install(|| simulate(&scenario, &|k| bar.inc(k)));
     let seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
+    let (output, all_nodes) = honest_view(&scenario, output);
 
     write_csv(&out.join("msd.csv"), &output)?;
-    let summary = summary(&scenario, &analyses, &output);
+    let summary = summary(&scenario, &analyses, &output, &all_nodes);
     std::fs::write(
         out.join("summary.json"),
         serde_json::to_string_pretty(&summary)? + "\n",
     )
     .with_context(|| format!("cannot write {}", out.join("summary.json").display()))?;
-    crate::plot::msd_png(&out.join("msd.png"), &scenario.name, &output)?;
+    let title = match &scenario.attack {
+        Some(_) => format!("{} (honest nodes)", scenario.name),
+        None => scenario.name.clone(),
+    };
+    crate::plot::msd_png(&out.join("msd.png"), &title, &output)?;
     let bits: Vec<Vec<f64>> = scenario
         .schemes
         .iter()
@@ -125,7 +132,7 @@ pub fn run(args: Args) -> Result<()> {
         .collect();
     crate::plot::msd_vs_bits_png(
         &out.join("msd_vs_bits.png"),
-        &scenario.name,
+        &title,
         &output,
         &bits,
         full_steady_state(&scenario, &output),
@@ -144,6 +151,17 @@ pub fn run(args: Args) -> Result<()> {
         node_iterations / seconds
     );
     Ok(())
+}
+
+/// What the outputs show: the honest nodes' curves (the network's without an attack), and the
+/// network's curves over every node beside them.
+fn honest_view(scenario: &Scenario, mut output: SimOutput) -> (SimOutput, Vec<Vec<f64>>) {
+    if scenario.attack.is_none() {
+        let all = output.msd.clone();
+        return (output, all);
+    }
+    let all = std::mem::replace(&mut output.msd, output.honest_msd.clone());
+    (output, all)
 }
 
 fn write_csv(path: &Path, output: &SimOutput) -> Result<()> {
@@ -176,7 +194,13 @@ fn full_steady_state(scenario: &Scenario, output: &SimOutput) -> Option<f64> {
         .filter(|x| x.is_finite())
 }
 
-fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput) -> Value {
+/// `summary.json`. `output` holds the honest nodes' curves, `all_nodes` the network's.
+fn summary(
+    scenario: &Scenario,
+    analyses: &[SchemeAnalysis],
+    output: &SimOutput,
+    all_nodes: &[Vec<f64>],
+) -> Value {
     let mut schemes = Map::new();
     let m = scenario.dimension();
     let full = full_steady_state(scenario, output);
@@ -186,13 +210,21 @@ fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput)
         .zip(&output.msd)
         .find(|(spec, _)| spec.kind == SchemeKind::Full)
         .and_then(|(_, curve)| full.and_then(|level| iterations_to_within_1db_of(curve, level)));
-    for ((spec, curve), a) in scenario.schemes.iter().zip(&output.msd).zip(analyses) {
-        let s = summarize(curve);
+    for (i, ((spec, curve), a)) in scenario
+        .schemes
+        .iter()
+        .zip(&output.msd)
+        .zip(analyses)
+        .enumerate()
+    {
+        let honest = summarize(curve);
+        let s = summarize(&all_nodes[i]);
         let mut entry = json!({
             "scheme": spec.kind.name(),
             "payload_bits_per_node_iteration": spec.kind.payload_bits(m),
             "messages_per_node_iteration": spec.kind.messages_per_iteration(),
             "steady_state_msd_db": finite(s.steady_state_msd_db),
+            "honest_steady_state_msd_db": finite(honest.steady_state_msd_db),
             "final_msd_db": finite(s.final_msd_db),
             "iterations_to_within_1db_of_steady_state": s.iterations_to_within_1db,
             "mean_stable": a.mean_stable,
@@ -222,19 +254,48 @@ fn summary(scenario: &Scenario, analyses: &[SchemeAnalysis], output: &SimOutput)
                     .map(|(t, f)| t as f64 / f.max(1) as f64)
             );
         }
-        if let Some(theory) = a.theory_steady_state_msd_db {
+        if spec.resilience.is_on() {
+            let e = &output.exclusions[i];
+            entry["resilience"] = json!({
+                "exclude": spec.resilience.exclude,
+                "window": spec.resilience.window,
+                "margin": spec.resilience.margin(),
+            });
+            entry["exclusions"] = json!({
+                "attacker_links_excluded": e.attacker_fraction(),
+                "honest_links_excluded": e.honest_fraction(),
+                "attacker_links": e.attacker_links,
+                "honest_links": e.honest_links,
+            });
+        }
+        // the theory models every neighbour honest and every one combined
+        if let Some(theory) = a.theory_steady_state_msd_db
+            && scenario.attack.is_none()
+            && !spec.resilience.is_on()
+        {
             entry["theory_steady_state_msd_db"] = json!(theory);
         }
         schemes.insert(spec.label.clone(), entry);
     }
+    let attack = scenario.attack.as_ref().map(|a| {
+        json!({
+            "nodes": a.nodes.iter().map(|k| k + 1).collect::<Vec<_>>(),
+            "model": a.model.name(),
+            "start": a.start,
+            "strength": a.strength,
+            "target": a.target,
+        })
+    });
     json!({
         "scenario": scenario.name,
+        "attack": attack,
         "nodes": scenario.nodes(),
         "dimension": scenario.dimension(),
         "iterations": output.iterations,
         "trials": output.trials,
         "seed": scenario.seed,
         "steady_state_window": "mean of the linear MSD over the last 10% of iterations",
+        "honest_nodes": "honest_steady_state_msd_db averages the nodes outside attack.nodes (all nodes without an attack); under an attack, msd.csv, the plots and the frontier figures are the honest nodes'",
         "full_steady_state_msd_db": full,
         "within_1db_of_full": "first iteration whose MSD is at most full's steady state + 1 dB; bits: payload bits one node sent by then",
         "schemes": schemes,
@@ -248,11 +309,20 @@ fn finite(x: f64) -> Value {
 
 /// The summary as a table, schemes in scenario order.
 fn table(scenario: &Scenario, summary: &Value) -> String {
+    let steady_key = if scenario.attack.is_some() {
+        "honest_steady_state_msd_db"
+    } else {
+        "steady_state_msd_db"
+    };
     let mut s = format!(
-        "{:<28} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}\n",
+        "{:<36} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}\n",
         "scheme",
         "bits/iter",
-        "steady (dB)",
+        if scenario.attack.is_some() {
+            "honest (dB)"
+        } else {
+            "steady (dB)"
+        },
         "within 1 dB at",
         "theory",
         "to full+1dB (it)",
@@ -265,10 +335,10 @@ fn table(scenario: &Scenario, summary: &Value) -> String {
         let count = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
         let _ = writeln!(
             s,
-            "{:<28} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}",
+            "{:<36} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}",
             label,
             e["payload_bits_per_node_iteration"].to_string(),
-            num(&e["steady_state_msd_db"]),
+            num(&e[steady_key]),
             within.map_or("-".into(), |t| t.to_string()),
             num(&e["theory_steady_state_msd_db"]),
             count(&e["iterations_to_within_1db_of_full"]),

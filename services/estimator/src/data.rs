@@ -172,6 +172,8 @@ pub struct NodeSource {
     next_t: u64,
     u_std: f64,
     noise_std: f64,
+    /// A broken sensor: from this iteration on, the noise times this factor.
+    corrupted: Option<(u64, f64)>,
 }
 
 impl NodeSource {
@@ -184,11 +186,23 @@ impl NodeSource {
             next_t: 1,
             u_std: spec.regressor_variance.sqrt(),
             noise_std: noise_variance.sqrt(),
+            corrupted: None,
         }
+    }
+
+    /// Breaks the sensor (the `sensor` attack): from iteration `start` on, the observation
+    /// noise is `factor` times larger (the same draws, scaled).
+    pub fn corrupt(&mut self, start: u64, factor: f64) {
+        self.corrupted = Some((start, factor));
     }
 
     fn stream(seed: u64, index: usize) -> Stream {
         Stream::new(seed, Domain::Data, index as u64 + 1)
+    }
+
+    /// Whether the sensor is broken ([`corrupt`](Self::corrupt)).
+    pub fn is_corrupted(&self) -> bool {
+        self.corrupted.is_some()
     }
 
     /// Writes `u_k(t)` into `u` (length `m`) and returns `d_k(t)` for the unknown `target`.
@@ -210,7 +224,11 @@ impl NodeSource {
             *uj = self.stream.ziggurat_normal() * self.u_std;
             d += *uj * wj;
         }
-        d + self.stream.ziggurat_normal() * self.noise_std
+        let v = self.stream.ziggurat_normal() * self.noise_std;
+        match self.corrupted {
+            Some((start, factor)) if t >= start => d + v * factor,
+            _ => d + v,
+        }
     }
 }
 

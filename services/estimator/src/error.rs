@@ -53,6 +53,8 @@ pub enum ConfigError {
         "unknown scheme `{0}` (known: no-cooperation, full, reduced-dim, single-bit-sign, single-bit-projection, adaptive-single-bit, quantized-differential, partial-diffusion, batched-single-bit)"
     )]
     UnknownScheme(String),
+    #[error("resilience of {label}: {reason}")]
+    Resilience { label: String, reason: String },
 }
 
 impl ConfigError {

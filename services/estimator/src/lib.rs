@@ -25,6 +25,7 @@
 //! | [`sim`] | Monte-Carlo trials in parallel, deterministic whatever the thread count |
 //! | [`analysis`] | mean stability (paper §IV) and theoretical steady-state MSD |
 //! | [`stability`] | the one stability check (mean and mean square) every configuration path runs |
+//! | [`attack`] | the attack models of red-team runs (falsify, offset, noise, stuck, sensor) |
 //! | [`resilience`] | R-DLMS: each node's sliding cost of its neighbours' reconstructions, the worst left out |
 //!
 //! ## Reproducing the random numbers elsewhere
@@ -38,8 +39,11 @@
 //!   offset ([`data`]).
 //! * `C(t)`: domain 3, stream `t`, `std` times the first `r` rows of a row-major matrix of
 //!   normals; `c(t)` is its first row ([`projection`]).
+//! * A `noise` attacker's draws: domain 6, stream `k` (1-based), `m` normals per iteration
+//!   at a fixed offset ([`attack`]).
 
 pub mod analysis;
+pub mod attack;
 pub mod data;
 pub mod error;
 pub mod frontier;

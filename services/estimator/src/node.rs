@@ -83,10 +83,12 @@
 
 use thiserror::Error;
 
+use crate::attack::{Attack, Attacker};
 use crate::data::{NodeSource, TargetWalk, TrialDraw};
 use crate::error::ConfigError;
 use crate::limits::{InputLimits, RECOVER_AFTER};
 use crate::projection::{Projection, ProjectionSource};
+use crate::resilience::{NeighbourCosts, Resilience};
 use crate::scenario::Scenario;
 use crate::scheme::{Decoder, Encoder, Payload, SchemeKind, adapt, dot, kernel, squared_distance};
 use crate::weights::CombinationWeights;
@@ -167,6 +169,8 @@ pub struct NodeParams {
     sigma: Vec<f64>,
     projection_std: f64,
     weights: CombinationWeights,
+    /// The resilient combination (off unless set with [`with_resilience`](Self::with_resilience)).
+    resilience: Resilience,
 }
 
 impl NodeParams {
@@ -202,7 +206,19 @@ impl NodeParams {
             sigma,
             projection_std,
             weights,
+            resilience: Resilience::default(),
         })
+    }
+
+    /// The same with the resilient combination `resilience` (checked against each node's
+    /// neighbour count by [`NodeCore::add_config`]).
+    pub fn with_resilience(mut self, resilience: Resilience) -> Self {
+        self.resilience = resilience;
+        self
+    }
+
+    pub fn resilience(&self) -> Resilience {
+        self.resilience
     }
 
     /// Scheme `scheme` of a checked scenario, with the scenario's weights, as version `version`.
@@ -218,6 +234,7 @@ impl NodeParams {
             sigma: spec.sigma.clone(),
             projection_std: spec.projection_std,
             weights: scenario.weights.clone(),
+            resilience: spec.resilience,
         }
     }
 
@@ -254,6 +271,7 @@ impl NodeParams {
             mu: self.mu.clone(),
             sigma: self.sigma.clone(),
             projection_std: self.projection_std,
+            resilience: self.resilience,
         }
     }
 }
@@ -270,6 +288,7 @@ struct Version {
     self_weight: f64,
     /// `(lambda_ik, sigma_k)` per neighbour slot.
     neighbours: Vec<(f64, f64)>,
+    resilience: Resilience,
 }
 
 impl Version {
@@ -285,6 +304,7 @@ impl Version {
         sigma: &[f64],
         projection_std: f64,
         weights: &CombinationWeights,
+        resilience: Resilience,
     ) -> Result<Self, ConfigError> {
         let n = weights.len();
         if index >= n {
@@ -334,6 +354,7 @@ impl Version {
                 .iter()
                 .map(|&k| (dense[(index, k)], sigma[k]))
                 .collect(),
+            resilience,
         })
     }
 }
@@ -429,6 +450,9 @@ pub struct NodeCounters {
     pub recoveries: u64,
     /// Replicas replaced by a keyframe that differed from them ([`Delivered::Repaired`]).
     pub repairs: u64,
+    /// Neighbours left out of a combination by the resilient combination, summed over
+    /// iterations (one per neighbour and iteration).
+    pub exclusions: u64,
 }
 
 /// Which projection a cache slot holds: everything that shapes it.
@@ -535,6 +559,17 @@ pub struct NodeCore {
     /// network at, [`start_at`](Self::start_at)): at `t == started_at` it has sent nothing.
     started_at: u64,
     last_error_sq: f64,
+    /// The observation of the current iteration (the resilient combination scores on it).
+    last_d: f64,
+    /// The resilient combination's costs (the last slot: the node's own estimate), while the
+    /// current version has it on, and the slots it left out at the last combination.
+    costs: Option<NeighbourCosts>,
+    excluded: Vec<usize>,
+    scored: Vec<f64>,
+    /// Red-team runs only ([`compromise`](Self::compromise)): what this node broadcasts
+    /// instead of its honest estimate.
+    attacker: Option<Attacker>,
+    lie: Vec<f64>,
     counters: NodeCounters,
     limits: InputLimits,
 }
@@ -558,6 +593,7 @@ impl NodeCore {
             &spec.sigma,
             spec.projection_std,
             &scenario.weights,
+            spec.resilience,
         )
         .expect("a checked scenario fits its own nodes");
         let neighbours = slots
@@ -596,9 +632,55 @@ impl NodeCore {
             t: 0,
             started_at: 0,
             last_error_sq: 0.0,
+            last_d: 0.0,
+            costs: None,
+            excluded: Vec::new(),
+            scored: Vec::new(),
+            attacker: None,
+            lie: vec![0.0; m],
             counters: NodeCounters::default(),
             limits: InputLimits::default(),
         }
+    }
+
+    /// Red-team runs: makes this node one of `attack`'s compromised nodes under the trial seed
+    /// `seed` if `attack` names it (a liar broadcasts its lie through its encoder from
+    /// `attack.start` on; a `sensor` node's observations get noisier). Returns whether it
+    /// does. `falsify` toward `-w_o` needs a node that knows `w_o` (the synthetic source).
+    pub fn compromise(&mut self, attack: &Attack, seed: u64) -> Result<bool, ConfigError> {
+        if !attack.attacks(self.index) {
+            return Ok(false);
+        }
+        if attack.model == crate::attack::AttackModel::Falsify
+            && attack.target.is_none()
+            && self.target.is_none()
+        {
+            return Err(ConfigError::out_of_range(
+                "attack.target",
+                "given for a falsify attacker that does not know w_o (external data)",
+                "none",
+            ));
+        }
+        self.attacker = attack.attacker(seed, self.index);
+        if let Some((start, factor)) = attack.sensor(self.index) {
+            self.source.corrupt(start, factor);
+        }
+        Ok(true)
+    }
+
+    /// Whether this node runs an attack ([`compromise`](Self::compromise)).
+    pub fn is_compromised(&self) -> bool {
+        self.attacker.is_some() || self.source.is_corrupted()
+    }
+
+    /// The neighbours (0-based ids) the last combination left out.
+    pub fn excluded(&self) -> impl Iterator<Item = usize> + '_ {
+        self.excluded.iter().map(|&j| self.neighbours[j].index)
+    }
+
+    /// The current version's resilient combination.
+    pub fn resilience(&self) -> Resilience {
+        self.current.resilience
     }
 
     /// The bounds on what this node accepts from its neighbours (default:
@@ -767,6 +849,17 @@ impl NodeCore {
             }));
         }
         let slots: Vec<usize> = self.neighbours.iter().map(|n| n.index).collect();
+        // a scenario checks F against its honest nodes only; a configuration from the
+        // network is checked by every node against its own neighbours
+        params
+            .resilience
+            .check([(self.index, slots.len())])
+            .map_err(|e| {
+                invalid(ConfigError::Resilience {
+                    label: params.kind.to_string(),
+                    reason: e.to_string(),
+                })
+            })?;
         let version = Version::of(
             self.index,
             &slots,
@@ -777,6 +870,7 @@ impl NodeCore {
             &params.sigma,
             params.projection_std,
             &params.weights,
+            params.resilience,
         )
         .map_err(invalid)?;
         if let Some(known) = self.version(params.version) {
@@ -892,11 +986,19 @@ impl NodeCore {
         let t = self.t;
         let e = adapt(&self.w, &self.u, d, self.current.mu, &mut self.phi);
         self.last_error_sq = e * e;
+        self.last_d = d;
         let mut payload = Payload::Nothing;
         let projection =
             self.projections
                 .get(t, self.current.kind, self.current.projection_std, self.m);
-        self.encoder.encode(&self.phi, projection, &mut payload);
+        let lies = match (&mut self.attacker, self.target.as_deref()) {
+            (Some(liar), Some(w_o)) => liar.broadcast(t, &self.phi, w_o, &mut self.lie),
+            // without w_o, a falsify liar needs its own target (the caller checks)
+            (Some(liar), None) => liar.broadcast(t, &self.phi, &self.phi, &mut self.lie),
+            (None, _) => false,
+        };
+        let sent = if lies { &self.lie } else { &self.phi };
+        self.encoder.encode(sent, projection, &mut payload);
         // our own copy of what every neighbour now holds of us
         let _ = self.own_replica.apply(&payload, projection);
         self.counters.payload_bits_sent += payload.bits();
@@ -1280,6 +1382,12 @@ impl NodeCore {
             self.w.copy_from_slice(&self.phi);
             return;
         }
+        if self.current.resilience.is_on() {
+            self.combine_resilient();
+            return;
+        }
+        self.costs = None;
+        self.excluded.clear();
         let weighted = |n: &&Neighbour| n.weight > 0.0;
         let counted = |n: &&Neighbour| n.live && n.replica.kind().cooperates();
         let all_counted = self.neighbours.iter().filter(weighted).all(|n| counted(&n));
@@ -1297,16 +1405,7 @@ impl NodeCore {
         } else {
             1.0 / live_sum
         };
-        // single-bit-projection replicas are unit vectors, scaled by ||phi_i||
-        let norm = if self
-            .neighbours
-            .iter()
-            .any(|n| n.replica.kind() == SchemeKind::SingleBitProjection)
-        {
-            dot(&self.phi, &self.phi).sqrt()
-        } else {
-            1.0
-        };
+        let norm = self.projection_norm();
         let lambda_ii = self_weight * scale;
         self.w
             .iter_mut()
@@ -1319,6 +1418,90 @@ impl NodeCore {
                 1.0
             };
             kernel::axpy::<0, f64>(s * (n.weight * scale), n.replica.estimate(), &mut self.w);
+        }
+    }
+
+    /// `||phi_i||` when a replica is a `single-bit-projection` unit direction (it is scaled by
+    /// it in the combination), 1 otherwise.
+    fn projection_norm(&self) -> f64 {
+        if self
+            .neighbours
+            .iter()
+            .any(|n| n.replica.kind() == SchemeKind::SingleBitProjection)
+        {
+            dot(&self.phi, &self.phi).sqrt()
+        } else {
+            1.0
+        }
+    }
+
+    /// The resilient combination ([`crate::resilience`]), computed exactly as the simulator's
+    /// network computes it: every neighbour's replica and the node's own estimate from before
+    /// this iteration are scored on this iteration's sample; the `F` worst live neighbours
+    /// among those scoring worse than the node by more than the margin are left out; the
+    /// others share the weights renormalized over them.
+    fn combine_resilient(&mut self) {
+        let Resilience { exclude, window } = self.current.resilience;
+        let m = self.m;
+        let degree = self.neighbours.len();
+        if self
+            .costs
+            .as_ref()
+            .is_none_or(|c| c.window() != window || c.len() != degree + 1)
+        {
+            self.costs = Some(NeighbourCosts::new(degree + 1, window));
+        }
+        let norm = self.projection_norm();
+        self.scored.clear();
+        for n in &self.neighbours {
+            let s = if n.replica.kind() == SchemeKind::SingleBitProjection {
+                norm
+            } else {
+                1.0
+            };
+            self.scored
+                .extend(n.replica.estimate().iter().map(|a| s * a));
+        }
+        self.scored.extend_from_slice(&self.w);
+        let Some(costs) = self.costs.as_mut() else {
+            return;
+        };
+        costs.record(&self.u, self.last_d, self.scored.chunks_exact(m));
+        let costs: &NeighbourCosts = costs;
+        let bar = costs.cost(degree) * self.current.resilience.margin();
+        let neighbours = &self.neighbours;
+        let usable = |j: usize| {
+            let n = &neighbours[j];
+            n.weight > 0.0 && n.live && n.replica.kind().cooperates()
+        };
+        costs.worst(
+            exclude,
+            |j| j < degree && usable(j) && costs.cost(j) > bar,
+            &mut self.excluded,
+        );
+        self.counters.exclusions += self.excluded.len() as u64;
+        let kept = |j: usize| usable(j) && !self.excluded.contains(&j);
+        let self_weight = self.current.self_weight;
+        let total = self_weight
+            + (0..degree)
+                .filter(|&j| kept(j))
+                .map(|j| neighbours[j].weight)
+                .sum::<f64>();
+        let lambda_ii = self_weight / total;
+        self.w
+            .iter_mut()
+            .zip(&self.phi)
+            .for_each(|(wj, pj)| *wj = lambda_ii * *pj);
+        for (j, n) in neighbours.iter().enumerate() {
+            if !kept(j) {
+                continue;
+            }
+            let s = if n.replica.kind() == SchemeKind::SingleBitProjection {
+                norm
+            } else {
+                1.0
+            };
+            kernel::axpy::<0, f64>(s * (n.weight / total), n.replica.estimate(), &mut self.w);
         }
     }
 }
@@ -1362,7 +1545,13 @@ mod tests {
     ) -> Vec<NodeCore> {
         let n = scenario.nodes();
         let mut nodes: Vec<NodeCore> = (0..n)
-            .map(|k| NodeCore::new(scenario, scheme, k, seed))
+            .map(|k| {
+                let mut node = NodeCore::new(scenario, scheme, k, seed);
+                if let Some(attack) = &scenario.attack {
+                    node.compromise(attack, seed).unwrap();
+                }
+                node
+            })
             .collect();
         for t in 1..=iterations {
             let sent: Vec<(u64, Payload)> =
@@ -1419,6 +1608,59 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The same under every attack model, with the resilient combination on every scheme (and
+    /// off on the first four, as a check that the attack alone matches too).
+    #[test]
+    fn lockstep_nodes_equal_the_simulator_under_attack_and_resilience() {
+        use crate::attack::AttackModel;
+        let mut scenario = Scenario::resilience();
+        let extra: Vec<_> = Scenario::paper_fig3()
+            .schemes
+            .into_iter()
+            .skip(3)
+            .chain(Scenario::frontier().schemes.into_iter().skip(4))
+            .map(|mut spec| {
+                spec.resilience = Resilience {
+                    exclude: 1,
+                    window: 7,
+                };
+                spec
+            })
+            .collect();
+        scenario.schemes.extend(extra);
+        let seed = 5;
+        let iterations = 300;
+        let mut excluded = 0;
+        for model in AttackModel::ALL {
+            let strength = if model == AttackModel::Sensor {
+                100.0
+            } else {
+                0.5
+            };
+            scenario.attack = Some(Attack::new(&[3], model, 40, strength, None, 7, 6).unwrap());
+            let mut trial = Trial::new(&scenario, seed);
+            let mut msd = vec![0.0; scenario.schemes.len()];
+            for _ in 0..iterations {
+                trial.step(&mut msd);
+            }
+            for (s, spec) in scenario.schemes.iter().enumerate() {
+                let nodes = lockstep(&scenario, s, seed, iterations, |_, _, _| true);
+                for node in &nodes {
+                    assert_eq!(
+                        node.estimate(),
+                        trial.network(s).estimate(node.index()),
+                        "{model}: {} node {}",
+                        spec.label,
+                        node.index() + 1
+                    );
+                    assert_eq!(node.is_compromised(), node.index() == 2);
+                    excluded += node.counters().exclusions;
+                }
+            }
+        }
+        assert!(excluded > 0, "the resilient combination left someone out");
     }
 
     /// Lost updates mark the replica for resync; after the resync it equals the sender's.

@@ -44,18 +44,48 @@ pub enum ResilienceError {
     },
 }
 
+/// The window of a resilience setting that leaves it out.
+pub const DEFAULT_WINDOW: usize = 100;
+
+impl Default for Resilience {
+    /// Off (`F = 0`), with the default window.
+    fn default() -> Self {
+        Self {
+            exclude: 0,
+            window: DEFAULT_WINDOW,
+        }
+    }
+}
+
 impl Resilience {
-    /// Checks the setting against the neighbour counts of a graph (node `i` at index `i`):
-    /// `W >= 1`, and `F` below every node's neighbour count (so every node keeps at least one
-    /// neighbour; `F = 0` is resilience off).
-    pub fn check(&self, degrees: impl IntoIterator<Item = usize>) -> Result<(), ResilienceError> {
+    /// How much worse than the node's own estimate a neighbour must score to be left out:
+    /// `1 + 3 sqrt(2 / W)`, three standard deviations of a mean of `W` squared Gaussian errors
+    /// (1.42 for `W = 100`). Without it the rule leaves out an honest neighbour whenever one
+    /// scores a little worse by chance, which cost 0.7 dB of steady state on the paper
+    /// network with no attack at all.
+    pub fn margin(&self) -> f64 {
+        1.0 + 3.0 * (2.0 / self.window.max(1) as f64).sqrt()
+    }
+
+    /// Whether any neighbour is ever left out (`F > 0`).
+    pub fn is_on(&self) -> bool {
+        self.exclude > 0
+    }
+
+    /// Checks the setting against the neighbour counts of the nodes it protects (`(node,
+    /// neighbours)`, node 0-based): `W >= 1`, and `F` below every such node's neighbour count
+    /// (so every one keeps at least one neighbour; `F = 0` is resilience off).
+    pub fn check(
+        &self,
+        degrees: impl IntoIterator<Item = (usize, usize)>,
+    ) -> Result<(), ResilienceError> {
         if self.window == 0 {
             return Err(ResilienceError::Window(self.window));
         }
         if self.exclude == 0 {
             return Ok(());
         }
-        for (i, d) in degrees.into_iter().enumerate() {
+        for (i, d) in degrees {
             if self.exclude >= d {
                 return Err(ResilienceError::Exclude {
                     exclude: self.exclude,
@@ -91,6 +121,11 @@ impl NeighbourCosts {
             next: 0,
             filled: 0,
         }
+    }
+
+    /// Samples a cost is taken over.
+    pub fn window(&self) -> usize {
+        self.window
     }
 
     /// Neighbours scored.
@@ -166,9 +201,9 @@ mod tests {
             exclude: 1,
             window: 100,
         };
-        assert_eq!(ok.check([2, 3, 2]), Ok(()));
+        assert_eq!(ok.check([(0, 2), (1, 3), (2, 2)]), Ok(()));
         assert_eq!(
-            ok.check([2, 1, 3]),
+            ok.check([(0, 2), (1, 1), (2, 3)]),
             Err(ResilienceError::Exclude {
                 exclude: 1,
                 node: 2,
@@ -179,12 +214,12 @@ mod tests {
             exclude: 0,
             window: 0,
         };
-        assert_eq!(no_window.check([1]), Err(ResilienceError::Window(0)));
+        assert_eq!(no_window.check([(0, 1)]), Err(ResilienceError::Window(0)));
         let off = Resilience {
             exclude: 0,
             window: 1,
         };
-        assert_eq!(off.check([0, 1]), Ok(()), "F = 0 is off");
+        assert_eq!(off.check([(0, 0), (1, 1)]), Ok(()), "F = 0 is off");
     }
 
     /// The sliding cost equals the mean over the last W samples computed from scratch, and the

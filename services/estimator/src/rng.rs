@@ -40,6 +40,9 @@ pub enum Domain {
     Topology = 4,
     /// The random-walk increments of a drifting `w_o`. Stream 0, `m` normals per iteration.
     Walk = 5,
+    /// The draws of a `noise` attacker ([`crate::attack`]). Stream = node id (1-based), `m`
+    /// normals per iteration at a fixed offset.
+    Attack = 6,
 }
 
 /// 2^-53: converts the top 53 bits of a `u64` into a double in `[0, 1)`.

@@ -10,20 +10,23 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::attack::{Attack, AttackModel};
 use crate::data::{DataSpec, NoiseSpec, TargetSpec};
 use crate::error::ConfigError;
 use crate::network::SchemeSpec;
+use crate::resilience::{DEFAULT_WINDOW, Resilience};
 use crate::scheme::{SchemeKind, SchemeLevel};
 use crate::topology::Topology;
 use crate::weights::{CombinationRule, CombinationWeights};
 
 /// Names of the built-in scenarios.
-pub const BUILT_IN: [&str; 5] = [
+pub const BUILT_IN: [&str; 6] = [
     "paper-fig3",
     "paper-fig4",
     "frontier",
     "frontier-tracking",
     "frontier-rgg",
+    "resilience",
 ];
 
 /// A checked scenario.
@@ -38,6 +41,8 @@ pub struct Scenario {
     pub weights: CombinationWeights,
     pub data: DataSpec,
     pub schemes: Vec<SchemeSpec>,
+    /// Compromised nodes (red-team runs; `None`: every node honest).
+    pub attack: Option<Attack>,
 }
 
 impl Scenario {
@@ -49,6 +54,7 @@ impl Scenario {
             "frontier" => Ok(Self::frontier()),
             "frontier-tracking" => Ok(Self::frontier_tracking()),
             "frontier-rgg" => Ok(Self::frontier_rgg()),
+            "resilience" => Ok(Self::resilience()),
             other if other.ends_with(".toml") || Path::new(other).exists() => {
                 let text = std::fs::read_to_string(other).map_err(|e| ConfigError::Io {
                     path: other.to_string(),
@@ -142,6 +148,48 @@ impl Scenario {
         )
     }
 
+    /// Resilient diffusion on the paper network: `full`, `reduced-dim-r1`,
+    /// `adaptive-single-bit` and `quantized-differential-b2`, each without and with
+    /// resilience (`F = 1`, `W = 100`), under a `falsify` attacker (node 3, toward `-w_o`
+    /// from iteration 500 on).
+    pub fn resilience() -> Self {
+        let mut schemes = Vec::new();
+        for (name, level) in RESILIENCE_SCHEMES {
+            for resilient in [false, true] {
+                let kind = SchemeKind::parse_level(name, level).expect("a known scheme");
+                schemes.push(RawScheme {
+                    r: level.r,
+                    bits: level.bits,
+                    label: resilient.then(|| format!("{kind}+resilient")),
+                    resilience: resilient.then_some(RawResilience {
+                        exclude: 1,
+                        window: None,
+                    }),
+                    ..RawScheme::paper(name, None)
+                });
+            }
+        }
+        RawScenario {
+            name: Some("resilience".into()),
+            iterations: Some(RESILIENCE_ITERATIONS),
+            trials: Some(DEFAULT_TRIALS),
+            seed: Some(DEFAULT_SEED),
+            topology: RawTopology::Paper {},
+            combination: RawCombination::ScaledMetropolis { alpha: 0.1 },
+            data: RawData::default(),
+            scheme: schemes,
+            attack: Some(RawAttack {
+                nodes: vec![3],
+                model: "falsify".into(),
+                start: Some(500),
+                strength: None,
+                target: None,
+            }),
+        }
+        .validate("resilience")
+        .expect("the resilience scenario is valid")
+    }
+
     pub fn nodes(&self) -> usize {
         self.topology.len()
     }
@@ -166,6 +214,7 @@ fn paper(name: &str, iterations: u64, schemes: Vec<RawScheme>) -> Scenario {
         combination: RawCombination::ScaledMetropolis { alpha: 0.1 },
         data: RawData::default(),
         scheme: schemes,
+        attack: None,
     }
     .validate(name)
     .expect("the paper scenarios are valid")
@@ -230,10 +279,53 @@ fn frontier(
                 },
             ),
         ],
+        attack: None,
     }
     .validate(name)
     .expect("the frontier scenarios are valid")
 }
+
+/// The schemes of the built-in `resilience` scenario.
+pub const RESILIENCE_SCHEMES: [(&str, SchemeLevel); 4] = [
+    (
+        "full",
+        SchemeLevel {
+            r: None,
+            bits: None,
+            coords: None,
+            batch: None,
+        },
+    ),
+    (
+        "reduced-dim",
+        SchemeLevel {
+            r: Some(1),
+            bits: None,
+            coords: None,
+            batch: None,
+        },
+    ),
+    (
+        "adaptive-single-bit",
+        SchemeLevel {
+            r: None,
+            bits: None,
+            coords: None,
+            batch: None,
+        },
+    ),
+    (
+        "quantized-differential",
+        SchemeLevel {
+            r: None,
+            bits: Some(2),
+            coords: None,
+            batch: None,
+        },
+    ),
+];
+/// Iterations of the `resilience` scenario (the single-bit schemes settle within them).
+pub const RESILIENCE_ITERATIONS: u64 = 8_000;
 
 /// Iterations of the frontier scenarios on the paper network (the paper's single-bit schemes
 /// settle within them).
@@ -317,6 +409,26 @@ struct RawScenario {
     #[serde(default)]
     data: RawData,
     scheme: Vec<RawScheme>,
+    attack: Option<RawAttack>,
+}
+
+/// `[attack]`: the compromised nodes of a red-team run.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAttack {
+    nodes: Vec<usize>,
+    model: String,
+    start: Option<u64>,
+    strength: Option<f64>,
+    target: Option<Vec<f64>>,
+}
+
+/// A scheme's `resilience = { exclude = F, window = W }`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawResilience {
+    exclude: usize,
+    window: Option<usize>,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -426,6 +538,7 @@ struct RawScheme {
     mu: PerNode,
     sigma: Option<PerNode>,
     projection_std: Option<f64>,
+    resilience: Option<RawResilience>,
 }
 
 impl RawScheme {
@@ -441,6 +554,7 @@ impl RawScheme {
             mu: PerNode::All(if name == "no-cooperation" { 0.03 } else { 0.3 }),
             sigma: None,
             projection_std: None,
+            resilience: None,
         }
     }
 }
@@ -474,6 +588,23 @@ impl RawScenario {
         if self.scheme.is_empty() {
             return Err(ConfigError::NoSchemes);
         }
+        let attack = match self.attack {
+            Some(raw) => Some(Attack::new(
+                &raw.nodes,
+                AttackModel::parse(&raw.model)?,
+                raw.start.unwrap_or(1),
+                raw.strength.unwrap_or(1.0),
+                raw.target,
+                n,
+                m,
+            )?),
+            None => None,
+        };
+        // the nodes a resilience setting protects: the honest ones
+        let honest_degrees: Vec<(usize, usize)> = (0..n)
+            .filter(|&k| attack.as_ref().is_none_or(|a| !a.attacks(k)))
+            .map(|k| (k, weights.neighbour_weights(k).len()))
+            .collect();
         let mut schemes: Vec<SchemeSpec> = Vec::new();
         for raw in self.scheme {
             let kind = SchemeKind::parse_level(
@@ -504,12 +635,26 @@ impl RawScenario {
             if schemes.iter().any(|s| s.label == label) {
                 return Err(ConfigError::DuplicateLabel(label));
             }
+            let resilience = match raw.resilience {
+                Some(r) => Resilience {
+                    exclude: r.exclude,
+                    window: r.window.unwrap_or(DEFAULT_WINDOW),
+                },
+                None => Resilience::default(),
+            };
+            resilience
+                .check(honest_degrees.iter().copied())
+                .map_err(|e| ConfigError::Resilience {
+                    label: label.clone(),
+                    reason: e.to_string(),
+                })?;
             schemes.push(SchemeSpec {
                 label,
                 kind,
                 mu,
                 sigma,
                 projection_std,
+                resilience,
             });
         }
         let iterations = self.iterations.unwrap_or(DEFAULT_ITERATIONS);
@@ -529,6 +674,7 @@ impl RawScenario {
             weights,
             data,
             schemes,
+            attack,
         })
     }
 }
@@ -601,6 +747,65 @@ mod tests {
     fn shipped_paper_file_is_fig3() {
         let s = Scenario::from_toml(PAPER_TOML, "scenarios/paper.toml", "paper").unwrap();
         assert_eq!(s, Scenario::paper_fig3());
+    }
+
+    #[test]
+    fn shipped_resilience_file_is_the_built_in() {
+        let text = include_str!("../../../scenarios/resilience.toml");
+        let s = Scenario::from_toml(text, "scenarios/resilience.toml", "resilience").unwrap();
+        assert_eq!(s, Scenario::resilience());
+        let a = s.attack.as_ref().unwrap();
+        assert_eq!((a.nodes.as_slice(), a.start), (&[2][..], 500));
+        assert_eq!(s.schemes[1].resilience.exclude, 1);
+        assert!(!s.schemes[0].resilience.is_on());
+    }
+
+    #[test]
+    fn bad_attacks_and_resilience_are_refused() {
+        let scheme = "[[scheme]]\nname = \"full\"\nmu = 0.1\n";
+        let cases = [
+            (
+                format!("{BASE}[attack]\nnodes = [9]\nmodel = \"falsify\"\n{scheme}"),
+                "attack.nodes must be node ids in 1..=N",
+            ),
+            (
+                format!("{BASE}[attack]\nnodes = [1]\nmodel = \"lie\"\n{scheme}"),
+                "attack.model must be one of",
+            ),
+            (
+                format!(
+                    "{BASE}[attack]\nnodes = [1]\nmodel = \"falsify\"\nstrength = 2.0\n{scheme}"
+                ),
+                "(0, 1]",
+            ),
+            (
+                format!("{BASE}[attack]\nnodes = [1]\nmodel = \"falsify\"\nbogus = 1\n{scheme}"),
+                "unknown field",
+            ),
+            (
+                format!(
+                    "{BASE}[[scheme]]\nname = \"full\"\nmu = 0.1\nresilience = {{ exclude = 2 }}\n"
+                ),
+                "resilience of full: resilience exclude = 2 leaves node 1 no neighbour",
+            ),
+            (
+                format!(
+                    "{BASE}[[scheme]]\nname = \"full\"\nmu = 0.1\nresilience = {{ exclude = 1, window = 0 }}\n"
+                ),
+                "window must be at least 1",
+            ),
+        ];
+        for (text, want) in cases {
+            let e = err(&text);
+            assert!(e.contains(want), "{e:?} should contain {want:?}");
+            assert!(!e.contains('\n'), "{e:?} is not one line");
+        }
+        // F is checked against the honest nodes only: on a ring every node has 2 neighbours
+        let ok = format!(
+            "{BASE}[attack]\nnodes = [2]\nmodel = \"offset\"\n[[scheme]]\nname = \"full\"\nmu = 0.1\nresilience = {{ exclude = 1 }}\n"
+        );
+        let s = Scenario::from_toml(&ok, "x.toml", "x").unwrap();
+        assert_eq!(s.schemes[0].resilience.window, 100);
     }
 
     #[test]

@@ -548,22 +548,48 @@ pub mod kernel {
         neighbours: impl IntoIterator<Item = (f64, &'a [R])>,
         w: &mut [R],
     ) {
+        combine_weighted::<M, R>(
+            kind,
+            R::splat(self_weight),
+            phi,
+            neighbours.into_iter().map(|(l, a)| (R::splat(l), a)),
+            w,
+        );
+    }
+
+    /// [`combine`] with weights that may differ between lanes (the resilient combination,
+    /// where each trial leaves out its own worst neighbours: weight 0).
+    #[inline(always)]
+    pub fn combine_weighted<'a, const M: usize, R: Real>(
+        kind: super::SchemeKind,
+        self_weight: R,
+        phi: &[R],
+        neighbours: impl IntoIterator<Item = (R, &'a [R])>,
+        w: &mut [R],
+    ) {
         let (phi, w) = (fixed::<M, R>(phi), fixed_mut::<M, R>(w));
         if kind == super::SchemeKind::NoCooperation {
             w.copy_from_slice(phi);
             return;
         }
-        let scale = if kind == super::SchemeKind::SingleBitProjection {
+        let scale = combine_scale::<M, R>(kind, phi);
+        w.iter_mut()
+            .zip(phi)
+            .for_each(|(wj, pj)| *wj = self_weight * *pj);
+        for (lambda, a) in neighbours {
+            axpy::<M, R>(scale * lambda, a, w);
+        }
+    }
+
+    /// What a neighbour's replica is multiplied by in the combination: `||phi||` for
+    /// `single-bit-projection` (its replicas are unit directions), 1 otherwise.
+    #[inline(always)]
+    pub fn combine_scale<const M: usize, R: Real>(kind: super::SchemeKind, phi: &[R]) -> R {
+        if kind == super::SchemeKind::SingleBitProjection {
+            let phi = fixed::<M, R>(phi);
             dot::<M, R>(phi, phi).sqrt()
         } else {
             R::splat(1.0)
-        };
-        let lambda_ii = R::splat(self_weight);
-        w.iter_mut()
-            .zip(phi)
-            .for_each(|(wj, pj)| *wj = lambda_ii * *pj);
-        for (lambda, a) in neighbours {
-            axpy::<M, R>(scale * R::splat(lambda), a, w);
         }
     }
 

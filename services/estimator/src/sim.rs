@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use crate::data::{NodeSource, TargetWalk, TrialDraw};
 use crate::lanes::{Lanes4, Real};
-use crate::network::SchemeNetwork;
+use crate::network::{Exclusions, SchemeNetwork};
 use crate::projection::{Projection, ProjectionSource};
 use crate::scenario::Scenario;
 
@@ -29,14 +29,31 @@ struct ProjectionPlan {
     g_rows: usize,
 }
 
-/// Every scheme's network in its initial state.
-fn networks<R: Real>(scenario: &Scenario) -> Vec<SchemeNetwork<R>> {
+/// Every scheme's network in its initial state, under the scenario's attack if it has one
+/// (lane `b` under the trial seed `seeds[b]`).
+fn networks<R: Real>(scenario: &Scenario, seeds: &[u64]) -> Vec<SchemeNetwork<R>> {
     let (n, m) = (scenario.nodes(), scenario.dimension());
     scenario
         .schemes
         .iter()
-        .map(|s| SchemeNetwork::new(s, n, m))
+        .map(|s| {
+            let network = SchemeNetwork::new(s, n, m);
+            match &scenario.attack {
+                Some(attack) => network.with_attack(attack, seeds),
+                None => network,
+            }
+        })
         .collect()
+}
+
+/// The observation stream of node `k` under `seed`, with its sensor broken if the scenario's
+/// attack says so.
+fn node_source(scenario: &Scenario, seed: u64, k: usize, noise_variance: f64) -> NodeSource {
+    let mut source = NodeSource::new(seed, k, &scenario.data, noise_variance);
+    if let Some((start, factor)) = scenario.attack.as_ref().and_then(|a| a.sensor(k)) {
+        source.corrupt(start, factor);
+    }
+    source
 }
 
 impl ProjectionPlan {
@@ -135,9 +152,9 @@ impl<'a> Trial<'a> {
         let m = scenario.dimension();
         let draw = scenario.data.draw_trial(n, seed);
         let sources = (0..n)
-            .map(|k| NodeSource::new(seed, k, &scenario.data, draw.noise_variance[k]))
+            .map(|k| node_source(scenario, seed, k, draw.noise_variance[k]))
             .collect();
-        let networks = networks(scenario);
+        let networks = networks(scenario, &[seed]);
         let plan = ProjectionPlan::new(scenario);
         let g_rows = plan.g_rows;
         let walk = scenario.data.walk(seed, &draw.target);
@@ -172,6 +189,12 @@ impl<'a> Trial<'a> {
     /// Iterations done so far.
     pub fn iteration(&self) -> u64 {
         self.t
+    }
+
+    /// The honest nodes' MSD of scheme `s` after the last iteration (the network's without
+    /// an attack).
+    pub fn honest_msd(&self, s: usize) -> f64 {
+        self.networks[s].honest_msd()
     }
 
     /// Runs the next iteration; writes each scheme's network MSD into `msd`.
@@ -257,14 +280,14 @@ impl<'a> Batch<'a> {
         let sources = (0..n)
             .map(|k| {
                 std::array::from_fn(|b| {
-                    NodeSource::new(seeds[b], k, &scenario.data, draws[b].noise_variance[k])
+                    node_source(scenario, seeds[b], k, draws[b].noise_variance[k])
                 })
             })
             .collect();
         let target = (0..m)
             .map(|j| Lanes4::from_array(std::array::from_fn(|b| draws[b].target[j])))
             .collect();
-        let networks = networks(scenario);
+        let networks = networks(scenario, &seeds);
         let plan = ProjectionPlan::new(scenario);
         let g_rows = plan.g_rows;
         let walks = std::array::from_fn(|b| scenario.data.walk(seeds[b], &draws[b].target));
@@ -288,6 +311,11 @@ impl<'a> Batch<'a> {
             g_rows,
             t: 0,
         }
+    }
+
+    /// The network state of scheme `s` (scenario order), all lanes.
+    pub fn network(&self, s: usize) -> &SchemeNetwork<Lanes4> {
+        &self.networks[s]
     }
 
     /// Runs the next iteration; writes each scheme's network MSD (one per lane) into `msd`.
@@ -355,6 +383,10 @@ pub struct SimOutput {
     pub labels: Vec<String>,
     /// `msd[s][t - 1]`: mean over trials of the network MSD of scheme `s` after iteration `t`.
     pub msd: Vec<Vec<f64>>,
+    /// The same over the honest nodes only: equal to `msd` without an attack.
+    pub honest_msd: Vec<Vec<f64>>,
+    /// Per scheme, the exclusions its honest nodes made, summed over the trials.
+    pub exclusions: Vec<Exclusions>,
     pub iterations: u64,
     pub trials: u64,
 }
@@ -378,10 +410,15 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
         1
     };
     let chunks = scenario.trials.div_ceil(chunk);
-    let partial: Vec<Vec<Vec<f64>>> = (0..chunks)
+    let attacked = scenario.attack.is_some();
+    // per chunk: the network MSD sums, the honest MSD sums (only with an attack), exclusions
+    type Part = (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<Exclusions>);
+    let partial: Vec<Part> = (0..chunks)
         .into_par_iter()
         .map(|c| {
             let mut acc = vec![vec![0.0; iterations]; schemes];
+            let mut honest = vec![vec![0.0; if attacked { iterations } else { 0 }]; schemes];
+            let mut exclusions = vec![Exclusions::default(); schemes];
             let mut msd = vec![0.0; schemes];
             let first = c * chunk;
             let last = ((c + 1) * chunk).min(scenario.trials);
@@ -400,9 +437,19 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
                             a[t] += lane;
                         }
                     }
+                    if attacked {
+                        for (s, h) in honest.iter_mut().enumerate() {
+                            for lane in batch.network(s).honest_msd().to_array() {
+                                h[t] += lane;
+                            }
+                        }
+                    }
                     if (t as u64 + 1).is_multiple_of(PROGRESS_EVERY) {
                         progress(PROGRESS_EVERY * LANES as u64);
                     }
+                }
+                for (s, e) in exclusions.iter_mut().enumerate() {
+                    e.add(&batch.network(s).exclusions());
                 }
                 progress((scenario.iterations % PROGRESS_EVERY) * LANES as u64);
                 r += LANES as u64;
@@ -414,27 +461,49 @@ pub fn simulate(scenario: &Scenario, progress: &(dyn Fn(u64) + Sync)) -> SimOutp
                     for (a, x) in acc.iter_mut().zip(&msd) {
                         a[t] += x;
                     }
+                    if attacked {
+                        for (s, h) in honest.iter_mut().enumerate() {
+                            h[t] += trial.honest_msd(s);
+                        }
+                    }
                     if (t as u64 + 1).is_multiple_of(PROGRESS_EVERY) {
                         progress(PROGRESS_EVERY);
                     }
                 }
+                for (s, e) in exclusions.iter_mut().enumerate() {
+                    e.add(&trial.network(s).exclusions());
+                }
                 progress(scenario.iterations % PROGRESS_EVERY);
             }
-            acc
+            (acc, honest, exclusions)
         })
         .collect();
     let mut msd = vec![vec![0.0; iterations]; schemes];
-    for part in &partial {
+    let mut honest = vec![vec![0.0; if attacked { iterations } else { 0 }]; schemes];
+    let mut exclusions = vec![Exclusions::default(); schemes];
+    for (part, honest_part, excl) in &partial {
         for (total, p) in msd.iter_mut().zip(part) {
             total.iter_mut().zip(p).for_each(|(a, b)| *a += b);
         }
+        for (total, p) in honest.iter_mut().zip(honest_part) {
+            total.iter_mut().zip(p).for_each(|(a, b)| *a += b);
+        }
+        for (total, e) in exclusions.iter_mut().zip(excl) {
+            total.add(e);
+        }
     }
     let trials = scenario.trials as f64;
-    msd.iter_mut()
-        .for_each(|curve| curve.iter_mut().for_each(|x| *x /= trials));
+    for curve in msd.iter_mut().chain(honest.iter_mut()) {
+        curve.iter_mut().for_each(|x| *x /= trials);
+    }
+    if !attacked {
+        honest = msd.clone();
+    }
     SimOutput {
         labels: scenario.labels(),
         msd,
+        honest_msd: honest,
+        exclusions,
         iterations: scenario.iterations,
         trials: scenario.trials,
     }
@@ -572,6 +641,47 @@ mod tests {
                         assert_eq!(*x, lane.to_array()[b], "m = {m}, lane {b}");
                     }
                 }
+            }
+        }
+    }
+
+    /// The same with an attack (a noise attacker, whose draws are per lane, and a broken
+    /// sensor) and the resilient combination, which chooses per lane.
+    #[test]
+    fn batch_lanes_equal_single_trials_under_attack() {
+        use crate::attack::{Attack, AttackModel};
+        for model in [
+            AttackModel::Noise,
+            AttackModel::Sensor,
+            AttackModel::Falsify,
+        ] {
+            let mut s = Scenario::resilience();
+            s.attack = Some(Attack::new(&[2], model, 40, 0.5, None, 7, 6).unwrap());
+            let seeds = [21, 22, 23, 24];
+            let mut batch = Batch::new(&s, seeds);
+            let mut singles: Vec<Trial> = seeds.iter().map(|&seed| Trial::new(&s, seed)).collect();
+            let mut lanes = vec![Lanes4::splat(0.0); s.schemes.len()];
+            let mut msd = vec![0.0; s.schemes.len()];
+            for _ in 0..300 {
+                batch.step(&mut lanes);
+                for (b, single) in singles.iter_mut().enumerate() {
+                    single.step(&mut msd);
+                    for (i, (x, lane)) in msd.iter().zip(&lanes).enumerate() {
+                        assert_eq!(*x, lane.to_array()[b], "{model}, lane {b}");
+                        assert_eq!(
+                            single.honest_msd(i),
+                            batch.network(i).honest_msd().to_array()[b]
+                        );
+                    }
+                }
+            }
+            for (i, spec) in s.schemes.iter().enumerate() {
+                let mut sum = crate::network::Exclusions::default();
+                for single in &singles {
+                    sum.add(&single.network(i).exclusions());
+                }
+                assert_eq!(sum, batch.network(i).exclusions(), "{}", spec.label);
+                assert_eq!(spec.resilience.is_on(), sum.honest_links > 0);
             }
         }
     }

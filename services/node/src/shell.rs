@@ -601,6 +601,8 @@ impl Shell {
             telemetry_bytes_sent: sent.telemetry,
             ack_bytes_sent: sent.acks,
             reply_bytes_sent: sent.replies,
+            excluded: self.core.excluded().map(|k| k as u32 + 1).collect(),
+            exclusions: c.exclusions,
         }
     }
 

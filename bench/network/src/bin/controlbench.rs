@@ -158,6 +158,7 @@ fn before(scenario: &Scenario, config: &NetworkConfig, cap: Duration) -> (Durati
         mu: config.mu.clone(),
         sigma: config.sigma.clone(),
         projection_std: config.projection_std,
+        resilience: Default::default(),
     };
     let _ = diffusion_estimator::analysis::analyze_mean(&weights, &scenario.data, &spec);
     let n = scenario.nodes();
