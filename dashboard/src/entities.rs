@@ -12,6 +12,7 @@
 //! | `nodes/<k>/updates_dropped` | `Scalars` | cumulative updates lost (telemetry counter) |
 //! | `nodes/<k>/updates_rejected` | `Scalars` | cumulative updates refused by the decoder |
 //! | `nodes/<k>/resyncs` | `Scalars` | cumulative resyncs |
+//! | `nodes/<k>/excluded` | `TextLog` | whenever it changes, the neighbours node `k`'s resilient combination leaves out (`leaves out node 3`, `leaves out no neighbour`) |
 //! | `events/config` | `TextLog` | one entry per configuration version: `version v: scheme …, mu …` |
 //! | `events/nodes` | `TextLog` | a node's first report; a node left, came back, restarted, or switched configuration version |
 //! | `diagnostics/decimated` | `Scalars` | cumulative telemetry reports not logged per node (see [`crate::Policy`]) |
@@ -64,6 +65,11 @@ pub fn node_resyncs(k: usize) -> String {
     format!("nodes/{k}/resyncs")
 }
 
+/// `nodes/<k>/excluded`.
+pub fn node_excluded(k: usize) -> String {
+    format!("nodes/{k}/excluded")
+}
+
 /// The per-node paths of node `k`, built once (an [`EntityPath`] clone is a reference count).
 #[derive(Debug, Clone)]
 pub(crate) struct NodePaths {
@@ -73,6 +79,7 @@ pub(crate) struct NodePaths {
     pub updates_dropped: EntityPath,
     pub updates_rejected: EntityPath,
     pub resyncs: EntityPath,
+    pub excluded: EntityPath,
 }
 
 impl NodePaths {
@@ -84,6 +91,7 @@ impl NodePaths {
             updates_dropped: EntityPath::from(node_updates_dropped(k)),
             updates_rejected: EntityPath::from(node_updates_rejected(k)),
             resyncs: EntityPath::from(node_resyncs(k)),
+            excluded: EntityPath::from(node_excluded(k)),
         }
     }
 }

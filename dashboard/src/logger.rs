@@ -112,6 +112,8 @@ struct NodeState {
     msd_db: Option<f64>,
     config_version: Option<u64>,
     left: bool,
+    /// The neighbours its last report said it leaves out (node ids), as last logged.
+    excluded: Vec<u32>,
 }
 
 /// Turns decoded messages into rerun log calls (see the module docs).
@@ -160,6 +162,7 @@ impl Logger {
                     msd_db: None,
                     config_version: None,
                     left: false,
+                    excluded: Vec::new(),
                 })
                 .collect(),
             network: NetworkMsd::new(n, policy.max_lag),
@@ -383,6 +386,30 @@ impl Logger {
                 &TextLog::new(e).with_level(TextLogLevel::INFO),
             );
             self.check(r);
+        }
+        // which neighbours it leaves out, on every report that changes it (ids of the
+        // network only, at most N: a report is hostile until checked)
+        let n = self.nodes.len();
+        let excluded: Vec<u32> = t
+            .excluded
+            .iter()
+            .copied()
+            .filter(|&j| (1..=n).contains(&(j as usize)) && j as usize != k)
+            .take(n)
+            .collect();
+        if excluded != self.nodes[k - 1].excluded {
+            let text = if excluded.is_empty() {
+                "leaves out no neighbour".to_string()
+            } else {
+                let ids: Vec<String> = excluded.iter().map(|j| format!("node {j}")).collect();
+                format!("leaves out {}", ids.join(", "))
+            };
+            let path = self.nodes[k - 1].paths.excluded.clone();
+            let r = self
+                .rec
+                .log(path, &TextLog::new(text).with_level(TextLogLevel::WARN));
+            self.check(r);
+            self.nodes[k - 1].excluded = excluded;
         }
         let outcome = if due {
             self.log_node(k, t, &series, wall);

@@ -517,6 +517,36 @@ fn a_restarted_node_is_an_event_and_the_network_goes_on() {
     assert!((at61 - 10.0 * mean.log10()).abs() < 1e-9);
 }
 
+/// `nodes/<k>/excluded` tells which neighbours a node's resilient combination leaves out,
+/// whenever that changes (and only ids of the network: a lying report cannot name node 99).
+#[test]
+fn exclusions_are_logged_when_they_change() {
+    let (mut logger, storage) = memory_logger(&Policy::default());
+    for t in 1..=30 {
+        for k in 1..=7 {
+            let mut report = telemetry(k, t);
+            if k == 1 && (10..20).contains(&t) {
+                report.excluded = vec![3, 99, 1];
+            }
+            logger.telemetry(&report, wall(t));
+        }
+    }
+    logger.finish(wall(31));
+    let r = recorded(storage.take());
+    let texts: Vec<(i64, &String)> = r.texts[&entities::node_excluded(1)]
+        .iter()
+        .map(|(t, e)| (*t, e))
+        .collect();
+    assert_eq!(
+        texts,
+        vec![
+            (10, &"leaves out node 3".to_string()),
+            (20, &"leaves out no neighbour".to_string())
+        ]
+    );
+    assert!(!r.texts.contains_key(&entities::node_excluded(2)));
+}
+
 /// How fast the logger alone turns reports into rerun rows (printed, not asserted).
 #[test]
 fn logger_throughput() {

@@ -210,6 +210,8 @@ pub struct HarnessConfig {
     /// service (identity `control`, on its own session) its clients, each with its identity's
     /// certificate. `links` is ignored then.
     pub security: Option<std::path::PathBuf>,
+    /// Red-team runs: the nodes the scenario's `[attack]` names run it (off by default).
+    pub red_team: bool,
 }
 
 impl HarnessConfig {
@@ -242,6 +244,7 @@ impl HarnessConfig {
             faults: Arc::new(Faults::default()),
             control: None,
             security: None,
+            red_team: false,
         }
     }
 }
@@ -753,6 +756,7 @@ impl Harness {
         let mut spec = NodeSpec::new(c.network.clone(), c.scenario.clone(), c.scheme, k, c.seed);
         spec.iterations = c.iterations;
         spec.mode = c.mode;
+        spec.red_team = c.red_team;
         spec.keyframe_every = c.keyframe_every;
         spec.telemetry_hz = c.telemetry_hz;
         spec.round_timeout = c.round_timeout;

@@ -27,7 +27,7 @@
 //! | route | does |
 //! |---|---|
 //! | `GET /v1/network` | the current config and its version (`ETag: "<version>"`) |
-//! | `PATCH /v1/network` | `{"scheme": {"name", "r"}, "mu", "sigma", "projection_std", "combination", "telemetry_hz"}`, all optional; `mu`/`sigma` a number or `N` numbers |
+//! | `PATCH /v1/network` | `{"scheme": {"name", "r"}, "mu", "sigma", "projection_std", "combination", "telemetry_hz", "resilience"}`, all optional; `mu`/`sigma` a number or `N` numbers |
 //! | `GET /v1/nodes/{k}` | node `k`'s `mu`, `sigma`, weights, neighbours and live state (ids 1..=N) |
 //! | `PATCH /v1/nodes/{k}` | `{"mu", "sigma"}` of node `k` (`scheme` only if equal to the network's) |
 //! | `GET /v1/analysis` | mean stability and theoretical MSD of the current config |

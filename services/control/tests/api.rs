@@ -741,3 +741,81 @@ async fn after_a_restart_new_versions_are_above_what_the_nodes_run() {
     assert_eq!(network["version"], 4);
     assert_eq!(nodes.version_of(5), Some(4));
 }
+
+/// The resilient combination is a versioned setting: shown in `GET /v1/network`, switched on
+/// and off at runtime, carried to the nodes in the wire configuration, and refused with a
+/// clear error when a node could not keep a neighbour (node 1 of the paper graph has 2).
+#[tokio::test(flavor = "multi_thread")]
+async fn resilience_switches_at_runtime_and_bad_settings_are_refused() {
+    let (app, nodes, state) = app(FakeNodes::new(7), Some(TOKEN));
+    let start = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(start["resilience"], json!({"exclude": 0, "window": 100}));
+
+    let reply = Call::patch(
+        "/v1/network",
+        r#"{"resilience": {"exclude": 1, "window": 50}}"#,
+    )
+    .send(&app)
+    .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let now = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(now["resilience"], json!({"exclude": 1, "window": 50}));
+    let sent = nodes
+        .distributed()
+        .last()
+        .cloned()
+        .expect("version 1 went out");
+    let wire =
+        diffusion_proto::WireConfig::try_from(diffusion_control::zenoh_nodes::to_proto(&sent))
+            .unwrap();
+    assert_eq!(
+        (wire.resilience.exclude, wire.resilience.window),
+        (1, 50),
+        "the nodes get it"
+    );
+    // the default window
+    let reply = Call::patch("/v1/network", r#"{"resilience": {"exclude": 1}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(state.current().config.config().resilience.window, 100);
+
+    for (body, want) in [
+        (
+            r#"{"resilience": {"exclude": 2}}"#,
+            "resilience exclude = 2 leaves node 1 no neighbour to combine with (it has 2)",
+        ),
+        (
+            r#"{"resilience": {"exclude": 1, "window": 0}}"#,
+            "window must be at least 1",
+        ),
+        (
+            r#"{"resilience": {"exclude": 1, "window": 5000}}"#,
+            "resilience.window must be in 1..=4096",
+        ),
+        (
+            r#"{"resilience": {"exclude": 1, "bogus": 1}}"#,
+            "unknown field",
+        ),
+    ] {
+        let reply = Call::patch("/v1/network", body).send(&app).await;
+        assert!(
+            reply.status.is_client_error(),
+            "{body}: {} {}",
+            reply.status,
+            reply.text
+        );
+        assert!(reply.text.contains(want), "{body}: {}", reply.text);
+    }
+    assert_eq!(
+        state.current().version,
+        2,
+        "a refused setting changes nothing"
+    );
+
+    let reply = Call::patch("/v1/network", r#"{"resilience": {"exclude": 0}}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert!(!state.current().config.config().resilience.is_on());
+}

@@ -30,6 +30,11 @@ pub struct Args {
     /// not for 5 s), for container health checks.
     #[arg(long, value_name = "ADDR")]
     health: Option<String>,
+    /// Red-team testing only: if the scenario's `[attack]` names this node, run the attack
+    /// (broadcast lies through the scheme's encoder, or corrupt the sensor). Off unless given:
+    /// without it every node is honest whatever the scenario says.
+    #[arg(long)]
+    red_team_attack: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -39,7 +44,8 @@ pub fn run(args: Args) -> Result<()> {
         file.iterations = args.iterations;
     }
     let scenario = Arc::new(file.scenario()?);
-    let spec = file.node_spec(scenario, args.id)?;
+    let mut spec = file.node_spec(scenario, args.id)?;
+    spec.red_team = args.red_team_attack;
     let who = diffusion_security::Identity::Node(args.id);
     let config = file.zenoh_config_as(&who)?;
     crate::shutdown::init_logging();
@@ -54,6 +60,15 @@ pub fn run(args: Args) -> Result<()> {
             ),
             None => None,
         };
+        if let Some(attack) = &spec.scenario.attack
+            && !spec.red_team
+            && attack.attacks(spec.index)
+        {
+            tracing::warn!(
+                "the scenario's [attack] names node {}: ignored (honest) without --red-team-attack",
+                args.id
+            );
+        }
         let session = crate::session::open(&file, &who, config).await?;
         let health_stop = shutdown.child_token();
         let mut spec = spec;
@@ -117,5 +132,8 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "bad_samples": r.bad_samples,
         "bad_configs": r.bad_configs,
         "config_version": r.config_version,
+        "excluded": r.excluded.iter().map(|k| k + 1).collect::<Vec<_>>(),
+        "exclusions": r.counters.exclusions,
+        "compromised": r.compromised,
     })
 }

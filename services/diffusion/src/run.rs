@@ -69,6 +69,10 @@ pub struct Args {
     /// Run without the dashboard.
     #[arg(long, conflicts_with_all = ["rrd", "serve"])]
     no_dashboard: bool,
+    /// Red-team testing only: the nodes the scenario's `[attack]` names run the attack. Off
+    /// unless given: without it every node is honest whatever the scenario says.
+    #[arg(long)]
+    red_team_attack: bool,
 }
 
 /// The latest telemetry of one node, for the progress line.
@@ -88,14 +92,13 @@ pub fn run(args: Args) -> Result<()> {
         return Err(UsageError("--iterations must be at least 1".into()).into());
     }
     let scenario = Arc::new(Scenario::load(&args.scenario)?);
-    // the networked nodes do not run attacks or the resilient combination yet: refuse rather
-    // than run something other than the file says
-    if scenario.attack.is_some() || scenario.schemes.iter().any(|s| s.resilience.is_on()) {
-        return Err(UsageError(format!(
-            "scenario `{}` has an [attack] table or a scheme with resilience: the networked run does not support them yet; `diffusion simulate --scenario {}` runs them",
-            scenario.name, args.scenario
-        ))
-        .into());
+    if let Some(attack) = &scenario.attack
+        && !args.red_team_attack
+    {
+        eprintln!(
+            "diffusion run: the scenario's [attack] (nodes {:?}) is ignored, every node honest, without --red-team-attack",
+            attack.nodes.iter().map(|k| k + 1).collect::<Vec<_>>()
+        );
     }
     let scheme = match &args.scheme {
         Some(label) => scenario
@@ -208,6 +211,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         .map_err(|e| anyhow!("zenoh (node {}): {e}", index + 1))?;
         let mut spec = NodeSpec::new(args.network.clone(), scenario.clone(), scheme, index, seed);
         spec.iterations = args.iterations;
+        spec.red_team = args.red_team_attack;
         spec.mode = if args.lockstep {
             Mode::Lockstep
         } else {

@@ -248,7 +248,9 @@ impl NetworkFile {
     /// The scenario the file names.
     pub fn scenario(&self) -> Result<Scenario, ConfigFileError> {
         let name = match self.scenario.as_str() {
-            builtin @ ("paper-fig3" | "paper-fig4") => builtin.to_string(),
+            builtin if diffusion_estimator::scenario::BUILT_IN.contains(&builtin) => {
+                builtin.to_string()
+            }
             path => self.resolve(Path::new(path)).display().to_string(),
         };
         Ok(Scenario::load(&name)?)

@@ -82,6 +82,8 @@ pub enum NodeError {
     NoSuchNode { id: usize, nodes: usize },
     #[error("scheme index {index} is not in the scenario (it has {schemes})")]
     NoSuchScheme { index: usize, schemes: usize },
+    #[error("the scenario's attack cannot run on this node: {0}")]
+    Attack(diffusion_estimator::ConfigError),
 }
 
 pub(crate) fn zenoh_err(e: impl std::fmt::Display) -> NodeError {
@@ -135,6 +137,9 @@ pub struct NodeSpec {
     pub inspector: Option<Arc<Inspector>>,
     /// Updated every iteration, for in-process health checks (none by default).
     pub progress: Option<Arc<Progress>>,
+    /// Red-team runs only: run the scenario's `[attack]` if it names this node (off by
+    /// default: a node is honest unless told otherwise).
+    pub red_team: bool,
 }
 
 impl NodeSpec {
@@ -168,6 +173,7 @@ impl NodeSpec {
             faults: Arc::new(Faults::default()),
             inspector: None,
             progress: None,
+            red_team: false,
         }
     }
 }
@@ -203,6 +209,11 @@ pub struct NodeReport {
     /// Lockstep: rounds that ended without the update or state of a neighbour that was still
     /// live (the round timeout ran out; a neighbour that left meanwhile does not count).
     pub rounds_timed_out: u64,
+    /// The neighbours (0-based) its last combination left out (the resilient combination;
+    /// `counters.exclusions` sums them over its iterations).
+    pub excluded: Vec<usize>,
+    /// Whether it ran an attack (red-team runs, [`NodeSpec::red_team`]).
+    pub compromised: bool,
 }
 
 impl NodeReport {
@@ -255,6 +266,19 @@ pub async fn run_node(
             }
         }
     };
+    if spec.red_team
+        && let Some(attack) = &spec.scenario.attack
+        && core
+            .compromise(attack, spec.seed)
+            .map_err(NodeError::Attack)?
+    {
+        tracing::warn!(
+            node = spec.index + 1,
+            model = %attack.model,
+            start = attack.start,
+            "red team: this node runs the scenario's attack"
+        );
+    }
     // every graph neighbour, whatever the scheme: the control service may switch it at runtime
     let neighbours: Vec<usize> = spec.scenario.topology.neighbours(spec.index).to_vec();
     let (links, queues) = links::Links::declare(

@@ -613,6 +613,8 @@ impl Shell {
             estimate: self.core.estimate().to_vec(),
             msd: self.core.msd(),
             counters: self.core.counters(),
+            excluded: self.core.excluded().collect(),
+            compromised: self.core.is_compromised(),
             malformed: self.malformed,
             forged: self.forged,
             bad_samples: self.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
