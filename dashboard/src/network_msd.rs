@@ -23,7 +23,10 @@
 //!
 //! Live: a node is live from its first report until it leaves (its liveliness token went away
 //! or it fell silent, see [`Policy::stale_after`](crate::Policy::stale_after)); a report brings
-//! it back. Memory is bounded: the reports kept per node are those after the last settled
+//! it back. A node that left no longer holds the network back, but the reports it sent before
+//! still count, up to the last iteration they reach: its liveliness token may go away before
+//! its last report is read, and the reports of the others before, so clearing them would lose
+//! iterations nobody else reported yet. Memory is bounded: the reports kept per node are those after the last settled
 //! iteration, at most about `max_lag` of them.
 
 use std::collections::VecDeque;
@@ -108,8 +111,6 @@ impl NetworkMsd {
     pub fn leave(&mut self, k: usize) {
         if let Some(track) = k.checked_sub(1).and_then(|i| self.nodes.get_mut(i)) {
             track.live = false;
-            track.base = None;
-            track.pending.clear();
         }
     }
 
@@ -149,10 +150,11 @@ impl NetworkMsd {
         let Some(frontier) = frontier.filter(|&f| f > self.through) else {
             return Vec::new();
         };
+        // the reports of a node that left still count (they may be the only ones of their
+        // iterations: the others' may have come before it left)
         let mut iterations: Vec<u64> = self
             .nodes
             .iter()
-            .filter(|t| t.live)
             .flat_map(|t| t.pending.iter().map(|&(seq, _)| seq))
             .filter(|&seq| seq <= frontier)
             .collect();
@@ -161,7 +163,7 @@ impl NetworkMsd {
         let mut out = Vec::with_capacity(iterations.len());
         for &t in &iterations {
             let (mut sum, mut count) = (0.0, 0usize);
-            for track in self.nodes.iter_mut().filter(|t| t.live) {
+            for track in &mut self.nodes {
                 while let Some(&(seq, msd)) = track.pending.front() {
                     if seq > t {
                         break;
@@ -169,7 +171,9 @@ impl NetworkMsd {
                     track.base = Some(msd);
                     track.pending.pop_front();
                 }
-                if let Some(Some(msd)) = track.base {
+                // a node that left counts up to the last iteration it reported
+                let counts = track.live || track.latest.is_some_and(|latest| t <= latest);
+                if let (true, Some(Some(msd))) = (counts, track.base) {
                     sum += msd;
                     count += 1;
                 }
@@ -280,6 +284,90 @@ mod tests {
         assert!(n.advance().is_empty());
         n.arm();
         assert_eq!(n.advance(), vec![(1, 1.0)]);
+    }
+
+    /// xorshift64: the interleavings below, reproducible from the seed.
+    struct Rng(u64);
+
+    impl Rng {
+        fn below(&mut self, n: usize) -> usize {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 % n as u64) as usize
+        }
+    }
+
+    /// Every node reports every iteration `1..=50`, in chunks of 1-15 (a report's trace), and
+    /// leaves at any moment (its liveliness token may be seen before its last report, or it
+    /// fell silent and comes back): every iteration is logged, once and in order. Before the
+    /// fix, a node that left took its unsettled reports with it and the network jumped over
+    /// their iterations (CI saw 1995 of 2000 rows).
+    #[test]
+    fn no_iteration_is_lost_whatever_the_order_of_reports_and_departures() {
+        const LAST: u64 = 50;
+        for seed in 1..5000u64 {
+            let mut rng = Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+            let nodes = 1 + rng.below(7);
+            let mut chunks: Vec<VecDeque<(u64, u64)>> = vec![VecDeque::new(); nodes];
+            for queue in &mut chunks {
+                let mut from = 1;
+                while from <= LAST {
+                    let to = (from + rng.below(15) as u64).min(LAST);
+                    queue.push_back((from, to));
+                    from = to + 1;
+                }
+            }
+            let mut left = vec![false; nodes];
+            let mut n = NetworkMsd::new(nodes, 1000);
+            let mut all = Vec::new();
+            loop {
+                let mut moves = Vec::new();
+                for k in 0..nodes {
+                    if !chunks[k].is_empty() {
+                        moves.push((k, true));
+                    }
+                    if !left[k] {
+                        moves.push((k, false));
+                    }
+                }
+                if moves.is_empty() {
+                    break;
+                }
+                let (k, report) = moves[rng.below(moves.len())];
+                if report {
+                    let (from, to) = chunks[k].pop_front().expect("a move only when it has one");
+                    left[k] = false;
+                    for t in from..=to {
+                        n.report(k + 1, t, Some(1.0));
+                    }
+                } else {
+                    left[k] = true;
+                    n.leave(k + 1);
+                }
+                all.extend(n.advance());
+            }
+            n.arm();
+            all.extend(n.advance());
+            assert_eq!(
+                iterations(&all),
+                (1..=LAST).collect::<Vec<_>>(),
+                "seed {seed}, {nodes} nodes"
+            );
+        }
+    }
+
+    #[test]
+    fn a_node_that_left_counts_up_to_its_last_report() {
+        let mut n = NetworkMsd::new(2, 1000);
+        n.report(1, 1, Some(1.0));
+        n.report(2, 1, Some(3.0));
+        n.report(2, 2, Some(3.0));
+        assert_eq!(n.advance(), vec![(1, 2.0)]);
+        n.leave(2);
+        n.report(1, 2, Some(1.0));
+        n.report(1, 3, Some(1.0));
+        assert_eq!(n.advance(), vec![(2, 2.0), (3, 1.0)]);
     }
 
     #[test]
