@@ -62,6 +62,36 @@ def request(method, path, body=None, token=True):
         return e.code, json.loads(e.read() or b"null")
 
 
+def request_text(path):
+    """A text endpoint (/metrics): its body."""
+    req = urllib.request.Request(API + path, method="GET")
+    if TOKEN:
+        req.add_header("authorization", f"Bearer {TOKEN}")
+    with urllib.request.urlopen(req, timeout=30, context=TLS) as r:
+        if r.status != 200:
+            raise RuntimeError(f"GET {path}: {r.status}")
+        return r.read().decode()
+
+
+def metric(text, name):
+    """Per node id, the value of the metric family `name` in a Prometheus text page."""
+    out = {}
+    for line in text.splitlines():
+        if line.startswith(name + '{node="'):
+            labels, value = line.rsplit(" ", 1)
+            out[int(labels[len(name) + 7:].split('"')[0])] = float(value)
+    return out
+
+
+def report(cid):
+    """The JSON report a stopped node printed last on its stdout."""
+    r = subprocess.run(["docker", "logs", cid], capture_output=True, text=True)
+    lines = [l for l in r.stdout.splitlines() if l.startswith("{")]
+    if not lines:
+        sys.exit(f"no JSON report on the stdout of {cid}: {r.stdout[-500:]} {r.stderr[-500:]}")
+    return json.loads(lines[-1])
+
+
 def get(path):
     status, body = request("GET", path)
     if status != 200:
@@ -301,6 +331,66 @@ def main():
     log(f"partition healed: node 5 at its iteration {n5['seq']}, {n5['resyncs']} resyncs; "
         f"network MSD {m:.2f} dB")
 
+    # a compromised node: resilience on, then node 3's container replaced by one of the same
+    # image and certificate that runs the red-team attack (config/docker/red-team.toml: from
+    # its first iteration it broadcasts -w_o through the running scheme's encoder). Its
+    # neighbours leave it out, the honest nodes keep converging; an honest node 3 is taken
+    # back
+    status, body = request("PATCH", "/v1/network", {"resilience": {"exclude": 1, "window": 100}})
+    if status != 200 or body["outcome"]["applied"] != list(range(1, 8)) \
+            or body["network"]["resilience"]["exclude"] != 1:
+        sys.exit(f"PATCH resilience: {status} {body}")
+    running = body["version"]
+    log(f"resilience {body['network']['resilience']} on every container: version {running}")
+    honest = [1, 2, 4, 5, 6, 7]
+    watchers = [1, 2, 5]  # node 3's neighbours on the paper network
+    dc("stop", "-t", "15", "node3")
+    wait("node 3 gone", lambda: not live()[2].get("alive"), 60)
+    liar = f"{PROJECT}-liar"
+    docker("run", "-d", "--name", liar, "--network", net,
+           "-v", f"{PROJECT}_certs-node-3:/certs/node-3:ro",
+           "-v", f"{conf}:/etc/diffusion:ro", image,
+           "node", "--config", "/etc/diffusion/red-team.toml", "--id", "3", "--red-team-attack")
+
+    def left_out():
+        l = live()
+        if not (l[2].get("alive") and l[2].get("config_version") == running):
+            return None
+        if not all(3 in (l[k - 1].get("excluded") or []) for k in watchers):
+            return None
+        return converged(honest, -10.0) and l
+
+    l = wait("nodes 1, 2 and 5 leave the liar out, the honest nodes converge", left_out, 120)
+    m = network_msd_db([l[k - 1] for k in honest])
+    liar_msd = f"{db(l[2]['msd']):.2f} dB" if l[2].get("msd") else "unknown"
+    counts = {k: l[k - 1].get("exclusions") for k in watchers}
+    log(f"red-team node 3 (falsify): excluded by nodes {watchers} (exclusions {counts}); "
+        f"honest network MSD {m:.2f} dB, the liar's own (honest) estimate {liar_msd}")
+    time.sleep(3)
+    b = live()
+    m = network_msd_db([b[k - 1] for k in honest])
+    if m is None or m > -10 or not all(3 in (b[k - 1].get("excluded") or []) for k in watchers):
+        sys.exit(f"3 s later: honest MSD {m}, excluded {[b[k - 1].get('excluded') for k in watchers]}")
+    metrics = metric(request_text("/metrics"), "diffusion_node_exclusions_total")
+    if sum(1 for k in watchers if metrics.get(k, 0) > 0) < len(watchers):
+        sys.exit(f"/metrics diffusion_node_exclusions_total: {metrics}")
+    log(f"3 s later: honest MSD {m:.2f} dB; /metrics diffusion_node_exclusions_total "
+        f"{ {k: int(v) for k, v in sorted(metrics.items())} }")
+    docker("stop", "-t", "15", liar)
+    r = report(liar)
+    docker("rm", "-f", liar)
+    if not r.get("compromised") or r.get("id") != 3:
+        sys.exit(f"the liar's report: {r}")
+    log(f"the liar stopped: its report says compromised {r['compromised']} after "
+        f"{r['iterations']} iterations")
+    dc("start", "node3")
+    n3 = wait("an honest node 3 back, converged, left out by nobody", lambda: (
+        lambda l: l[2].get("alive") and l[2].get("config_version") == running
+        and l[2].get("msd") is not None and db(l[2]["msd"]) < -10
+        and not any(3 in (l[k - 1].get("excluded") or []) for k in watchers) and l[2])(live()), 120)
+    log(f"honest node 3 back: MSD {db(n3['msd']):.2f} dB at its iteration {n3['seq']}, "
+        f"excluded by nobody")
+
     # clean stop: every container exits 0 on SIGTERM
     dc("stop", "-t", "20")
     ids = dc("ps", "-q").split()
@@ -311,6 +401,11 @@ def main():
     if len(codes) != NODES + 4:
         sys.exit(f"expected {NODES + 4} containers (the certs one-shot included), got {codes}")
     log(f"docker-compose stop: {len(codes)} containers exited 0")
+    reports = {k: report(container(f"node{k}")) for k in watchers}
+    if any(r.get("exclusions", 0) < 1 for r in reports.values()):
+        sys.exit(f"the reports of nodes {watchers}: {reports}")
+    log(f"reports of nodes {watchers}: exclusions "
+        f"{ {k: r['exclusions'] for k, r in reports.items()} }")
     dc("down", "-v", "-t", "20")
     log("down")
 

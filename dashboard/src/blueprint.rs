@@ -5,7 +5,7 @@
 //! ┌──────────────────────────── network MSD (dB) ────────────────────────────┐
 //! ├───────────────────────────── node MSD (dB) ──────────────────────────────┤
 //! ├──── estimates ─────┬── payload bits / node-iteration ──┬─ drops, resyncs ─┤
-//! ├───────── topology (graph) ───────────┬──────────── events ───────────────┤
+//! ├───────── topology (graph) ───────────┬─────── events, exclusions ─────────┤
 //! └──────────────────────────────────────┴───────────────────────────────────┘
 //! ```
 //!
@@ -43,7 +43,10 @@ pub fn default_blueprint(nodes: usize) -> Blueprint {
     let faults =
         TimeSeriesView::new("drops, rejections, resyncs, decimation").with_contents(faults);
     let topology = GraphView::new("topology").with_contents([include(entities::NETWORK_TOPOLOGY)]);
-    let events = TextLogView::new("events").with_contents([include("events/**")]);
+    // configuration and node events, and which neighbours each node leaves out
+    let mut events = vec![include("events/**")];
+    events.extend(per_node(nodes, entities::node_excluded));
+    let events = TextLogView::new("events, exclusions").with_contents(events);
     let rows: [ContainerLike; 4] = [
         network.into(),
         node_msd.into(),
