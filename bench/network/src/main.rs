@@ -82,6 +82,18 @@ struct Args {
     /// Also write every figure as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// How the nodes reach zenoh: `per-node`, one peer session per node in a TCP clique (one
+    /// process per node, as deployed), or `shared`, every node on one session (what `diffusion
+    /// run` does in-process: zenoh delivers between them without TCP, and routes everything
+    /// to outside clients).
+    #[arg(long, value_enum, default_value_t = Sessions::PerNode)]
+    sessions: Sessions,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Sessions {
+    PerNode,
+    Shared,
 }
 
 /// The lockstep figures of one scheme in one repeat.
@@ -246,11 +258,16 @@ async fn run(args: Args, fig3: Arc<Scenario>, schemes: Vec<usize>) -> Result<()>
     } else {
         None
     };
+    // shared: every node on the first session of the clique (the others idle)
+    let node_sessions = match args.sessions {
+        Sessions::PerNode => sessions.clone(),
+        Sessions::Shared => vec![sessions[0].clone(); n],
+    };
     let measured = measure(
         &args,
         &fig3,
         &schemes,
-        &sessions,
+        &node_sessions,
         &pair_sessions,
         certs.as_deref(),
     )
@@ -387,12 +404,16 @@ fn report(
     let (ping_best, ping_median) = (best(&ping_rates), median(ping_rates.clone()));
 
     println!(
-        "netbench: paper-fig3 network ({} nodes, {} edges), one zenoh peer session per node, TCP clique on loopback, multicast off",
+        "netbench: paper-fig3 network ({} nodes, {} edges), {}, multicast off",
         scenario.nodes(),
         (0..scenario.nodes())
             .map(|i| scenario.topology.neighbours(i).len())
             .sum::<usize>()
-            / 2
+            / 2,
+        match args.sessions {
+            Sessions::PerNode => "one zenoh peer session per node, TCP clique on loopback",
+            Sessions::Shared => "every node on one zenoh session (in-process delivery)",
+        }
     );
     println!(
         "{r} repeats; each: ping-pong, then every scheme for N = {n_rounds} and 2N = {} rounds; best = fastest of the {r} repeats",
@@ -601,6 +622,10 @@ fn report(
         "settings": {
             "scenario": scenario.name,
             "nodes": scenario.nodes(),
+            "sessions": match args.sessions {
+                Sessions::PerNode => "per-node",
+                Sessions::Shared => "shared",
+            },
             "rounds_n": n_rounds,
             "rounds_2n": 2 * n_rounds,
             "repeats": r,

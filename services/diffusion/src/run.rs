@@ -1,9 +1,13 @@
 //! `diffusion run`: the paper network in-process over zenoh, with a live progress line.
 //!
 //! One zenoh session in router mode listens on `--zenoh-listen` (default
-//! `tcp/127.0.0.1:7447`, DESIGN §3) and every node is a client of it, so any outside zenoh
-//! session that connects there sees every update and telemetry message (since zenoh 1.9 peers
-//! do not relay for each other; a router does). The router's session also observes the
+//! `tcp/127.0.0.1:7447`, DESIGN §3) and the nodes all run on it: each declares its own
+//! publishers, subscribers, queryables and liveliness token there, so zenoh delivers their
+//! messages to each other in-process (a function call, no TCP: the nodes of one process
+//! sharing what zenoh lets them share), and routes every one of them to any outside zenoh
+//! session that connects there, which sees every update and telemetry message as it would
+//! from separate processes. A client session per node cost about 120 µs of CPU per
+//! node-iteration, nearly all of it in the kernel's TCP and in thread wakeups (`perf`). The router's session also observes the
 //! telemetry for the progress line, and hosts the control API (`--api`, default
 //! `127.0.0.1:8080`; `--no-api` leaves it out), declared before the nodes start so that they
 //! fetch their configuration from it, and the rerun dashboard (`--rrd FILE`, or live: a spawned
@@ -199,16 +203,8 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     };
     // the nodes' own branch of the cancellation tree: one failing node stops the others
     let nodes_token = shutdown.child_token();
-    let mut sessions = Vec::new();
     let mut tasks = Vec::new();
     for index in 0..n {
-        let session = zenoh::open(zenoh_config(
-            "client",
-            "connect/endpoints",
-            &args.zenoh_listen,
-        )?)
-        .await
-        .map_err(|e| anyhow!("zenoh (node {}): {e}", index + 1))?;
         let mut spec = NodeSpec::new(args.network.clone(), scenario.clone(), scheme, index, seed);
         spec.iterations = args.iterations;
         spec.red_team = args.red_team_attack;
@@ -219,9 +215,8 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
                 rate_hz: (args.rate_hz > 0.0).then_some(args.rate_hz),
             }
         };
-        let (s, token) = (session.clone(), nodes_token.child_token());
+        let (s, token) = (router.clone(), nodes_token.child_token());
         tasks.push(tokio::spawn(async move { run_node(&s, spec, token).await }));
-        sessions.push(session);
     }
     let label = &scenario.schemes[scheme].label;
     let api_line = match &api {
@@ -300,9 +295,6 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         None => None,
     };
     drop(observer);
-    for s in sessions {
-        crate::shutdown::close(s).await;
-    }
     crate::shutdown::close(router).await;
     let reports = reports?;
     let label = match ended {
