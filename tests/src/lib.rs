@@ -36,7 +36,10 @@
 //!   neighbours, which is exactly what the nodes need (a node talks only to its neighbours:
 //!   updates, `state` queries, liveliness, their telemetry) and keeps a 100-node network at
 //!   ~500 TCP links instead of 4950. Node `k` connects to the observer and to the linked
-//!   nodes started before it; a restarted node connects to all of them.
+//!   nodes started before it; a restarted node connects to all of them. [`LinkPlan::Shared`]
+//!   puts every node on the observer's session instead, as `diffusion run` does: zenoh
+//!   delivers between them in-process (no TCP), for the scale benchmarks; a killed node's
+//!   declarations go with it, the session stays.
 //! - **Sessions open without waiting.** By default `zenoh::open` waits up to the scouting
 //!   delay (500 ms) for its connections and their first declarations; opening 100 sessions
 //!   one after the other would take most of a minute. The harness turns that off
@@ -170,6 +173,10 @@ pub enum LinkPlan {
     Clique,
     /// Graph neighbours only: all a node needs, since it exchanges only with them.
     Neighbours,
+    /// No links: every node runs on the observer's session (one process's nodes sharing what
+    /// zenoh lets them share; an outside client connected to the observer still sees every
+    /// message). Not with [`HarnessConfig::security`], where every node is its own identity.
+    Shared,
 }
 
 /// How to run the network. [`HarnessConfig::new`] gives the defaults; the fields mirror
@@ -314,6 +321,8 @@ struct View {
     history: VecDeque<(u64, f64)>,
     /// Its liveliness token is present.
     alive: bool,
+    /// Reports received from it, every incarnation.
+    received: u64,
 }
 
 #[derive(Debug)]
@@ -330,6 +339,7 @@ impl Observed {
         else {
             return;
         };
+        view.received += 1;
         // a seq going back means the node restarted: its history starts again
         if view.latest.as_ref().is_some_and(|l| t.seq < l.seq) {
             view.history.clear();
@@ -701,6 +711,9 @@ impl Harness {
         let mut sessions = Vec::with_capacity(n);
         for k in 0..n {
             let (session, endpoint) = match &harness.config.security {
+                None if harness.shared() => {
+                    (harness.shared_session()?, harness.observer_endpoint.clone())
+                }
                 None => open_fresh(&harness.connect_list(k, |j| j < k)).await?,
                 Some(dir) => {
                     let endpoint = harness.observer_endpoint.clone();
@@ -740,6 +753,7 @@ impl Harness {
                 .filter(|&j| j != k)
                 .collect(),
             LinkPlan::Neighbours => self.config.scenario.topology.neighbours(k).to_vec(),
+            LinkPlan::Shared => Vec::new(),
         };
         std::iter::once(self.observer_endpoint.clone())
             .chain(
@@ -749,6 +763,18 @@ impl Harness {
                     .filter_map(|j| self.slots.get(j).map(|s| s.endpoint.clone())),
             )
             .collect()
+    }
+
+    /// Whether the nodes run on the observer's session ([`LinkPlan::Shared`], unsecured).
+    fn shared(&self) -> bool {
+        self.config.links == LinkPlan::Shared && self.config.security.is_none()
+    }
+
+    /// The observer's session, for a node of a shared harness.
+    fn shared_session(&self) -> Result<Session, HarnessError> {
+        self.observer
+            .clone()
+            .ok_or_else(|| HarnessError::Zenoh("the harness is stopped".into()))
     }
 
     fn spec(&self, k: usize) -> NodeSpec {
@@ -957,6 +983,12 @@ impl Harness {
             .views
             .get(k)
             .and_then(|v| v.latest.clone())
+    }
+
+    /// Telemetry reports the observer received from node `k`, all its incarnations (compare
+    /// with [`NodeReport::telemetry_reports`]).
+    pub fn reports_received(&self, k: usize) -> u64 {
+        lock(&self.observed).views.get(k).map_or(0, |v| v.received)
     }
 
     /// The last iteration node `k` reported (0: nothing yet).
@@ -1172,7 +1204,10 @@ impl Harness {
                 Err(HarnessError::StopTimeout { index: k, waited })
             }
         };
-        close(session, waited).await;
+        // a shared session is the observer's: the node's declarations went with its task
+        if !self.shared() {
+            close(session, waited).await;
+        }
         result
     }
 
@@ -1187,6 +1222,7 @@ impl Harness {
             });
         }
         let session = match &self.config.security {
+            None if self.shared() => self.shared_session()?,
             None => {
                 let connect = self.connect_list(k, |_| true);
                 reopen(&self.slots[k].endpoint, &connect).await?

@@ -63,3 +63,74 @@ async fn lockstep_through_the_harness_equals_the_simulator() {
         }
     }
 }
+
+/// The `state` snapshots a query of `selector` gets back within `timeout`, decoded.
+async fn snapshots(
+    session: &zenoh::Session,
+    selector: String,
+    timeout: Duration,
+) -> Vec<diffusion_proto::Snapshot> {
+    let replies = session
+        .get(selector)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .await
+        .expect("query sent");
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.into_result() {
+            out.push(
+                diffusion_proto::Snapshot::decode(&sample.payload().to_bytes())
+                    .expect("a snapshot"),
+            );
+        }
+    }
+    out
+}
+
+/// A lockstep neighbour asks for the round it is in, which the node may not have done yet:
+/// the node holds the query and answers when it has done that round, so the asker does not
+/// poll. Node 1 is frozen at a round boundary: a question about its next round gets no answer
+/// while it is frozen and exactly that round's snapshot once it goes on; a question far ahead
+/// (no neighbour's honest one) is not held and gets nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_state_query_ahead_is_answered_when_the_round_is_done() {
+    let scenario = Arc::new(Scenario::paper_fig3());
+    let scheme = scheme_index(&scenario, "reduced-dim-r1").expect("a scheme of paper-fig3");
+    let mut config = HarnessConfig::new("lockstep-parked", scenario.clone(), scheme, 4);
+    config.mode = Mode::Lockstep;
+    config.iterations = Some(100_000);
+    let harness = Harness::start(config).await.expect("harness starts");
+    harness
+        .wait_until(|h| h.iteration(0) >= 20, Duration::from_secs(20))
+        .await
+        .expect("rounds go on");
+    harness.faults().freeze(0);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let observer = harness.observer().expect("running").clone();
+    let state = harness.keys().state(1);
+    let latest = snapshots(&observer, state.clone(), Duration::from_secs(2)).await;
+    let last = latest.first().expect("node 1 answers with its latest").seq;
+    let ask = last + 1;
+    let held = {
+        let (observer, selector) = (observer.clone(), format!("{state}?seq={ask}"));
+        tokio::spawn(async move { snapshots(&observer, selector, Duration::from_secs(10)).await })
+    };
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        !held.is_finished(),
+        "answered round {ask} while frozen after round {last}"
+    );
+    harness.faults().thaw(0);
+    let answers = held.await.expect("the query task");
+    assert_eq!(answers.len(), 1, "{answers:?}");
+    assert_eq!((answers[0].sender, answers[0].seq), (1, ask));
+    let far = snapshots(
+        &observer,
+        format!("{state}?seq={}", last + 100_000),
+        Duration::from_secs(1),
+    )
+    .await;
+    assert!(far.is_empty(), "{far:?}");
+    harness.stop().await.expect("clean stop");
+}

@@ -104,8 +104,9 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// A node's report as JSON (ids 1-based).
+/// A node's report as JSON (ids 1-based), with the CPU time this process used so far.
 pub fn report_json(r: &NodeReport) -> serde_json::Value {
+    let cpu = diffusion_node::process_cpu_time();
     json!({
         "id": r.index + 1,
         "iterations": r.iterations,
@@ -135,5 +136,10 @@ pub fn report_json(r: &NodeReport) -> serde_json::Value {
         "excluded": r.excluded.iter().map(|k| k + 1).collect::<Vec<_>>(),
         "exclusions": r.counters.exclusions,
         "compromised": r.compromised,
+        // the whole process since it started (its session, the node, the health endpoint)
+        "cpu_seconds": cpu.map(|d| d.as_secs_f64()),
+        "cpu_us_per_iteration": cpu
+            .filter(|_| r.iterations_run() > 0)
+            .map(|d| d.as_secs_f64() * 1e6 / r.iterations_run() as f64),
     })
 }

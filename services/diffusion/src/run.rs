@@ -204,6 +204,7 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
     // the nodes' own branch of the cancellation tree: one failing node stops the others
     let nodes_token = shutdown.child_token();
     let mut tasks = Vec::new();
+    let cpu_start = diffusion_node::process_cpu_time();
     for index in 0..n {
         let mut spec = NodeSpec::new(args.network.clone(), scenario.clone(), scheme, index, seed);
         spec.iterations = args.iterations;
@@ -263,6 +264,9 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         }
     };
     bar.finish_and_clear();
+    let cpu = cpu_start
+        .zip(diffusion_node::process_cpu_time())
+        .map(|(a, b)| b.saturating_sub(a));
     api_stop.cancel();
     // the scheme the network ended on (the control API may have switched it)
     let ended = api
@@ -306,6 +310,16 @@ async fn run_network(args: Args, scenario: Arc<Scenario>, scheme: usize, seed: u
         None => label.clone(),
     };
     print_summary(&label, &reports);
+    let node_iterations: u64 = reports.iter().map(|r| r.iterations_run()).sum();
+    if let (Some(cpu), true) = (cpu, node_iterations > 0) {
+        println!(
+            "CPU: {:.2} s of this process while the nodes ran (nodes, router{}{}), {:.1} µs per node-iteration",
+            cpu.as_secs_f64(),
+            if args.no_api { "" } else { ", control API" },
+            if args.no_dashboard { "" } else { ", dashboard" },
+            cpu.as_secs_f64() * 1e6 / node_iterations as f64
+        );
+    }
     if let Some(line) = dashboard_line {
         println!("{line}");
     }

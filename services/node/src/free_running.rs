@@ -4,6 +4,13 @@
 //! A gap in a stateful neighbour's updates starts one asynchronous resync (its latest
 //! snapshot) while the updates that keep coming are held and replayed after it; a keyframe
 //! repairs the replica without a query.
+//!
+//! **Unpaced** (`rate_hz = 0`, the synthetic and CSV sources): a node runs as fast as it can,
+//! but never more than [`AHEAD`](crate::shell::AHEAD) iterations ahead of a live neighbour's
+//! last update it applied ([`Shell::holds_back`]): back-pressure instead of loss. Without it
+//! the fastest of 7 nodes in one process ran 3× as fast as the slowest, flooded its queue
+//! (thousands of updates dropped, then resyncs) and the network settled 3 dB above the
+//! simulator.
 
 use std::collections::HashSet;
 use std::time::Duration;
@@ -18,6 +25,9 @@ use crate::links::{Queues, fetch_state};
 use crate::shell::Shell;
 use crate::source::Observation;
 use crate::{Feed, NodeError, NodeReport, NodeSpec};
+
+/// How often a node held back by a neighbour looks at the neighbours' presence again.
+const HELD_RECHECK: Duration = Duration::from_millis(50);
 
 /// What the loop does next.
 enum Step {
@@ -60,6 +70,8 @@ pub(crate) async fn run(
     let mut fetching: HashSet<usize> = HashSet::new();
     let me = shell.core.index();
     let mut updates_open = true;
+    // back-pressure applies to the sources the node paces itself (samples come when they come)
+    let unpaced = ticker.is_none() && !matches!(feed, Feed::Samples);
     loop {
         if !shell.wait_while_frozen(&shutdown).await {
             break;
@@ -68,6 +80,7 @@ pub(crate) async fn run(
         if spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
             break;
         }
+        let held = unpaced && shell.holds_back(shell.core.iteration() + 1);
         let step = tokio::select! {
             biased;
             _ = shutdown.cancelled() => Step::Stop,
@@ -77,7 +90,13 @@ pub(crate) async fn run(
             },
             Some(bytes) = queues.configs.recv() => Step::Config(bytes),
             Some((k, s)) = resync_rx.recv() => Step::Resync(k, s),
-            step = next(&mut feed, &mut ticker, queues.samples.as_mut()) => step,
+            step = next(&mut feed, &mut ticker, queues.samples.as_mut()), if !held => step,
+            // held back: look again at who is live now and then (a neighbour that fell silent
+            // stops holding this node once it is stale)
+            _ = tokio::time::sleep(HELD_RECHECK), if held => {
+                shell.refresh_presence(Some(spec.stale_after));
+                continue;
+            }
         };
         match step {
             Step::Stop => break,

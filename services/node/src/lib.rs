@@ -35,6 +35,7 @@
 //! node sends empty heartbeat updates, so a scheme switch needs no new declarations.
 
 mod config;
+mod cpu;
 mod faults;
 mod free_running;
 mod inspect;
@@ -59,6 +60,7 @@ use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
 pub use config::{ConfigFileError, NetworkFile, SecuritySection, ZenohSection};
+pub use cpu::process_cpu_time;
 pub use faults::Faults;
 pub use inspect::{Inspection, Inspector, ReplicaState};
 pub use keys::Keys;
@@ -199,6 +201,8 @@ pub struct NodeReport {
     pub encoded_bytes_sent: u64,
     /// What else it published (telemetry, acks) and answered (state, configuration).
     pub sent: SentBytes,
+    /// Telemetry reports published (an observer that missed none received as many).
+    pub telemetry_reports: u64,
     /// Configuration messages refused (malformed, or not fitting this node).
     pub bad_configs: u64,
     /// The configuration version it ran last.

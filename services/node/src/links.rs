@@ -78,6 +78,28 @@ fn recorded(history: &VecDeque<Recorded>, seq: Option<u64>) -> Option<Snapshot> 
     }
 }
 
+/// The latest iteration `history` holds (0: none).
+fn latest(history: &VecDeque<Recorded>) -> u64 {
+    history.back().map_or(0, |r| r.last)
+}
+
+/// How far ahead of this node's latest iteration a `state?seq=` query may ask and still be
+/// held until the state exists (a lockstep neighbour asks for the round it is in, which this
+/// node is about to finish); farther is no neighbour's honest question and gets no answer.
+const PARK_AHEAD: u64 = 64;
+
+/// Queries held at once, and for how long (the requester's own timeout ends its wait
+/// earlier; the oldest held goes first when full).
+const PARKED: usize = 64;
+const PARK_FOR: Duration = Duration::from_secs(2);
+
+/// A `state?seq=` query for an iteration this node has not done yet, answered when it has.
+struct Parked {
+    seq: u64,
+    query: zenoh::query::Query,
+    until: tokio::time::Instant,
+}
+
 /// Messages buffered between zenoh's callbacks and the node loop (updates, samples).
 pub(crate) const QUEUE: usize = 1024;
 
@@ -116,6 +138,8 @@ pub struct SentBytes {
 #[derive(Debug, Default)]
 struct SentCounters {
     telemetry: AtomicU64,
+    /// Telemetry reports published (a count).
+    reports: AtomicU64,
     acks: AtomicU64,
     replies: AtomicU64,
 }
@@ -165,6 +189,8 @@ pub(crate) struct Links {
     telemetry: Publisher<'static>,
     acks: Publisher<'static>,
     history: Arc<Mutex<VecDeque<Recorded>>>,
+    /// Told when `history` gains an iteration: held state queries may be answered.
+    recorded: Arc<tokio::sync::Notify>,
     sent: Arc<SentCounters>,
     serve: JoinHandle<()>,
     /// The `NetworkConfig` bytes of the version this node runs (none under version 0, the
@@ -326,34 +352,16 @@ impl Links {
             .declare_queryable(keys.state(id))
             .await
             .map_err(zenoh_err)?;
+        let recorded_notify = Arc::new(tokio::sync::Notify::new());
         let serve = {
             let (history, sent) = (history.clone(), sent.clone());
             let (presence, neighbours) = (presence.clone(), neighbours.clone());
+            let notify = recorded_notify.clone();
             let key = keys.state(id);
             tokio::spawn(async move {
-                while let Ok(query) = queryable.recv_async().await {
-                    let wanted: Option<u64> =
-                        query.parameters().get("seq").and_then(|s| s.parse().ok());
-                    // `?rejoin=j`: neighbour j starting asks whether it restarted; only a node
-                    // that saw j's token go away answers (with its latest snapshot)
-                    if let Some(j) = query.parameters().get("rejoin") {
-                        let left = j
-                            .parse::<usize>()
-                            .ok()
-                            .and_then(|j| neighbours.iter().position(|&n| n + 1 == j))
-                            .is_some_and(|slot| {
-                                presence[slot].departures.load(Ordering::Relaxed) > 0
-                            });
-                        if !left {
-                            continue;
-                        }
-                    }
-                    let snapshot = {
-                        let h: std::sync::MutexGuard<'_, VecDeque<Recorded>> =
-                            history.lock().unwrap_or_else(|e| e.into_inner());
-                        recorded(&h, wanted)
-                    };
-                    if let Some(s) = snapshot {
+                let reply = |query: zenoh::query::Query, s: Snapshot| {
+                    let (key, sent) = (key.clone(), sent.clone());
+                    async move {
                         let bytes = s.encode_to_vec();
                         let len = bytes.len() as u64;
                         match query.reply(key.as_str(), bytes).await {
@@ -361,6 +369,80 @@ impl Links {
                                 sent.replies.fetch_add(len, Ordering::Relaxed);
                             }
                             Err(e) => debug!("state reply failed: {e}"),
+                        }
+                    }
+                };
+                let mut parked: VecDeque<Parked> = VecDeque::new();
+                loop {
+                    let next_expiry = parked.iter().map(|p| p.until).min();
+                    tokio::select! {
+                        query = queryable.recv_async() => {
+                            let Ok(query) = query else { break };
+                            let wanted: Option<u64> =
+                                query.parameters().get("seq").and_then(|s| s.parse().ok());
+                            // `?rejoin=j`: neighbour j starting asks whether it restarted;
+                            // only a node that saw j's token go away answers (with its latest
+                            // snapshot)
+                            if let Some(j) = query.parameters().get("rejoin") {
+                                let left = j
+                                    .parse::<usize>()
+                                    .ok()
+                                    .and_then(|j| neighbours.iter().position(|&n| n + 1 == j))
+                                    .is_some_and(|slot| {
+                                        presence[slot].departures.load(Ordering::Relaxed) > 0
+                                    });
+                                if !left {
+                                    continue;
+                                }
+                            }
+                            let (snapshot, last) = {
+                                let h = history.lock().unwrap_or_else(|e| e.into_inner());
+                                (recorded(&h, wanted), latest(&h))
+                            };
+                            match (snapshot, wanted) {
+                                (Some(s), _) => reply(query, s).await,
+                                // not done yet: held until it is (no polling by the asker)
+                                (None, Some(seq))
+                                    if seq > last && seq - last <= PARK_AHEAD =>
+                                {
+                                    if parked.len() == PARKED {
+                                        parked.pop_front();
+                                    }
+                                    parked.push_back(Parked {
+                                        seq,
+                                        query,
+                                        until: tokio::time::Instant::now() + PARK_FOR,
+                                    });
+                                }
+                                _ => {}
+                            }
+                        }
+                        _ = notify.notified(), if !parked.is_empty() => {
+                            let ready: Vec<(Parked, Option<Snapshot>)> = {
+                                let h = history.lock().unwrap_or_else(|e| e.into_inner());
+                                let last = latest(&h);
+                                let (ready, waiting): (Vec<Parked>, Vec<Parked>) =
+                                    parked.drain(..).partition(|p| p.seq <= last);
+                                parked.extend(waiting);
+                                ready
+                                    .into_iter()
+                                    .map(|p| {
+                                        let s = recorded(&h, Some(p.seq));
+                                        (p, s)
+                                    })
+                                    .collect()
+                            };
+                            for (p, s) in ready {
+                                if let Some(s) = s {
+                                    reply(p.query, s).await;
+                                }
+                            }
+                        }
+                        _ = tokio::time::sleep_until(
+                            next_expiry.unwrap_or_else(tokio::time::Instant::now)
+                        ), if next_expiry.is_some() => {
+                            let now = tokio::time::Instant::now();
+                            parked.retain(|p| p.until > now);
                         }
                     }
                 }
@@ -408,6 +490,7 @@ impl Links {
             telemetry,
             acks,
             history,
+            recorded: recorded_notify,
             sent,
             serve,
             running_config,
@@ -438,6 +521,8 @@ impl Links {
                 replica,
             },
         );
+        drop(h);
+        self.recorded.notify_one();
     }
 
     pub async fn publish_update(&self, bytes: Vec<u8>) -> Result<(), NodeError> {
@@ -449,6 +534,7 @@ impl Links {
         let len = bytes.len() as u64;
         self.telemetry.put(bytes).await.map_err(zenoh_err)?;
         self.sent.telemetry.fetch_add(len, Ordering::Relaxed);
+        self.sent.reports.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
 
@@ -459,6 +545,11 @@ impl Links {
             acks: self.sent.acks.load(Ordering::Relaxed),
             replies: self.sent.replies.load(Ordering::Relaxed),
         }
+    }
+
+    /// Telemetry reports published so far.
+    pub fn reports_sent(&self) -> u64 {
+        self.sent.reports.load(Ordering::Relaxed)
     }
 
     /// The configuration this node now runs, as received (served on `node/<k>/config`).
@@ -515,9 +606,10 @@ impl Links {
     }
 }
 
-/// Asks neighbour `k` (0-based) for its replica snapshot: at exactly `seq` (lockstep: retried
-/// until that neighbour has done round `seq`; free-running: the seq of the newest update held
-/// from it), or its latest (`None`: nothing held). Every reply is looked at (no consolidation:
+/// Asks neighbour `k` (0-based) for its replica snapshot: at exactly `seq` (lockstep: the
+/// neighbour holds the query until it has done round `seq` and answers then, so nobody polls;
+/// asked again only if a query ended unanswered; free-running: the seq of the newest update
+/// held from it), or its latest (`None`: nothing held). Every reply is looked at (no consolidation:
 /// another queryable on the same key must not hide the real one); only a snapshot that names
 /// `k` and, when asked for, exactly `seq` is taken, so an answer cannot move the replica past
 /// what its sender was heard to send. Gives up when `alive` turns false (the neighbour's
@@ -543,7 +635,8 @@ pub(crate) async fn fetch_state(
         if let Some(s) = query_snapshot(session, &selector, k, seq, left).await {
             return Some(s);
         }
-        // the neighbour has not reached `seq` yet, or did not answer
+        // unanswered: the neighbour held the query longer than it holds any, or is an older
+        // node that does not hold them
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
 }

@@ -21,6 +21,11 @@ use crate::links::Links;
 use crate::reporting::Reporting;
 use crate::warnings::Warnings;
 
+/// How many iterations an unpaced node may run ahead of a live neighbour's last update it
+/// applied ([`Shell::holds_back`]): enough to keep both busy, far below the update queue's
+/// bound, so that a fast node waits instead of flooding a slow one.
+pub(crate) const AHEAD: u64 = 16;
+
 /// How long a starting node waits for the control service's current configuration.
 const CONFIG_FETCH: Duration = Duration::from_secs(1);
 
@@ -177,6 +182,30 @@ impl Shell {
             && !self.joining[slot]
             && self.core.applied(k).is_none_or(|a| a < t)
             && self.core.expects_update(k, t)
+    }
+
+    /// Unpaced free-running (back-pressure instead of loss): whether iteration `t` must wait
+    /// for a neighbour that is live, linked and not rejoining, whose last update applied is
+    /// more than [`AHEAD`] iterations (plus its sending period) behind. The slowest node never
+    /// waits, so nobody does forever; a neighbour that falls silent stops counting once it is
+    /// stale ([`Self::refresh_presence`]).
+    pub fn holds_back(&self, t: u64) -> bool {
+        let me = self.core.index();
+        (0..self.links.neighbours.len()).any(|slot| {
+            let k = self.links.neighbours[slot];
+            let period = match self.core.replica_kind(k) {
+                Some(SchemeKind::BatchedSingleBit { batch }) => batch as u64,
+                _ => 1,
+            };
+            self.links.alive(slot)
+                && self.core.is_live(k)
+                && !self.joining[slot]
+                && !self.faults.is_cut(k, me)
+                && self
+                    .core
+                    .applied(k)
+                    .is_some_and(|a| a.saturating_add(AHEAD + period) < t)
+        })
     }
 
     /// Whether neighbour slot `slot` restarted and its replica holds nothing of its new life
@@ -620,6 +649,7 @@ impl Shell {
             bad_samples: self.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
             encoded_bytes_sent: self.encoded_bytes_sent,
             sent: self.links.sent(),
+            telemetry_reports: self.links.reports_sent(),
             bad_configs: self.bad_configs + self.links.configs_overflow.load(Ordering::Relaxed),
             config_version: self.core.config_version(),
             rounds_timed_out: self.rounds_timed_out,
