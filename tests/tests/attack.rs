@@ -35,10 +35,7 @@ async fn every_attack_model_over_zenoh_equals_the_simulator_and_is_left_out() {
         let scenario = Arc::new(scenario);
         let scheme = scheme_index(&scenario, label).expect("a scheme of the scenario");
         let mut trial = Trial::new(&scenario, seed);
-        let mut msd = vec![0.0; scenario.schemes.len()];
-        for _ in 0..iterations {
-            trial.step(&mut msd);
-        }
+        trial.run(iterations);
         let mut config =
             HarnessConfig::new(format!("attack-{model}"), scenario.clone(), scheme, seed);
         config.mode = Mode::Lockstep;

@@ -15,10 +15,7 @@ async fn lockstep_through_the_harness_equals_the_simulator() {
     let scenario = Arc::new(Scenario::paper_fig3());
     let (seed, iterations) = (9, 200);
     let mut trial = Trial::new(&scenario, seed);
-    let mut msd = vec![0.0; scenario.schemes.len()];
-    for _ in 0..iterations {
-        trial.step(&mut msd);
-    }
+    trial.run(iterations);
     for (label, loss) in [("reduced-dim-r1", 0.0), ("single-bit-projection", 0.1)] {
         let scheme = scheme_index(&scenario, label).expect("a scheme of paper-fig3");
         let mut config =

@@ -77,10 +77,7 @@ mode = "lockstep"
     );
     let scenario = Scenario::from_toml(SCENARIO, "triangle", "triangle").unwrap();
     let mut trial = Trial::new(&scenario, scenario.seed);
-    let mut msd = vec![0.0; scenario.schemes.len()];
-    for _ in 0..300 {
-        trial.step(&mut msd);
-    }
+    trial.run(300);
     for r in &reports {
         let id = r["id"].as_u64().unwrap() as usize;
         assert_eq!(r["iterations"], 300);

@@ -1592,10 +1592,7 @@ mod tests {
         let seed = 21;
         let iterations = 200;
         let mut trial = Trial::new(&scenario, seed);
-        let mut msd = vec![0.0; scenario.schemes.len()];
-        for _ in 0..iterations {
-            trial.step(&mut msd);
-        }
+        trial.run(iterations);
         for (s, spec) in scenario.schemes.iter().enumerate() {
             let nodes = lockstep(&scenario, s, seed, iterations, |_, _, _| true);
             for node in &nodes {
@@ -1641,10 +1638,7 @@ mod tests {
             };
             scenario.attack = Some(Attack::new(&[3], model, 40, strength, None, 7, 6).unwrap());
             let mut trial = Trial::new(&scenario, seed);
-            let mut msd = vec![0.0; scenario.schemes.len()];
-            for _ in 0..iterations {
-                trial.step(&mut msd);
-            }
+            trial.run(iterations);
             for (s, spec) in scenario.schemes.iter().enumerate() {
                 let nodes = lockstep(&scenario, s, seed, iterations, |_, _, _| true);
                 for node in &nodes {

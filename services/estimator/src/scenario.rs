@@ -89,6 +89,7 @@ impl Scenario {
                 RawScheme::paper("single-bit-sign", None),
                 RawScheme::paper("single-bit-projection", None),
             ],
+            None,
         )
     }
 
@@ -96,7 +97,7 @@ impl Scenario {
     pub fn paper_fig4() -> Self {
         let mut schemes = vec![RawScheme::paper("full", None)];
         schemes.extend((1..=6).map(|r| RawScheme::paper("reduced-dim", Some(r))));
-        paper("paper-fig4", PAPER_FIG4_ITERATIONS, schemes)
+        paper("paper-fig4", PAPER_FIG4_ITERATIONS, schemes, None)
     }
 
     /// The bits/quality frontier on the paper's network and data: `full` and the paper's
@@ -169,25 +170,18 @@ impl Scenario {
                 });
             }
         }
-        RawScenario {
-            name: Some("resilience".into()),
-            iterations: Some(RESILIENCE_ITERATIONS),
-            trials: Some(DEFAULT_TRIALS),
-            seed: Some(DEFAULT_SEED),
-            topology: RawTopology::Paper {},
-            combination: RawCombination::ScaledMetropolis { alpha: 0.1 },
-            data: RawData::default(),
-            scheme: schemes,
-            attack: Some(RawAttack {
+        paper(
+            "resilience",
+            RESILIENCE_ITERATIONS,
+            schemes,
+            Some(RawAttack {
                 nodes: vec![3],
                 model: "falsify".into(),
                 start: Some(500),
                 strength: None,
                 target: None,
             }),
-        }
-        .validate("resilience")
-        .expect("the resilience scenario is valid")
+        )
     }
 
     pub fn nodes(&self) -> usize {
@@ -204,7 +198,13 @@ impl Scenario {
     }
 }
 
-fn paper(name: &str, iterations: u64, schemes: Vec<RawScheme>) -> Scenario {
+/// A built-in scenario on the paper's network and data (and `attack`, if any).
+fn paper(
+    name: &str,
+    iterations: u64,
+    schemes: Vec<RawScheme>,
+    attack: Option<RawAttack>,
+) -> Scenario {
     RawScenario {
         name: Some(name.to_string()),
         iterations: Some(iterations),
@@ -214,7 +214,7 @@ fn paper(name: &str, iterations: u64, schemes: Vec<RawScheme>) -> Scenario {
         combination: RawCombination::ScaledMetropolis { alpha: 0.1 },
         data: RawData::default(),
         scheme: schemes,
-        attack: None,
+        attack,
     }
     .validate(name)
     .expect("the paper scenarios are valid")

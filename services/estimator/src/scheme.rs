@@ -283,16 +283,22 @@ impl SchemeKind {
     /// nothing goes on the wire), every other scheme at every iteration (`no-cooperation` a
     /// heartbeat).
     pub fn sends_at(self, t: u64) -> bool {
+        t.is_multiple_of(self.send_period())
+    }
+
+    /// Iterations from one update on the wire to the next: `B` for `batched-single-bit`, 1
+    /// for every other scheme.
+    pub fn send_period(self) -> u64 {
         match self {
-            Self::BatchedSingleBit { batch } => t.is_multiple_of(batch.max(1) as u64),
-            _ => true,
+            Self::BatchedSingleBit { batch } => batch.max(1) as u64,
+            _ => 1,
         }
     }
 
     /// Whether a node of this scheme skips iterations on the wire (`batched-single-bit` with
     /// `B > 1`): its neighbours cannot take silence for absence.
     pub fn holds_updates(self) -> bool {
-        matches!(self, Self::BatchedSingleBit { batch } if batch > 1)
+        self.send_period() > 1
     }
 
     /// How many of the iterations `from..=to` a node of this scheme sends an update at

@@ -197,6 +197,15 @@ impl<'a> Trial<'a> {
         self.networks[s].honest_msd()
     }
 
+    /// Runs the next `iterations` iterations, keeping none of their MSDs (a reference
+    /// state to compare a networked run with).
+    pub fn run(&mut self, iterations: u64) {
+        let mut msd = vec![0.0; self.networks.len()];
+        for _ in 0..iterations {
+            self.step(&mut msd);
+        }
+    }
+
     /// Runs the next iteration; writes each scheme's network MSD into `msd`.
     pub fn step(&mut self, msd: &mut [f64]) {
         self.t += 1;

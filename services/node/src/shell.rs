@@ -193,10 +193,7 @@ impl Shell {
         let me = self.core.index();
         (0..self.links.neighbours.len()).any(|slot| {
             let k = self.links.neighbours[slot];
-            let period = match self.core.replica_kind(k) {
-                Some(SchemeKind::BatchedSingleBit { batch }) => batch as u64,
-                _ => 1,
-            };
+            let period = self.core.replica_kind(k).map_or(1, SchemeKind::send_period);
             self.links.alive(slot)
                 && self.core.is_live(k)
                 && !self.joining[slot]

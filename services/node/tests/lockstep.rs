@@ -55,10 +55,7 @@ async fn run_network(
 /// The simulator's trial with `seed` after `iterations`: the reference the nodes must match.
 fn simulated(scenario: &Scenario, seed: u64, iterations: u64) -> Trial<'_> {
     let mut trial = Trial::new(scenario, seed);
-    let mut msd = vec![0.0; scenario.schemes.len()];
-    for _ in 0..iterations {
-        trial.step(&mut msd);
-    }
+    trial.run(iterations);
     trial
 }
 
