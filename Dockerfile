@@ -1,19 +1,28 @@
-# diffusion-net: one image, the `diffusion` binary; the service picks the subcommand
-# (node, control, router, dashboard, run). Built from source with the official Rust image,
-# run on a slim Debian:
-#   docker build -t diffusion-net:latest .
-#   docker run --rm diffusion-net:latest --help
-# Without registry access, docker/build-offline.sh builds an equivalent image FROM scratch from
-# a binary built on the host (what the tests use).
+# diffusion-net: two images from one build. The command picks the service (node, control,
+# router, certs, probe, dashboard, run).
+#   docker build -t diffusion-net:latest .                                  # the full binary (dashboard)
+#   docker build --target service -t diffusion-net-service:latest .         # slim: no rerun
+#   docker run --rm diffusion-net-service:latest --help
+# Without registry access, docker/build-offline.sh builds equivalent images FROM scratch from
+# binaries built on the host (what the tests use).
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked --bin diffusion \
- && strip -o /diffusion target/release/diffusion
+RUN cargo build --release --locked --bin diffusion --bin diffusion-service \
+ && strip -o /diffusion target/release/diffusion \
+ && strip -o /diffusion-service target/release/diffusion-service
 
-FROM debian:bookworm-slim
-COPY --from=build /diffusion /usr/local/bin/diffusion
+# node, control, router, certs: the slim binary, under the same name
+FROM debian:bookworm-slim AS service
+COPY --from=build /diffusion-service /usr/local/bin/diffusion
 # network files are mounted here (see docker-compose.yml)
+WORKDIR /etc/diffusion
+ENTRYPOINT ["/usr/local/bin/diffusion"]
+CMD ["--help"]
+
+# the dashboard (and everything else): the full binary; the default target
+FROM debian:bookworm-slim AS full
+COPY --from=build /diffusion /usr/local/bin/diffusion
 WORKDIR /etc/diffusion
 ENTRYPOINT ["/usr/local/bin/diffusion"]
 CMD ["--help"]

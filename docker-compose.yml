@@ -1,6 +1,6 @@
 # diffusion-net on a LAN: the paper's 7 nodes, the control API and a zenoh router, one
-# container each, and the rerun dashboard (a web viewer served on WEB_PORT), all from one image
-# (the `diffusion` binary; the command picks the service). Secured by default.
+# container each, and the rerun dashboard (a web viewer served on WEB_PORT), from one build
+# (the command picks the service; the dashboard's image has rerun, the others a slim binary). Secured by default.
 #
 #   docker compose up -d          # builds the image from source the first time (Dockerfile)
 #   docker compose cp certs:/certs/token ./token          # the API's bearer token
@@ -28,6 +28,9 @@
 #
 # The image has no shell: health checks run `diffusion probe`.
 
+# two images from one build (Dockerfile): the full `diffusion` binary for the dashboard (it
+# links rerun and its web viewer), and the slim `diffusion-service` binary (installed as
+# /usr/local/bin/diffusion, the same commands) for everything else
 x-diffusion: &diffusion
   image: ${DIFFUSION_IMAGE:-diffusion-net:latest}
   build: .
@@ -36,13 +39,20 @@ x-diffusion: &diffusion
   environment:
     RUST_LOG: ${RUST_LOG:-info}
 
+x-service: &service
+  <<: *diffusion
+  image: ${DIFFUSION_SERVICE_IMAGE:-diffusion-net-service:latest}
+  build:
+    context: .
+    target: service
+
 # every service but `certs` waits for the certificates
 x-certs-done: &certs-done
   certs:
     condition: service_completed_successfully
 
 x-node: &node
-  <<: *diffusion
+  <<: *service
   depends_on:
     <<: *certs-done
     router:
@@ -57,7 +67,7 @@ x-node: &node
 
 services:
   certs:
-    <<: *diffusion
+    <<: *service
     # one-shot: fills the volumes the first time, then exits 0 without writing (--if-empty)
     restart: "no"
     command: ["certs", "--config", "/etc/diffusion/network.toml", "--out", "/certs", "--if-empty"]
@@ -76,7 +86,7 @@ services:
       - certs-node-7:/certs/node-7
 
   router:
-    <<: *diffusion
+    <<: *service
     # TLS only, mutual TLS, the ACL generated from the network file
     command: ["router", "--config", "/etc/diffusion/network.toml", "--listen", "tls/0.0.0.0:7447"]
     volumes:
@@ -93,7 +103,7 @@ services:
       retries: 15
 
   control:
-    <<: *diffusion
+    <<: *service
     # HTTPS with the control certificate; mutations need the token (/certs/control/token)
     command: ["control", "--config", "/etc/diffusion/network.toml"]
     volumes:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Checks a docker-compose deployment of diffusion-net through its REST API and telemetry.
 Run by .ci/compose-test, which builds the image and sets COMPOSE_PROJECT_NAME, API_PORT,
-ZENOH_PORT and DIFFUSION_IMAGE. Each step prints what it measured.
+ZENOH_PORT, DIFFUSION_IMAGE and DIFFUSION_SERVICE_IMAGE (the slim image of the nodes). Each step prints what it measured.
 
 The deployment is secured (the compose file's default): the test takes the CA, the API
 token, the observer's and node 3's identities out of the one-shot `certs` container, as an
@@ -283,7 +283,7 @@ def main():
 
     # the same certificate in a container of the image, started as node 5: the node checks
     # its own files first and refuses in one line (exit 2), before it opens a session
-    image = os.environ["DIFFUSION_IMAGE"]
+    image = os.environ["DIFFUSION_SERVICE_IMAGE"]
     conf = os.path.abspath("config/docker")
     started = time.time()
     r = subprocess.run(["docker", "run", "--rm", "--network", f"{PROJECT}_default",

@@ -4,7 +4,7 @@
 This is the straightforward baseline that the Rust simulator (``diffusion simulate``) is checked
 and benchmarked against. It reproduces the numerical example of "Single Bit and Reduced Dimension
 Diffusion Strategies Over Distributed Networks" (Sections II-V of the paper) with the network
-fixed by the project (DESIGN.md, section 1).
+fixed by the project (docs/algorithms.md).
 
 Experiment
 ----------
@@ -72,7 +72,7 @@ import numpy as np
 
 NUM_NODES = 7
 DIMENSION = 6
-# Undirected links, 1-based node ids as in DESIGN.md.
+# Undirected links, 1-based node ids as in docs/algorithms.md.
 EDGES = ((1, 2), (1, 3), (2, 3), (2, 4), (3, 5), (4, 5), (4, 6), (5, 7), (6, 7))
 COMBINATION_SCALE = 0.1
 

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Builds the diffusion-net image without any registry: FROM scratch, with a `diffusion`
-# binary built on this host and the shared libraries `ldd` says it needs.
-#   cargo build --release --bin diffusion
-#   docker/build-offline.sh target/release/diffusion [diffusion-net:latest]
+# Builds a diffusion-net image without any registry: FROM scratch, with a binary built on this
+# host, installed as /usr/local/bin/diffusion, and the shared libraries `ldd` says it needs.
+#   cargo build --release --bin diffusion --bin diffusion-service
+#   docker/build-offline.sh target/release/diffusion diffusion-net:latest                   # full (dashboard)
+#   docker/build-offline.sh target/release/diffusion-service diffusion-net-service:latest   # slim
 set -euo pipefail
-bin="${1:?usage: $0 PATH/TO/diffusion [TAG]}"
+bin="${1:?usage: $0 PATH/TO/diffusion[-service] [TAG]}"
 tag="${2:-diffusion-net:latest}"
 here="$(cd "$(dirname "$0")" && pwd)"
 ctx="$(mktemp -d)"
@@ -26,4 +27,4 @@ done
 printf 'hosts: files dns\n' >"$root/etc/nsswitch.conf"
 cp "$here/Dockerfile.scratch" "$ctx/Dockerfile"
 docker build --quiet -t "$tag" "$ctx" >/dev/null
-echo "built $tag ($(du -sh "$root" | cut -f1) on disk): $(docker image inspect -f '{{.Id}}' "$tag")"
+echo "built $tag from $(basename "$bin") ($(du -sh "$root" | cut -f1) on disk, binary $(du -h "$root/usr/local/bin/diffusion" | cut -f1)): $(docker image inspect -f '{{.Id}}' "$tag")"

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
-use diffusion_node::Keys;
+use diffusion_proto::Keys;
 use diffusion_proto::WireConfig;
 use rerun::sink::MemorySinkStorage;
 use tokio::task::JoinHandle;

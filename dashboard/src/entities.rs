@@ -1,4 +1,4 @@
-//! The rerun names of the dashboard (DESIGN §3, "Rerun"), in one place so that the logger, the
+//! The rerun names of the dashboard (docs/contract.md, "The dashboard"), in one place so that the logger, the
 //! blueprint, the tests and `check_rrd.py` agree on them. Node ids `k` are 1-based, as on the
 //! wire.
 //!

@@ -1,7 +1,7 @@
 //! # diffusion-dashboard
 //!
 //! The live dashboard of diffusion-net: every node's telemetry over zenoh, logged to
-//! [rerun](https://rerun.io) 0.36 (DESIGN §3, "Rerun"), shown in a spawned native viewer, a web
+//! [rerun](https://rerun.io) 0.36 (docs/contract.md, "The dashboard"), shown in a spawned native viewer, a web
 //! viewer served from this process, or saved to an `.rrd` file.
 //!
 //! ```no_run

@@ -583,44 +583,22 @@ fn the_public_types_can_move_between_threads() {
 // ---------------------------------------------------------------------------------------------
 // Over zenoh.
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
 fn zenoh_config(listen: &[String], connect: &[String]) -> zenoh::Config {
-    let mut c = zenoh::Config::default();
-    for (key, value) in [
-        ("mode", r#""peer""#.to_string()),
-        ("scouting/multicast/enabled", "false".into()),
-        ("scouting/gossip/enabled", "false".into()),
-        (
-            "listen/endpoints",
-            serde_json::to_string(listen).expect("json"),
-        ),
-        (
-            "connect/endpoints",
-            serde_json::to_string(connect).expect("json"),
-        ),
-    ] {
-        c.insert_json5(key, &value).expect("zenoh config");
-    }
-    c
+    let mut config =
+        diffusion_node::loopback::peer_config(listen, connect).expect("a peer's configuration");
+    diffusion_node::loopback::set(&mut config, "scouting/gossip/enabled", "false".into())
+        .expect("zenoh config");
+    config
 }
 
-/// A session listening on a fresh loopback port (retried: the port may be taken in between).
+/// A session listening on a fresh loopback port.
 async fn listening_session() -> (zenoh::Session, String) {
-    let mut last = String::new();
-    for _ in 0..10 {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        match zenoh::open(zenoh_config(std::slice::from_ref(&endpoint), &[])).await {
-            Ok(s) => return (s, endpoint),
-            Err(e) => last = e.to_string(),
-        }
-    }
-    panic!("no session could listen: {last}");
+    use diffusion_node::loopback::{LoopbackError, open_on_free_port};
+    open_on_free_port::<LoopbackError, _>("tcp", |endpoint| {
+        Ok(zenoh_config(&[endpoint.to_string()], &[]))
+    })
+    .await
+    .expect("a loopback session")
 }
 
 /// A session with no links at all (its own publications still reach its own subscribers).

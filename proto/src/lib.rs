@@ -11,7 +11,10 @@
 //! ([`Decoder::apply`](diffusion_estimator::scheme::Decoder::apply)).
 
 mod config;
+mod keys;
 pub mod telemetry;
+
+pub use keys::Keys;
 
 use diffusion_estimator::frontier::{MAX_BATCH, MAX_QUANT_BITS, MIN_QUANT_BITS};
 use diffusion_estimator::scheme::Payload;

@@ -55,7 +55,7 @@
 //!   zenoh; when another test took it in between, opening is retried on a new one (a restart
 //!   retries the same endpoint a few times instead: its neighbours know it by that address).
 //! - **Everything that can block is bounded**: `Session::close` can take ~10 s under loss
-//!   (DESIGN §6), a node that does not stop when cancelled is aborted.
+//!   (docs/contract.md, "Zenoh behaviour the code relies on"), a node that does not stop when cancelled is aborted.
 //!
 //! Node indices are 0-based in this API (like [`Faults`] and [`NodeReport::index`]); the
 //! telemetry's `sender` and the key expressions are 1-based.
@@ -90,7 +90,7 @@ use axum::http::Request;
 use diffusion_control::{ControlState, ZenohNodes};
 use diffusion_estimator::Scenario;
 use diffusion_node::{
-    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, run_node,
+    Faults, Inspection, Inspector, Keys, Mode, NodeError, NodeReport, NodeSpec, loopback, run_node,
 };
 use diffusion_proto::{Snapshot, pb};
 pub use diffusion_security::Identity;
@@ -108,12 +108,10 @@ pub use diffusion_control::ApiOptions;
 
 pub mod wire;
 
-/// How many times opening a session on a fresh port is tried.
 /// The harness's telemetry rate: faster than a deployment's default (2 Hz), so that tests
 /// that wait for a node's next report wait 50 ms, not 500.
 pub const HARNESS_TELEMETRY_HZ: f64 = 20.0;
 
-const OPEN_ATTEMPTS: usize = 10;
 /// How many times a restarted node tries its old endpoint (the old listener may linger).
 const REOPEN_ATTEMPTS: usize = 20;
 /// Between two polls of [`Harness::wait_until`].
@@ -124,8 +122,8 @@ const POLL: Duration = Duration::from_millis(10);
 pub enum HarnessError {
     #[error("zenoh: {0}")]
     Zenoh(String),
-    #[error("no free loopback port: {0}")]
-    Port(std::io::Error),
+    #[error(transparent)]
+    Loopback(#[from] loopback::LoopbackError),
     #[error("could not open a session on {endpoint} after {attempts} attempts: {reason}")]
     Open {
         endpoint: String,
@@ -446,54 +444,22 @@ impl Drop for Harness {
     }
 }
 
-fn free_port() -> Result<u16, HarnessError> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(HarnessError::Port)?;
-    Ok(listener.local_addr().map_err(HarnessError::Port)?.port())
-}
-
+/// The harness's peers: the loopback peer without gossip, and `open` returns without waiting
+/// for scouted peers (the harness waits for liveliness instead).
 fn session_config(listen: &str, connect: &[String]) -> Result<zenoh::Config, HarnessError> {
-    let listen = serde_json::to_string(&[listen]).map_err(zenoh_err)?;
-    let connect = serde_json::to_string(connect).map_err(zenoh_err)?;
-    let mut config = zenoh::Config::default();
-    for (key, value) in [
-        ("mode", r#""peer""#),
-        ("scouting/multicast/enabled", "false"),
-        ("scouting/gossip/enabled", "false"),
-        ("open/return_conditions/connect_scouted", "false"),
-        ("listen/endpoints", listen.as_str()),
-        ("connect/endpoints", connect.as_str()),
-    ] {
-        config
-            .insert_json5(key, value)
-            .map_err(|e| HarnessError::Zenoh(format!("config {key} = {value}: {e}")))?;
-    }
+    let mut config = loopback::peer_config(&[listen.to_string()], connect)?;
+    loopback::set(&mut config, "scouting/gossip/enabled", "false".into())?;
+    loopback::set(
+        &mut config,
+        "open/return_conditions/connect_scouted",
+        "false".into(),
+    )?;
     Ok(config)
 }
 
 /// A session listening on a fresh loopback port: `(session, endpoint)`.
 async fn open_fresh(connect: &[String]) -> Result<(Session, String), HarnessError> {
-    open_on_free_port("tcp", |endpoint| session_config(endpoint, connect)).await
-}
-
-/// Opens the session `config(endpoint)` makes on a fresh loopback `scheme/127.0.0.1:port`,
-/// retried when the port was taken between the probe and zenoh's bind.
-async fn open_on_free_port(
-    scheme: &str,
-    config: impl Fn(&str) -> Result<zenoh::Config, HarnessError>,
-) -> Result<(Session, String), HarnessError> {
-    let mut last = (String::new(), String::new());
-    for _ in 0..OPEN_ATTEMPTS {
-        let endpoint = format!("{scheme}/127.0.0.1:{}", free_port()?);
-        match zenoh::open(config(&endpoint)?).await {
-            Ok(session) => return Ok((session, endpoint)),
-            Err(e) => last = (endpoint, e.to_string()),
-        }
-    }
-    Err(HarnessError::Open {
-        endpoint: last.0,
-        attempts: OPEN_ATTEMPTS,
-        reason: last.1,
-    })
+    loopback::open_on_free_port("tcp", |endpoint| session_config(endpoint, connect)).await
 }
 
 /// The zenoh configuration of `who` in a secured harness: `listen` (the router) or `connect`
@@ -516,7 +482,7 @@ async fn open_router(
     network: &str,
     nodes: usize,
 ) -> Result<(Session, String), HarnessError> {
-    open_on_free_port("tls", |endpoint| {
+    loopback::open_on_free_port("tls", |endpoint| {
         secured_config(
             dir,
             &Identity::Router,

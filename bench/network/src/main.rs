@@ -224,7 +224,7 @@ async fn run(args: Args, fig3: Arc<Scenario>, schemes: Vec<usize>) -> Result<()>
             );
         }
     }
-    // the order of DESIGN's table: full, reduced-dim r = 1.., single-bit, then nothing sent
+    // the order of docs/algorithms.md's table: full, reduced-dim r = 1.., single-bit, then nothing sent
     let rank = |label: &str| {
         [
             "full",

@@ -46,25 +46,16 @@ fn plain_config(mode: &str, listen: &[String], connect: &[String]) -> Result<zen
 /// `certs` (then the router's ACL is the one of `network`).
 pub async fn open(nodes: usize, network: &str, certs: Option<&Path>) -> Result<Routed> {
     let scheme = if certs.is_some() { "tls" } else { "tcp" };
-    let mut last = String::new();
-    let mut opened = None;
-    for _ in 0..net::OPEN_ATTEMPTS {
-        let endpoint = format!("{scheme}/127.0.0.1:{}", net::free_port()?);
-        let listen = std::slice::from_ref(&endpoint);
-        let config = match certs {
-            Some(dir) => secured_config(dir, &Identity::Router, network, nodes, listen, &[])?,
-            None => plain_config("router", listen, &[])?,
-        };
-        match zenoh::open(config).await {
-            Ok(s) => {
-                opened = Some((s, endpoint));
-                break;
-            }
-            Err(e) => last = format!("{endpoint}: {e}"),
-        }
-    }
     let (router, endpoint) =
-        opened.ok_or_else(|| anyhow!("the {scheme} router did not open: {last}"))?;
+        diffusion_node::loopback::open_on_free_port::<anyhow::Error, _>(scheme, |endpoint| {
+            let listen = &[endpoint.to_string()];
+            Ok(match certs {
+                Some(dir) => secured_config(dir, &Identity::Router, network, nodes, listen, &[])?,
+                None => plain_config("router", listen, &[])?,
+            })
+        })
+        .await
+        .map_err(|e| anyhow!("the {scheme} router did not open: {e}"))?;
     let connect = std::slice::from_ref(&endpoint);
     let mut clients = Vec::with_capacity(nodes);
     for k in 1..=nodes {

@@ -1,4 +1,4 @@
-//! The REST routes (DESIGN §3), the middleware stack and [`serve`].
+//! The REST routes (docs/contract.md, docs/api.md), the middleware stack and [`serve`].
 //!
 //! Handlers are thin: they read the current version or call [`ControlState::change`], and turn
 //! the result into a view. Everything that can go wrong with a request is an [`ApiError`], so

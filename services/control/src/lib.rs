@@ -1,6 +1,6 @@
 //! # diffusion-control
 //!
-//! The control API of a diffusion network (DESIGN §3, REST): it holds the network's runtime
+//! The control API of a diffusion network (docs/contract.md, "The REST API"): it holds the network's runtime
 //! configuration, validates every change before anything changes, versions it, and hands it to
 //! the live nodes through the [`Nodes`] trait, answering only once they applied it (or naming
 //! those that did not). It knows nothing of zenoh: the transport is whoever implements

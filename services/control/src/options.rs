@@ -11,7 +11,7 @@ use serde::Deserialize;
 
 use crate::state::StartError;
 
-/// The address the API listens on by default (DESIGN §3).
+/// The address the API listens on by default (docs/contract.md).
 pub const DEFAULT_LISTEN: &str = "127.0.0.1:8080";
 
 /// How the API runs.

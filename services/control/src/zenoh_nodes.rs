@@ -1,7 +1,7 @@
 //! The zenoh implementation of [`Nodes`]: [`ZenohNodes`], and [`serve_zenoh`], the whole
 //! control service on one zenoh session.
 //!
-//! ## What it declares (keys of [`Keys`], DESIGN §3)
+//! ## What it declares (keys of [`Keys`], docs/contract.md)
 //!
 //! | key | declaration | carries |
 //! |---|---|---|
@@ -54,7 +54,7 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
-use diffusion_node::Keys;
+use diffusion_proto::Keys;
 use diffusion_proto::pb;
 use prost::Message;
 use thiserror::Error;

@@ -30,48 +30,17 @@ use zenoh::pubsub::Subscriber;
 
 const CLOSE: Duration = Duration::from_secs(3);
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn base_config() -> zenoh::Config {
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", r#""peer""#).unwrap();
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    config
-}
-
-/// The control side's session, listening on a free loopback port (retried if the port is
-/// taken between the probe and zenoh's bind).
+/// The control side's session, listening on a free loopback port.
 async fn control_session() -> (Session, String) {
-    for attempt in 0.. {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let mut config = base_config();
-        config
-            .insert_json5("listen/endpoints", &format!(r#"["{endpoint}"]"#))
-            .unwrap();
-        match zenoh::open(config).await {
-            Ok(s) => return (s, endpoint),
-            Err(e) if attempt < 10 => eprintln!("retrying zenoh::open: {e}"),
-            Err(e) => panic!("zenoh::open: {e}"),
-        }
-    }
-    unreachable!()
+    diffusion_node::loopback::open_peer(&[])
+        .await
+        .expect("a loopback session")
 }
 
 /// A node's session: it only connects to the control session.
 async fn node_session(control: &str) -> Session {
-    let mut config = base_config();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!(r#"["{control}"]"#))
-        .unwrap();
+    let config = diffusion_node::loopback::peer_config(&[], &[control.to_string()])
+        .expect("a peer's configuration");
     zenoh::open(config).await.expect("zenoh::open")
 }
 

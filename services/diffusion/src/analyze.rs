@@ -1,9 +1,11 @@
 //! `diffusion analyze`: mean stability and theory of every scheme of a scenario.
 
+use std::collections::BTreeMap;
+
 use anyhow::Result;
 use diffusion_estimator::Scenario;
-use diffusion_estimator::analysis::analyze_scheme;
-use serde_json::{Map, Value, json};
+use diffusion_estimator::analysis::{SchemeAnalysis, analyze_scheme};
+use serde::Serialize;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -20,20 +22,29 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// What `diffusion analyze` prints.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub scenario: String,
+    pub nodes: usize,
+    pub dimension: usize,
+    /// By scheme label.
+    pub schemes: BTreeMap<String, SchemeAnalysis>,
+}
+
 /// The analysis of every scheme, keyed by label.
-pub fn report(scenario: &Scenario) -> Value {
-    let mut schemes = Map::new();
-    for spec in &scenario.schemes {
-        let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
-        schemes.insert(
-            spec.label.clone(),
-            serde_json::to_value(a).unwrap_or(Value::Null),
-        );
+pub fn report(scenario: &Scenario) -> Report {
+    Report {
+        scenario: scenario.name.clone(),
+        nodes: scenario.nodes(),
+        dimension: scenario.dimension(),
+        schemes: scenario
+            .schemes
+            .iter()
+            .map(|spec| {
+                let a = analyze_scheme(&scenario.weights, &scenario.data, spec);
+                (spec.label.clone(), a)
+            })
+            .collect(),
     }
-    json!({
-        "scenario": scenario.name,
-        "nodes": scenario.nodes(),
-        "dimension": scenario.dimension(),
-        "schemes": schemes,
-    })
 }

@@ -15,26 +15,38 @@ use axum::http::StatusCode;
 use axum::routing::get;
 use diffusion_control::{ServeOptions, ServeStats, serve_bounded};
 use diffusion_node::Progress;
-use serde_json::{Value, json};
+use serde::Serialize;
 use tokio_util::sync::CancellationToken;
 
 /// A node that has not iterated for this long is unhealthy.
 pub const STALE: Duration = Duration::from_secs(5);
 
+/// The body of `GET /healthz`.
+#[derive(Debug, Serialize)]
+pub struct Health {
+    pub id: usize,
+    /// `ok` or `stale`.
+    pub status: &'static str,
+    pub iteration: u64,
+    pub msd: Option<f64>,
+    pub config_version: u64,
+    pub seconds_since_last_iteration: Option<f64>,
+}
+
 async fn healthz(
     State((progress, id)): State<(Arc<Progress>, usize)>,
-) -> (StatusCode, Json<Value>) {
+) -> (StatusCode, Json<Health>) {
     let p = progress.get();
     let age = p.at.map(|t| t.elapsed());
     let healthy = age.is_some_and(|a| a < STALE);
-    let body = json!({
-        "id": id,
-        "status": if healthy { "ok" } else { "stale" },
-        "iteration": p.iteration,
-        "msd": p.msd,
-        "config_version": p.config_version,
-        "seconds_since_last_iteration": age.map(|a| a.as_secs_f64()),
-    });
+    let body = Health {
+        id,
+        status: if healthy { "ok" } else { "stale" },
+        iteration: p.iteration,
+        msd: p.msd,
+        config_version: p.config_version,
+        seconds_since_last_iteration: age.map(|a| a.as_secs_f64()),
+    };
     let status = if healthy {
         StatusCode::OK
     } else {

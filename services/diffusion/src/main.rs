@@ -1,31 +1,10 @@
-//! `diffusion`: the one binary of diffusion-net. Thin: every subcommand parses its flags, calls
-//! into the libraries and reports. Errors print as one line on stderr; a configuration error
-//! (bad scenario, bad flag value) exits with 2, any other failure with 1.
-
-mod analyze;
-mod certs;
-mod control;
-mod dashboard;
-mod health;
-mod node;
-mod plot;
-mod probe;
-mod router;
-mod run;
-mod session;
-mod shutdown;
-mod simulate;
+//! `diffusion`: the one binary of diffusion-net, every subcommand (the subcommands live in the
+//! package's library, shared with the slim `diffusion-service`).
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use diffusion_estimator::ConfigError;
-use diffusion_node::ConfigFileError;
-
-/// A bad flag value or combination: reported like a configuration error (exit 2).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct UsageError(pub String);
+use diffusion_cli::{analyze, certs, control, dashboard, node, probe, router, run, simulate};
 
 /// Distributed adaptive estimation with single-bit and reduced-dimension diffusion.
 #[derive(Debug, Parser)]
@@ -59,13 +38,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    // One process-wide rustls provider, ring (what zenoh's TLS links use): with both ring and
-    // aws-lc-rs compiled in (the dashboard's dependencies bring the latter), rustls cannot
-    // pick one by itself. Installing fails only if one is already installed, which is fine.
-    #[allow(deprecated)] // ring has no post-quantum key exchange; zenoh's links use it anyway
-    let _ = rustls::crypto::ring::default_provider().install_default();
+    diffusion_cli::install_crypto_provider();
     let cli = Cli::parse();
-    let result = match cli.command {
+    diffusion_cli::exit(match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Analyze(args) => analyze::run(args),
         Command::Run(args) => run::run(args),
@@ -75,20 +50,5 @@ fn main() -> ExitCode {
         Command::Router(args) => router::run(args),
         Command::Probe(args) => probe::run(args),
         Command::Certs(args) => certs::run(args),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            let line = format!("{err:#}").replace('\n', " ");
-            eprintln!("error: {line}");
-            if err.downcast_ref::<ConfigError>().is_some()
-                || err.downcast_ref::<ConfigFileError>().is_some()
-                || err.downcast_ref::<UsageError>().is_some()
-            {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-    }
+    })
 }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use diffusion_node::{NetworkFile, NodeReport, run_node};
-use serde_json::json;
+use serde::Serialize;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -100,46 +100,84 @@ pub fn run(args: Args) -> Result<()> {
         crate::shutdown::close(session).await;
         report.with_context(|| format!("node {}", args.id))
     })?;
-    println!("{}", report_json(&report));
+    println!("{}", serde_json::to_string(&ReportLine::new(&report))?);
     Ok(())
 }
 
-/// A node's report as JSON (ids 1-based), with the CPU time this process used so far.
-pub fn report_json(r: &NodeReport) -> serde_json::Value {
-    let cpu = diffusion_node::process_cpu_time();
-    json!({
-        "id": r.index + 1,
-        "iterations": r.iterations,
-        "estimate": r.estimate,
-        "msd": r.msd,
-        "payload_bits_sent": r.counters.payload_bits_sent,
-        "encoded_bytes_sent": r.encoded_bytes_sent,
-        "telemetry_bytes_sent": r.sent.telemetry,
-        "ack_bytes_sent": r.sent.acks,
-        "reply_bytes_sent": r.sent.replies,
-        "published_bytes": r.published_bytes(),
-        "published_bytes_per_iteration": (r.iterations_run() > 0)
-            .then(|| r.published_bytes() as f64 / r.iterations_run() as f64),
-        "joined_at": r.joined_at,
-        "rounds_timed_out": r.rounds_timed_out,
-        "updates_sent": r.counters.updates_sent,
-        "updates_received": r.counters.updates_received,
-        "updates_dropped": r.counters.updates_dropped,
-        "updates_rejected": r.counters.updates_rejected + r.malformed + r.forged,
-        "updates_forged": r.forged,
-        "updates_implausible": r.counters.implausible,
-        "replica_recoveries": r.counters.recoveries,
-        "resyncs": r.counters.resyncs,
-        "bad_samples": r.bad_samples,
-        "bad_configs": r.bad_configs,
-        "config_version": r.config_version,
-        "excluded": r.excluded.iter().map(|k| k + 1).collect::<Vec<_>>(),
-        "exclusions": r.counters.exclusions,
-        "compromised": r.compromised,
-        // the whole process since it started (its session, the node, the health endpoint)
-        "cpu_seconds": cpu.map(|d| d.as_secs_f64()),
-        "cpu_us_per_iteration": cpu
-            .filter(|_| r.iterations_run() > 0)
-            .map(|d| d.as_secs_f64() * 1e6 / r.iterations_run() as f64),
-    })
+/// A node's final report, the JSON line `diffusion node` prints (ids 1-based), with the CPU
+/// time this process used so far.
+#[derive(Debug, Serialize)]
+pub struct ReportLine<'a> {
+    pub id: usize,
+    pub iterations: u64,
+    pub estimate: &'a [f64],
+    pub msd: Option<f64>,
+    pub payload_bits_sent: u64,
+    pub encoded_bytes_sent: u64,
+    pub telemetry_bytes_sent: u64,
+    pub ack_bytes_sent: u64,
+    pub reply_bytes_sent: u64,
+    pub published_bytes: u64,
+    pub published_bytes_per_iteration: Option<f64>,
+    pub joined_at: u64,
+    pub rounds_timed_out: u64,
+    pub updates_sent: u64,
+    pub updates_received: u64,
+    pub updates_dropped: u64,
+    /// Malformed, forged and refused by the scheme's checks.
+    pub updates_rejected: u64,
+    pub updates_forged: u64,
+    pub updates_implausible: u64,
+    pub replica_recoveries: u64,
+    pub resyncs: u64,
+    pub bad_samples: u64,
+    pub bad_configs: u64,
+    pub config_version: u64,
+    pub excluded: Vec<usize>,
+    pub exclusions: u64,
+    pub compromised: bool,
+    /// The whole process since it started (its session, the node, the health endpoint).
+    pub cpu_seconds: Option<f64>,
+    pub cpu_us_per_iteration: Option<f64>,
+}
+
+impl<'a> ReportLine<'a> {
+    pub fn new(r: &'a NodeReport) -> Self {
+        let cpu = diffusion_node::process_cpu_time();
+        let run = r.iterations_run();
+        Self {
+            id: r.index + 1,
+            iterations: r.iterations,
+            estimate: &r.estimate,
+            msd: r.msd,
+            payload_bits_sent: r.counters.payload_bits_sent,
+            encoded_bytes_sent: r.encoded_bytes_sent,
+            telemetry_bytes_sent: r.sent.telemetry,
+            ack_bytes_sent: r.sent.acks,
+            reply_bytes_sent: r.sent.replies,
+            published_bytes: r.published_bytes(),
+            published_bytes_per_iteration: (run > 0)
+                .then(|| r.published_bytes() as f64 / run as f64),
+            joined_at: r.joined_at,
+            rounds_timed_out: r.rounds_timed_out,
+            updates_sent: r.counters.updates_sent,
+            updates_received: r.counters.updates_received,
+            updates_dropped: r.counters.updates_dropped,
+            updates_rejected: r.counters.updates_rejected + r.malformed + r.forged,
+            updates_forged: r.forged,
+            updates_implausible: r.counters.implausible,
+            replica_recoveries: r.counters.recoveries,
+            resyncs: r.counters.resyncs,
+            bad_samples: r.bad_samples,
+            bad_configs: r.bad_configs,
+            config_version: r.config_version,
+            excluded: r.excluded.iter().map(|k| k + 1).collect(),
+            exclusions: r.counters.exclusions,
+            compromised: r.compromised,
+            cpu_seconds: cpu.map(|d| d.as_secs_f64()),
+            cpu_us_per_iteration: cpu
+                .filter(|_| run > 0)
+                .map(|d| d.as_secs_f64() * 1e6 / run as f64),
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! `diffusion run`: the paper network in-process over zenoh, with a live progress line.
 //!
 //! One zenoh session in router mode listens on `--zenoh-listen` (default
-//! `tcp/127.0.0.1:7447`, DESIGN §3) and the nodes all run on it: each declares its own
+//! `tcp/127.0.0.1:7447`, docs/contract.md) and the nodes all run on it: each declares its own
 //! publishers, subscribers, queryables and liveliness token there, so zenoh delivers their
 //! messages to each other in-process (a function call, no TCP: the nodes of one process
 //! sharing what zenoh lets them share), and routes every one of them to any outside zenoh

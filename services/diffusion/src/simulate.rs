@@ -1,5 +1,5 @@
 //! `diffusion simulate`: Monte-Carlo runs of a scenario, with a progress bar, and the three
-//! output files of the contract (DESIGN §3): `msd.csv`, `summary.json`, `msd.png`, plus
+//! output files of the contract (docs/contract.md): `msd.csv`, `summary.json`, `msd.png`, plus
 //! `msd_vs_bits.png` (MSD against the payload bits a node sent: the frontier). When the
 //! scenario has a `full` scheme, every scheme's summary also says how many iterations and bits
 //! it needs to come within 1 dB of `full`'s steady state. Under an `[attack]`, the curves,
@@ -18,7 +18,11 @@ use diffusion_estimator::sim::{
 };
 use diffusion_estimator::{ConfigError, Scenario};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{Map, Value, json};
+use std::collections::BTreeMap;
+
+use crate::summary::{
+    AttackSummary, ExclusionsSummary, ResilienceSummary, SchemeSummary, Summary, ToFull, finite,
+};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -200,8 +204,7 @@ fn summary(
     analyses: &[SchemeAnalysis],
     output: &SimOutput,
     all_nodes: &[Vec<f64>],
-) -> Value {
-    let mut schemes = Map::new();
+) -> Summary {
     let m = scenario.dimension();
     let full = full_steady_state(scenario, output);
     let full_iterations = scenario
@@ -210,6 +213,7 @@ fn summary(
         .zip(&output.msd)
         .find(|(spec, _)| spec.kind == SchemeKind::Full)
         .and_then(|(_, curve)| full.and_then(|level| iterations_to_within_1db_of(curve, level)));
+    let mut schemes = BTreeMap::new();
     for (i, ((spec, curve), a)) in scenario
         .schemes
         .iter()
@@ -219,101 +223,80 @@ fn summary(
     {
         let honest = summarize(curve);
         let s = summarize(&all_nodes[i]);
-        let mut entry = json!({
-            "scheme": spec.kind.name(),
-            "payload_bits_per_node_iteration": spec.kind.payload_bits(m),
-            "messages_per_node_iteration": spec.kind.messages_per_iteration(),
-            "steady_state_msd_db": finite(s.steady_state_msd_db),
-            "honest_steady_state_msd_db": finite(honest.steady_state_msd_db),
-            "final_msd_db": finite(s.final_msd_db),
-            "iterations_to_within_1db_of_steady_state": s.iterations_to_within_1db,
-            "mean_stable": a.mean_stable,
-            "spectral_radius": a.spectral_radius,
-            "mu": spec.mu,
-            "sigma": spec.sigma,
-            "projection_std": spec.projection_std,
-        });
         let level = SchemeLevel::of(spec.kind);
-        for (key, value) in [
-            ("r", level.r),
-            ("bits", level.bits),
-            ("coords", level.coords),
-            ("batch", level.batch),
-        ] {
-            if let Some(v) = value {
-                entry[key] = json!(v);
-            }
-        }
-        if let Some(level_db) = full {
+        let to_full = full.map(|level_db| {
             let t = iterations_to_within_1db_of(curve, level_db);
-            entry["iterations_to_within_1db_of_full"] = json!(t);
-            entry["payload_bits_to_within_1db_of_full"] =
-                json!(t.map(|t| cumulative_payload_bits(spec.kind, m, t)));
-            entry["iterations_relative_to_full"] = json!(
-                t.zip(full_iterations)
-                    .map(|(t, f)| t as f64 / f.max(1) as f64)
-            );
-        }
-        if spec.resilience.is_on() {
-            let e = &output.exclusions[i];
-            entry["resilience"] = json!({
-                "exclude": spec.resilience.exclude,
-                "window": spec.resilience.window,
-                "margin": spec.resilience.margin(),
-            });
-            entry["exclusions"] = json!({
-                "attacker_links_excluded": e.attacker_fraction(),
-                "honest_links_excluded": e.honest_fraction(),
-                "attacker_links": e.attacker_links,
-                "honest_links": e.honest_links,
-            });
-        }
-        // the theory models every neighbour honest and every one combined
-        if let Some(theory) = a.theory_steady_state_msd_db
-            && scenario.attack.is_none()
-            && !spec.resilience.is_on()
-        {
-            entry["theory_steady_state_msd_db"] = json!(theory);
-        }
+            ToFull {
+                iterations_to_within_1db_of_full: t,
+                payload_bits_to_within_1db_of_full: t
+                    .map(|t| cumulative_payload_bits(spec.kind, m, t)),
+                iterations_relative_to_full: t
+                    .zip(full_iterations)
+                    .map(|(t, f)| t as f64 / f.max(1) as f64),
+            }
+        });
+        let resilient = spec.resilience.is_on();
+        let e = &output.exclusions[i];
+        let entry = SchemeSummary {
+            scheme: spec.kind.name(),
+            payload_bits_per_node_iteration: spec.kind.payload_bits(m),
+            messages_per_node_iteration: spec.kind.messages_per_iteration(),
+            steady_state_msd_db: finite(s.steady_state_msd_db),
+            honest_steady_state_msd_db: finite(honest.steady_state_msd_db),
+            final_msd_db: finite(s.final_msd_db),
+            iterations_to_within_1db_of_steady_state: s.iterations_to_within_1db,
+            mean_stable: a.mean_stable,
+            spectral_radius: a.spectral_radius,
+            mu: spec.mu.clone(),
+            sigma: spec.sigma.clone(),
+            projection_std: spec.projection_std,
+            r: level.r,
+            bits: level.bits,
+            coords: level.coords,
+            batch: level.batch,
+            to_full,
+            resilience: resilient.then(|| ResilienceSummary {
+                exclude: spec.resilience.exclude,
+                window: spec.resilience.window,
+                margin: spec.resilience.margin(),
+            }),
+            exclusions: resilient.then(|| ExclusionsSummary {
+                attacker_links_excluded: e.attacker_fraction(),
+                honest_links_excluded: e.honest_fraction(),
+                attacker_links: e.attacker_links,
+                honest_links: e.honest_links,
+            }),
+            // the theory models every neighbour honest and every one combined
+            theory_steady_state_msd_db: a
+                .theory_steady_state_msd_db
+                .filter(|_| scenario.attack.is_none() && !resilient),
+        };
         schemes.insert(spec.label.clone(), entry);
     }
-    let attack = scenario.attack.as_ref().map(|a| {
-        json!({
-            "nodes": a.nodes.iter().map(|k| k + 1).collect::<Vec<_>>(),
-            "model": a.model.name(),
-            "start": a.start,
-            "strength": a.strength,
-            "target": a.target,
-        })
-    });
-    json!({
-        "scenario": scenario.name,
-        "attack": attack,
-        "nodes": scenario.nodes(),
-        "dimension": scenario.dimension(),
-        "iterations": output.iterations,
-        "trials": output.trials,
-        "seed": scenario.seed,
-        "steady_state_window": "mean of the linear MSD over the last 10% of iterations",
-        "honest_nodes": "honest_steady_state_msd_db averages the nodes outside attack.nodes (all nodes without an attack); under an attack, msd.csv, the plots and the frontier figures are the honest nodes'",
-        "full_steady_state_msd_db": full,
-        "within_1db_of_full": "first iteration whose MSD is at most full's steady state + 1 dB; bits: payload bits one node sent by then",
-        "schemes": schemes,
-    })
-}
-
-/// JSON has no NaN or infinity: a diverged curve is reported as null.
-fn finite(x: f64) -> Value {
-    if x.is_finite() { json!(x) } else { Value::Null }
+    Summary {
+        scenario: scenario.name.clone(),
+        attack: scenario.attack.as_ref().map(|a| AttackSummary {
+            nodes: a.nodes.iter().map(|k| k + 1).collect(),
+            model: a.model.name(),
+            start: a.start,
+            strength: a.strength,
+            target: a.target.clone(),
+        }),
+        nodes: scenario.nodes(),
+        dimension: scenario.dimension(),
+        iterations: output.iterations,
+        trials: output.trials,
+        seed: scenario.seed,
+        steady_state_window: Summary::STEADY_STATE_WINDOW,
+        honest_nodes: Summary::HONEST_NODES,
+        full_steady_state_msd_db: full,
+        within_1db_of_full: Summary::WITHIN_1DB_OF_FULL,
+        schemes,
+    }
 }
 
 /// The summary as a table, schemes in scenario order.
-fn table(scenario: &Scenario, summary: &Value) -> String {
-    let steady_key = if scenario.attack.is_some() {
-        "honest_steady_state_msd_db"
-    } else {
-        "steady_state_msd_db"
-    };
+fn table(scenario: &Scenario, summary: &Summary) -> String {
     let mut s = format!(
         "{:<36} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}\n",
         "scheme",
@@ -328,21 +311,28 @@ fn table(scenario: &Scenario, summary: &Value) -> String {
         "to full+1dB (it)",
         "bits by then"
     );
-    let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
+    let count = |v: Option<u64>| v.map_or("-".to_string(), |x| x.to_string());
     for label in scenario.labels() {
-        let e = &summary["schemes"][&label];
-        let within = e["iterations_to_within_1db_of_steady_state"].as_u64();
-        let count = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
+        let Some(e) = summary.schemes.get(&label) else {
+            continue;
+        };
+        let steady = if scenario.attack.is_some() {
+            e.honest_steady_state_msd_db
+        } else {
+            e.steady_state_msd_db
+        };
+        let to_full = e.to_full.as_ref();
         let _ = writeln!(
             s,
             "{:<36} {:>10} {:>12} {:>14} {:>10} {:>16} {:>14}",
             label,
-            e["payload_bits_per_node_iteration"].to_string(),
-            num(&e[steady_key]),
-            within.map_or("-".into(), |t| t.to_string()),
-            num(&e["theory_steady_state_msd_db"]),
-            count(&e["iterations_to_within_1db_of_full"]),
-            count(&e["payload_bits_to_within_1db_of_full"]),
+            e.payload_bits_per_node_iteration,
+            num(steady),
+            count(e.iterations_to_within_1db_of_steady_state),
+            num(e.theory_steady_state_msd_db),
+            count(to_full.and_then(|f| f.iterations_to_within_1db_of_full)),
+            count(to_full.and_then(|f| f.payload_bits_to_within_1db_of_full)),
         );
     }
     s

@@ -1,4 +1,4 @@
-//! The `diffusion` binary against its public contract (DESIGN §3): output files, flags, and
+//! The `diffusion` binary against its public contract (docs/contract.md): output files, flags, and
 //! one-line errors with a non-zero exit for bad input.
 
 use std::path::{Path, PathBuf};

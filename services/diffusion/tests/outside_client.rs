@@ -1,4 +1,4 @@
-//! DESIGN §3: the network of `diffusion run` is reachable at its `--zenoh-listen` endpoint by
+//! docs/contract.md: the network of `diffusion run` is reachable at its `--zenoh-listen` endpoint by
 //! any zenoh session that connects there (peer mode, multicast off): it sees every node's
 //! updates and telemetry, and they decode (telemetry at its default 2 reports per second, each
 //! with an MSD trace that checks and follows on from the previous report's). SIGTERM stops it

@@ -28,12 +28,12 @@
 //! **Steady-state MSD** of `full` and `no-cooperation` (`G = I`): with `w~ = w_o - w`,
 //! `w~(t) = A (I - M U U^T) w~(t-1) - A M U v`, `A = Lambda ⊗ I`. Under the independence
 //! assumption `P = E[w~ w~^T]` obeys `P = B P B^T + Y + A M Q(P) M A^T` with
-//! `B = A (I - M R)`, `Y = A M S M A^T` (DESIGN §1), and the fourth-moment term
+//! `B = A (I - M R)`, `Y = A M S M A^T` (docs/algorithms.md, "Stability and steady-state theory"), and the fourth-moment term
 //! `Q(P) = diag_k(E[u u^T P_kk u u^T] - R P_kk R) = diag_k(r_k^2 (m + 1) p_kk I)` for real
 //! Gaussian regressors. The fixed point has the form `P = P_N ⊗ I_m`, so the `N x N`
 //! recursion is solved, directly and in bounded work ([`crate::mean_square`]: a Stein
 //! equation by doubling and one linear solve); network MSD = `m tr(P_N) / N`. Both the Gaussian result (what a simulation
-//! should match) and the second-order form of DESIGN §1 without `Q` are reported; at the paper's
+//! should match) and the second-order form of docs/algorithms.md without `Q` are reported; at the paper's
 //! `mu = 0.3` the second-order form is about 0.2 dB optimistic. Noise variances are averaged
 //! over the `beta` draw, which is exact because `P` is linear in them.
 
@@ -64,7 +64,7 @@ pub struct SchemeAnalysis {
     pub mean_stable: bool,
     /// Theoretical steady-state network MSD in dB (Gaussian regressors), full/no-cooperation.
     pub theory_steady_state_msd_db: Option<f64>,
-    /// The same from the second-order recursion `P = B P B^T + Y` of DESIGN §1.
+    /// The same from the second-order recursion `P = B P B^T + Y` of docs/algorithms.md.
     pub theory_steady_state_msd_db_second_order: Option<f64>,
     /// What the numbers mean where it is not obvious.
     #[serde(skip_serializing_if = "Option::is_none")]

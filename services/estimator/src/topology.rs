@@ -36,7 +36,7 @@ impl Topology {
         Self::checked(neighbours, None)
     }
 
-    /// The paper's 7-node network (DESIGN §1): edges 1–2, 1–3, 2–3, 2–4, 3–5, 4–5, 4–6, 5–7, 6–7.
+    /// The paper's 7-node network (docs/algorithms.md, "The paper's numerical example"): edges 1–2, 1–3, 2–3, 2–4, 3–5, 4–5, 4–6, 5–7, 6–7.
     pub fn paper() -> Self {
         const EDGES: [[usize; 2]; 9] = [
             [1, 2],

@@ -60,7 +60,7 @@ fn more_dimensions_converge_faster() {
 }
 
 /// Fig. 3: full, reduced-dim and single-bit-projection beat no-cooperation early on, and the
-/// paper's settings leave no-cooperation lower at the end (DESIGN §6: report what you
+/// paper's settings leave no-cooperation lower at the end (docs/algorithms.md: report what you
 /// measure). single-bit-sign with sigma = 0.01 is *slower* than no-cooperation early on (its
 /// replicas move about 1e-3 per iteration), contrary to the paper's text.
 #[test]

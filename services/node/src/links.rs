@@ -21,8 +21,8 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::SampleKind;
 
-use crate::keys::Keys;
 use crate::{NodeError, zenoh_err};
+use diffusion_proto::Keys;
 
 /// Distinct snapshots a node keeps for resync queries (the last states; the iterations a
 /// batched node holds its bits share the state of its last batch, so one entry covers them).

@@ -5,11 +5,7 @@ use std::process::Child;
 
 /// A loopback port free right now (the process that gets it binds it a moment later).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    diffusion_node::loopback::free_port().expect("a free loopback port")
 }
 
 /// A fresh temporary directory `diffusion-<prefix>-<pid>-<name>`.

@@ -1,4 +1,4 @@
-//! The key expressions of one network (DESIGN §3), in one place so that nodes, the harness,
+//! The key expressions of one network (docs/contract.md, "Key expressions"), in one place so that nodes, the harness,
 //! the dashboard and outside clients agree on them. Node ids `k` are 1-based.
 
 /// The key expressions under `diffusion/<network>/`.
