@@ -8,7 +8,11 @@
 //! - 7 `diffusion node` processes, one per node, peers in a loopback TCP clique (what a
 //!   deployment runs, without TLS): each report's `cpu_us_per_iteration` (the whole process,
 //!   start-up included), the median, lowest and highest of the 7;
-//! - the simulator: one trial of the same scheme in this process, CPU ÷ node-iterations.
+//! - the simulator: one trial of the same scheme in this process, CPU ÷ node-iterations;
+//! - zenoh's own floor: 7 bare zenoh peers (this binary, `--floor-peer`) in the same clique,
+//!   each publishing one message of the update's size per iteration on its key to the same
+//!   neighbours, received into a bounded queue and drained by a task as a node does, and
+//!   nothing else: what the messages alone cost a process, per iteration.
 //!
 //! ```sh
 //! cargo build --release --workspace --locked --all-targets
@@ -41,11 +45,22 @@ struct Args {
     /// The `diffusion` binary (default: beside this one).
     #[arg(long)]
     diffusion: Option<PathBuf>,
+    /// Payload bytes of the floor's messages (a `full` update of paper-fig3 is about 70).
+    #[arg(long, default_value_t = 72)]
+    floor_bytes: usize,
+    /// Internal: run as bare zenoh peer K (1-based) of the floor measurement.
+    #[arg(long, hide = true)]
+    floor_peer: Option<usize>,
+    /// Internal: the floor peers' loopback ports, in node order.
+    #[arg(long, hide = true, value_delimiter = ',')]
+    floor_ports: Vec<u16>,
+    /// Internal: the floor's key prefix.
+    #[arg(long, hide = true, default_value = "cpubench/floor")]
+    floor_prefix: String,
 }
 
 fn free_port() -> Result<u16> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("a free loopback port")?;
-    Ok(listener.local_addr()?.port())
+    diffusion_node::loopback::free_port().context("a free loopback port")
 }
 
 /// `diffusion run`'s CPU µs per node-iteration (its `CPU:` line).
@@ -138,6 +153,142 @@ fn processes(bin: &Path, scheme: &str, args: &Args, dir: &Path) -> Result<Vec<f6
     Ok(out)
 }
 
+/// One bare zenoh peer of the floor: the node's clique and message pattern, no estimation.
+/// Prints its CPU µs per iteration (start-up included, as a node's report counts it).
+fn floor_peer(k: usize, args: &Args) -> Result<()> {
+    let topology = Scenario::paper_fig3().topology;
+    let index = k
+        .checked_sub(1)
+        .filter(|&i| i < args.floor_ports.len())
+        .ok_or_else(|| anyhow!("--floor-peer {k}: no such peer"))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let iterations = rt.block_on(async {
+        let mut config = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, key: &str, value: String| {
+            c.insert_json5(key, &value)
+                .map_err(|e| anyhow!("zenoh config {key}: {e}"))
+        };
+        set(&mut config, "mode", r#""peer""#.into())?;
+        set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        set(
+            &mut config,
+            "listen/endpoints",
+            format!(r#"["tcp/127.0.0.1:{}"]"#, args.floor_ports[index]),
+        )?;
+        let connect: Vec<String> = args.floor_ports[..index]
+            .iter()
+            .map(|p| format!(r#""tcp/127.0.0.1:{p}""#))
+            .collect();
+        set(
+            &mut config,
+            "connect/endpoints",
+            format!("[{}]", connect.join(",")),
+        )?;
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        let key = |j: usize| format!("{}/{j}", args.floor_prefix);
+        // as a node's links: one subscriber per neighbour into one bounded queue, drained by a task
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<(usize, Vec<u8>)>(1024);
+        let mut subscribers = Vec::new();
+        for (slot, &j) in topology.neighbours(index).iter().enumerate() {
+            let tx = tx.clone();
+            subscribers.push(
+                session
+                    .declare_subscriber(key(j + 1))
+                    .callback(move |sample| {
+                        let _ = tx.try_send((slot, sample.payload().to_bytes().into_owned()));
+                    })
+                    .await
+                    .map_err(|e| anyhow!("zenoh: {e}"))?,
+            );
+        }
+        drop(tx);
+        let drain = tokio::spawn(async move {
+            let mut received = 0u64;
+            while let Some((_, bytes)) = rx.recv().await {
+                received += bytes.len() as u64;
+            }
+            received
+        });
+        let publisher = session
+            .declare_publisher(key(k))
+            .await
+            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / args.rate_hz.max(1.0)));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let payload = vec![0x5au8; args.floor_bytes];
+        for _ in 0..args.iterations {
+            tick.tick().await;
+            publisher
+                .put(payload.clone())
+                .await
+                .map_err(|e| anyhow!("zenoh: {e}"))?;
+        }
+        // the neighbours' last messages
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        drop(subscribers);
+        drop(publisher);
+        let _ = tokio::time::timeout(Duration::from_secs(3), session.close()).await;
+        let _ = drain.await;
+        anyhow::Ok(args.iterations)
+    })?;
+    let cpu = diffusion_node::process_cpu_time().ok_or_else(|| anyhow!("no process CPU time"))?;
+    println!("{}", cpu.as_secs_f64() * 1e6 / iterations as f64);
+    Ok(())
+}
+
+/// Zenoh's floor: the 7 bare peers' CPU µs per iteration.
+fn floor(args: &Args) -> Result<Vec<f64>> {
+    let me = std::env::current_exe()?;
+    let nodes = Scenario::paper_fig3().nodes();
+    let ports = (0..nodes)
+        .map(|_| free_port())
+        .collect::<Result<Vec<_>>>()?;
+    let ports_arg = ports
+        .iter()
+        .map(u16::to_string)
+        .collect::<Vec<_>>()
+        .join(",");
+    let prefix = format!("cpubench/{}/floor", std::process::id());
+    let children = (1..=nodes)
+        .map(|k| {
+            Command::new(&me)
+                .args(["--floor-peer", &k.to_string(), "--floor-ports", &ports_arg])
+                .args([
+                    "--floor-prefix",
+                    &prefix,
+                    "--floor-bytes",
+                    &args.floor_bytes.to_string(),
+                ])
+                .args(["--iterations", &args.iterations.to_string()])
+                .args(["--rate-hz", &args.rate_hz.to_string()])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::null())
+                .spawn()
+                .context("starting a floor peer")
+        })
+        .collect::<Result<Vec<_>>>()?;
+    children
+        .into_iter()
+        .map(|child| {
+            let out = child.wait_with_output()?;
+            let text = String::from_utf8_lossy(&out.stdout);
+            text.trim()
+                .parse::<f64>()
+                .map_err(|_| anyhow!("a floor peer said: {text}"))
+        })
+        .collect()
+}
+
+/// Median, lowest and highest.
+fn spread(mut v: Vec<f64>) -> String {
+    v.sort_by(f64::total_cmp);
+    format!("{:.1} ({:.1}-{:.1})", v[v.len() / 2], v[0], v[v.len() - 1])
+}
+
 /// The simulator's CPU µs per node-iteration for one trial (best of three).
 fn simulator(scheme: usize, iterations: u64) -> f64 {
     let scenario = Scenario::paper_fig3();
@@ -159,6 +310,9 @@ fn simulator(scheme: usize, iterations: u64) -> f64 {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if let Some(k) = args.floor_peer {
+        return floor_peer(k, &args);
+    }
     let bin = match &args.diffusion {
         Some(p) => p.clone(),
         None => std::env::current_exe()?
@@ -179,6 +333,11 @@ fn main() -> Result<()> {
         "cpubench: paper-fig3, free-running at {} Hz, {} iterations per node; CPU per node-iteration in µs (process user + system time)",
         args.rate_hz, args.iterations
     );
+    let floor = floor(&args).map_or_else(|e| format!("failed: {e:#}"), spread);
+    println!(
+        "zenoh's floor (7 bare peers, one {}-byte message per iteration to the same neighbours): {floor} µs",
+        args.floor_bytes
+    );
     println!(
         "{:<22} {:>10} {:>14} {:>26}",
         "scheme", "simulator", "diffusion run", "diffusion node ×7 med (min-max)"
@@ -190,10 +349,7 @@ fn main() -> Result<()> {
         let run = in_process(&bin, label, &args)
             .map_or_else(|e| format!("failed: {e:#}"), |v| format!("{v:.1}"));
         let procs = match processes(&bin, label, &args, &dir) {
-            Ok(mut v) => {
-                v.sort_by(f64::total_cmp);
-                format!("{:.1} ({:.1}-{:.1})", v[v.len() / 2], v[0], v[v.len() - 1])
-            }
+            Ok(v) => spread(v),
             Err(e) => format!("failed: {e:#}"),
         };
         println!("{label:<22} {sim:>10.3} {run:>14} {procs:>26}");
