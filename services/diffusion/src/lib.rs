@@ -22,6 +22,7 @@ pub mod plot;
 pub mod probe;
 pub mod router;
 pub mod run;
+mod service;
 pub mod session;
 pub mod shutdown;
 pub mod simulate;
@@ -31,6 +32,7 @@ use std::process::ExitCode;
 
 use diffusion_estimator::ConfigError;
 use diffusion_node::ConfigFileError;
+pub use service::ServiceCommand;
 
 /// A bad flag value or combination: reported like a configuration error (exit 2).
 #[derive(Debug, thiserror::Error)]

@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use diffusion_cli::{analyze, certs, control, dashboard, node, probe, router, run, simulate};
+use diffusion_cli::{ServiceCommand, analyze, dashboard, run, simulate};
 
 /// Distributed adaptive estimation with single-bit and reduced-dimension diffusion.
 #[derive(Debug, Parser)]
@@ -22,19 +22,11 @@ enum Command {
     Analyze(analyze::Args),
     /// The paper network in-process over zenoh, with a live progress line (the main job).
     Run(run::Args),
-    /// One node of a deployment: its own zenoh session, until done or Ctrl-C/SIGTERM.
-    Node(node::Args),
-    /// The control API of a deployment (REST): reconfigures the live nodes over zenoh.
-    Control(control::Args),
     /// The live rerun dashboard of a deployment: every node's telemetry, until Ctrl-C/SIGTERM.
     Dashboard(dashboard::Args),
-    /// A zenoh router for a deployment (nodes, control and dashboard as its clients).
-    Router(router::Args),
-    /// Certificates, keys, the router's ACL and an API token for a secured deployment.
-    Certs(certs::Args),
-    /// Health check of a service (`http://...` answers 2xx, or `tcp/HOST:PORT` accepts), for
-    /// images without a shell.
-    Probe(probe::Args),
+    // node, control, router, certs, probe (also in diffusion-service)
+    #[command(flatten)]
+    Service(ServiceCommand),
 }
 
 fn main() -> ExitCode {
@@ -44,11 +36,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args),
         Command::Analyze(args) => analyze::run(args),
         Command::Run(args) => run::run(args),
-        Command::Node(args) => node::run(args),
-        Command::Control(args) => control::run(args),
         Command::Dashboard(args) => dashboard::run(args),
-        Command::Router(args) => router::run(args),
-        Command::Probe(args) => probe::run(args),
-        Command::Certs(args) => certs::run(args),
+        Command::Service(command) => command.run(),
     })
 }
