@@ -1,8 +1,9 @@
 //! Zenoh sessions on loopback, for everything that starts nodes on one machine without a
 //! deployment's network file: the in-process harness, the benchmarks and the tests. One place
 //! for the three things each of them did by itself: a free port, a plain peer's configuration
-//! (multicast and gossip scouting off: only the links given), and opening a session on a fresh
-//! port, retried when another process takes the port between the probe and zenoh's bind.
+//! (multicast scouting off: only the links given; callers add their own keys with [`set`]), and
+//! opening a session on a fresh port, retried when another process takes the port between the
+//! probe and zenoh's bind.
 
 use thiserror::Error;
 use zenoh::Session;

@@ -165,27 +165,13 @@ fn floor_peer(k: usize, args: &Args) -> Result<()> {
         .enable_all()
         .build()?;
     let iterations = rt.block_on(async {
-        let mut config = zenoh::Config::default();
-        let set = |c: &mut zenoh::Config, key: &str, value: String| {
-            c.insert_json5(key, &value)
-                .map_err(|e| anyhow!("zenoh config {key}: {e}"))
-        };
-        set(&mut config, "mode", r#""peer""#.into())?;
-        set(&mut config, "scouting/multicast/enabled", "false".into())?;
-        set(
-            &mut config,
-            "listen/endpoints",
-            format!(r#"["tcp/127.0.0.1:{}"]"#, args.floor_ports[index]),
-        )?;
+        // the node processes' clique: each connects to the peers before it
+        let listen = [format!("tcp/127.0.0.1:{}", args.floor_ports[index])];
         let connect: Vec<String> = args.floor_ports[..index]
             .iter()
-            .map(|p| format!(r#""tcp/127.0.0.1:{p}""#))
+            .map(|p| format!("tcp/127.0.0.1:{p}"))
             .collect();
-        set(
-            &mut config,
-            "connect/endpoints",
-            format!("[{}]", connect.join(",")),
-        )?;
+        let config = diffusion_node::loopback::peer_config(&listen, &connect)?;
         let session = zenoh::open(config)
             .await
             .map_err(|e| anyhow!("zenoh: {e}"))?;
@@ -206,13 +192,7 @@ fn floor_peer(k: usize, args: &Args) -> Result<()> {
             );
         }
         drop(tx);
-        let drain = tokio::spawn(async move {
-            let mut received = 0u64;
-            while let Some((_, bytes)) = rx.recv().await {
-                received += bytes.len() as u64;
-            }
-            received
-        });
+        let drain = tokio::spawn(async move { while rx.recv().await.is_some() {} });
         let publisher = session
             .declare_publisher(key(k))
             .await
