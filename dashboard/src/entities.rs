@@ -98,5 +98,5 @@ impl NodePaths {
 
 /// MSD in dB; values at or below zero are floored at -300 dB (a node that knows `w_o` exactly).
 pub fn db(msd: f64) -> f64 {
-    10.0 * msd.max(1e-30).log10()
+    diffusion_estimator::sim::db(msd.max(1e-30))
 }

@@ -35,7 +35,7 @@ const MAX_Q: i64 = (TRACE_RANGE_DB / TRACE_STEP_DB) as i64;
 
 /// `msd` (linear, non-negative) in trace units, clamped to the trace's range.
 pub fn quantize(msd: f64) -> i32 {
-    let db = 10.0 * msd.log10();
+    let db = diffusion_estimator::sim::db(msd);
     let q = if db.is_nan() {
         0.0
     } else {

@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use diffusion_estimator::Scenario;
 use diffusion_estimator::sim::Trial;
-use diffusion_harness::{Harness, HarnessConfig, scheme_index};
-use diffusion_node::{Faults, Mode};
+use diffusion_harness::{Faults, Harness, HarnessConfig, scheme_index};
+use diffusion_node::Mode;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_through_the_harness_equals_the_simulator() {

@@ -7,8 +7,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
-use diffusion_harness::{Harness, HarnessConfig, db, one_at_a_time, scheme_index};
-use diffusion_node::{Faults, Mode};
+use diffusion_harness::{Faults, Harness, HarnessConfig, db, one_at_a_time, scheme_index};
+use diffusion_node::Mode;
 
 /// A stateful scheme (a lost update leaves the NLMS reconstruction wrong until repaired)
 /// that settles by about iteration 220.

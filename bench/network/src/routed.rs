@@ -27,18 +27,11 @@ impl Routed {
     }
 }
 
+/// A plaintext router or client: the loopback peer's configuration in another mode, gossip off.
 fn plain_config(mode: &str, listen: &[String], connect: &[String]) -> Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    for (key, value) in [
-        ("mode", serde_json::to_string(mode)?),
-        ("scouting/multicast/enabled", "false".to_string()),
-        ("scouting/gossip/enabled", "false".to_string()),
-        ("listen/endpoints", serde_json::to_string(listen)?),
-        ("connect/endpoints", serde_json::to_string(connect)?),
-    ] {
-        c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))?;
-    }
+    let mut c = diffusion_node::loopback::peer_config(listen, connect)?;
+    diffusion_node::loopback::set(&mut c, "mode", serde_json::to_string(mode)?)?;
+    diffusion_node::loopback::set(&mut c, "scouting/gossip/enabled", "false".into())?;
     Ok(c)
 }
 

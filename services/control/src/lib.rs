@@ -4,13 +4,14 @@
 //! configuration, validates every change before anything changes, versions it, and hands it to
 //! the live nodes through the [`Nodes`] trait, answering only once they applied it (or naming
 //! those that did not). It knows nothing of zenoh: the transport is whoever implements
-//! [`Nodes`], so the API is tested in-process against [`FakeNodes`].
+//! [`Nodes`], so the API is tested in-process against an in-memory node set (the tests'
+//! `FakeNodes`, in `tests/common/`, out of the library).
 //!
 //! | module | holds |
 //! |---|---|
 //! | [`config`] | [`NetworkConfig`], [`Versioned`], the JSON forms of schemes, rules and patches |
 //! | [`validate`] | [`validate()`](validate::validate) → [`ValidConfig`]: shapes, ranges, weights, mean stability |
-//! | [`nodes`] | the [`Nodes`] trait (distribute a version, read live state) and [`FakeNodes`] |
+//! | [`nodes`] | the [`Nodes`] trait (distribute a version, read live state) |
 //! | [`options`] | [`ApiOptions`] and the `[control]` file section [`ControlSection`] |
 //! | [`state`] | [`ControlState`]: the current version and the one serialized path that changes it |
 //! | [`state_file`] | [`StateFile`]: the version the service runs, on disk, loaded at start |
@@ -47,11 +48,12 @@
 //!
 //! ```no_run
 //! # use std::sync::Arc;
-//! # use diffusion_control::{ApiOptions, ControlState, FakeNodes, serve};
+//! # use diffusion_control::{ApiOptions, serve, zenoh_state};
 //! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
 //! let scenario = Arc::new(diffusion_estimator::Scenario::paper_fig3());
-//! let nodes = Arc::new(FakeNodes::new(scenario.nodes())); // or the zenoh implementation
-//! let state = ControlState::from_scenario(scenario, 1, nodes, ApiOptions::default())?;
+//! let session = zenoh::open(zenoh::Config::default()).await?;
+//! // the nodes of network "paper" on that session, scheme 1 of the scenario at version 0
+//! let (state, _nodes) = zenoh_state(&session, "paper", scenario, 1, ApiOptions::default()).await?;
 //! let listener = tokio::net::TcpListener::bind("127.0.0.1:8080").await?;
 //! serve(listener, state, tokio_util::sync::CancellationToken::new()).await?;
 //! # Ok(()) }
@@ -76,9 +78,8 @@ pub use api::{router, serve, serve_with};
 pub use config::{Combination, NetworkConfig, NetworkPatch, NodePatch, SchemeBody, Versioned};
 pub use error::ApiError;
 pub use http::{ServeOptions, ServeStats, serve_bounded};
-pub use nodes::fake::FakeNodes;
 pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
-pub use options::{ApiOptions, ControlSection, DEFAULT_LISTEN};
+pub use options::{ApiOptions, ControlSection, DEFAULT_LISTEN, TOKEN_ENV, token_from_env};
 pub use state::{Change, ControlState, Expect, StartError};
 pub use state_file::{StateFile, StateFileError};
 pub use validate::{Invalid, ValidConfig};

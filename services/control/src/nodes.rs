@@ -4,7 +4,8 @@
 //! tests); it hands each accepted version to [`Nodes::apply`] and reports what came back, and it
 //! reads the nodes' live state through [`Nodes::live`]. The trait is object-safe (a boxed
 //! future instead of `async fn`) so the state holds an `Arc<dyn Nodes>` and the router is not
-//! generic. [`fake::FakeNodes`] is the in-memory implementation for tests.
+//! generic. The in-memory implementation the tests use, `FakeNodes`, lives with them
+//! (`tests/common/fake_nodes.rs`), out of the library.
 
 use std::future::Future;
 use std::pin::Pin;
@@ -16,8 +17,6 @@ use utoipa::ToSchema;
 
 use crate::config::Versioned;
 use crate::validate::ValidConfig;
-
-pub mod fake;
 
 /// The future [`Nodes::apply`] returns.
 pub type ApplyFuture<'a> = Pin<Box<dyn Future<Output = ApplyOutcome> + Send + 'a>>;

@@ -31,6 +31,15 @@ pub struct ApiOptions {
     pub telemetry_hz: f64,
 }
 
+/// The environment variable that holds the API token when nothing else names one
+/// (`diffusion run`, and `diffusion control` whose `[control]` section names none).
+pub const TOKEN_ENV: &str = "DIFFUSION_API_TOKEN";
+
+/// The token in [`TOKEN_ENV`], when it is set and not empty.
+pub fn token_from_env() -> Option<String> {
+    std::env::var(TOKEN_ENV).ok().filter(|t| !t.is_empty())
+}
+
 impl Default for ApiOptions {
     fn default() -> Self {
         Self {

@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::http::{Method, StatusCode};
-use common::{Call, TOKEN, app, version};
+use common::{Call, FakeNodes, TOKEN, app, version};
 use diffusion_control::{
-    ApiOptions, ApplyFuture, ApplyOutcome, ControlState, FakeNodes, NodeLive, Nodes, StartError,
-    ValidConfig, Versioned, router, serve,
+    ApiOptions, ApplyFuture, ApplyOutcome, ControlState, NodeLive, Nodes, StartError, ValidConfig,
+    Versioned, router, serve,
 };
 use diffusion_estimator::Scenario;
 use diffusion_estimator::scheme::SchemeKind;

@@ -4,8 +4,7 @@
 mod common;
 
 use axum::http::{Method, StatusCode};
-use common::{Call, TOKEN, app, version};
-use diffusion_control::FakeNodes;
+use common::{Call, FakeNodes, TOKEN, app, version};
 use serde_json::json;
 
 struct Case {

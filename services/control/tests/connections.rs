@@ -18,7 +18,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use diffusion_control::{FakeNodes, ServeOptions, ServeStats, serve_bounded};
+use common::FakeNodes;
+use diffusion_control::{ServeOptions, ServeStats, serve_bounded};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 

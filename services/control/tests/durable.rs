@@ -16,8 +16,8 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::http::StatusCode;
-use common::{Call, TOKEN};
-use diffusion_control::{ApiOptions, ControlState, FakeNodes, StateFile, router};
+use common::{Call, FakeNodes, TOKEN};
+use diffusion_control::{ApiOptions, ControlState, StateFile, router};
 use diffusion_estimator::Scenario;
 
 fn temp(name: &str) -> PathBuf {

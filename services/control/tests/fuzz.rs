@@ -5,8 +5,7 @@
 mod common;
 
 use axum::http::StatusCode;
-use common::{Call, TOKEN, app};
-use diffusion_control::FakeNodes;
+use common::{Call, FakeNodes, TOKEN, app};
 use proptest::prelude::*;
 use serde_json::{Map, Value, json};
 

@@ -59,9 +59,7 @@ pub fn run(args: Args) -> Result<()> {
         .map_err(|e| UsageError(format!("[control]: {e}")))?;
     // like `diffusion run`: the environment's token when the file names none
     if section.token.is_none() && section.token_env.is_none() && section.token_file.is_none() {
-        options.token = std::env::var("DIFFUSION_API_TOKEN")
-            .ok()
-            .filter(|t| !t.is_empty());
+        options.token = diffusion_control::token_from_env();
     }
     if options.token.is_some() {
         eprintln!("diffusion control: mutations need `Authorization: Bearer <token>`");

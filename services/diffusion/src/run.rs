@@ -20,6 +20,7 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow};
 use diffusion_estimator::Scenario;
+use diffusion_estimator::sim::db;
 use diffusion_node::{Keys, Mode, NodeReport, NodeSpec, run_node};
 use diffusion_proto::pb;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -351,9 +352,7 @@ async fn start_api(
         })?;
     let addr = listener.local_addr()?;
     let options = diffusion_control::ApiOptions {
-        token: std::env::var("DIFFUSION_API_TOKEN")
-            .ok()
-            .filter(|t| !t.is_empty()),
+        token: diffusion_control::token_from_env(),
         ..diffusion_control::ApiOptions::default()
     };
     let (state, _nodes) =
@@ -394,10 +393,6 @@ fn progress(latest: &Mutex<Vec<Latest>>, last: &mut (u64, u64)) -> (u64, String)
         seq,
         format!("network MSD {msd}, {per:.1} bits/node-iteration"),
     )
-}
-
-fn db(x: f64) -> f64 {
-    10.0 * x.log10()
 }
 
 /// How long the other nodes may take to stop once one failed, before they are abandoned.

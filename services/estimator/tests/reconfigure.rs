@@ -9,6 +9,7 @@ use diffusion_estimator::Scenario;
 use diffusion_estimator::error::ConfigError;
 use diffusion_estimator::node::{NodeCore, NodeParams, ReceiveError, ReconfigureError};
 use diffusion_estimator::scheme::{self, Payload, SchemeKind};
+use diffusion_estimator::sim::db;
 use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
 use proptest::prelude::*;
 
@@ -263,10 +264,6 @@ impl Harness {
             }
         }
     }
-}
-
-fn db(x: f64) -> f64 {
-    10.0 * x.log10()
 }
 
 fn mean(x: &[f64]) -> f64 {

@@ -6,9 +6,11 @@
 //! repairs the replica without a query.
 //!
 //! **Unpaced** (`rate_hz = 0`, the synthetic and CSV sources): a node runs as fast as it can,
-//! but never more than [`AHEAD`](crate::shell::AHEAD) iterations ahead of a live neighbour's
-//! last update it applied ([`Shell::holds_back`]): back-pressure instead of loss. Without it
-//! the fastest of 7 nodes in one process ran 3× as fast as the slowest, flooded its queue
+//! but never more than [`AHEAD`](crate::protocol::presence::AHEAD) iterations ahead of a live neighbour's
+//! last update it applied
+//! ([`Protocol::holds_back`](crate::protocol::Protocol::holds_back)): back-pressure instead of
+//! loss. Without it the fastest of 7 nodes in one process ran 3× as fast as the slowest,
+//! flooded its queue
 //! (thousands of updates dropped, then resyncs) and the network settled 3 dB above the
 //! simulator.
 
@@ -68,7 +70,7 @@ pub(crate) async fn run(
     let (resync_tx, mut resync_rx) =
         mpsc::channel::<(usize, Option<Snapshot>)>(shell.links.neighbours.len().max(1));
     let mut fetching: HashSet<usize> = HashSet::new();
-    let me = shell.core.index();
+    let me = shell.proto.core.index();
     let mut updates_open = true;
     // back-pressure applies to the sources the node paces itself (samples come when they come)
     let unpaced = ticker.is_none() && !matches!(feed, Feed::Samples);
@@ -77,10 +79,13 @@ pub(crate) async fn run(
             break;
         }
         shell.serve_inspection();
-        if spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
+        if spec
+            .iterations
+            .is_some_and(|n| shell.proto.core.iteration() >= n)
+        {
             break;
         }
-        let held = unpaced && shell.holds_back(shell.core.iteration() + 1);
+        let held = unpaced && shell.holds_back(shell.proto.core.iteration() + 1);
         let step = tokio::select! {
             biased;
             _ = shutdown.cancelled() => Step::Stop,
@@ -116,14 +121,14 @@ pub(crate) async fn run(
                     shell.resynced(k, s.seq, s.config_version, &s.replica);
                 }
             }
-            Step::BadSample => shell.bad_samples += 1,
+            Step::BadSample => shell.proto.counts.bad_samples += 1,
             Step::Iterate(observation) => {
                 let sent = match observation {
-                    None => shell.core.adapt_and_encode(),
-                    Some(o) => match shell.core.adapt_and_encode_with(&o.u, o.d) {
+                    None => shell.proto.core.adapt_and_encode(),
+                    Some(o) => match shell.proto.core.adapt_and_encode_with(&o.u, o.d) {
                         Ok(sent) => sent,
                         Err(_) => {
-                            shell.bad_samples += 1;
+                            shell.proto.counts.bad_samples += 1;
                             continue;
                         }
                     },
@@ -131,20 +136,17 @@ pub(crate) async fn run(
                 let (t, payload) = sent;
                 shell.refresh_presence(Some(spec.stale_after));
                 shell.send(t, payload).await?;
-                shell.core.combine();
+                shell.proto.core.combine();
                 shell.note_progress();
                 // one resync in flight per neighbour that is behind
-                for slot in 0..shell.links.neighbours.len() {
-                    let k = shell.links.neighbours[slot];
-                    if shell.core.is_behind(k)
-                        && shell.links.alive(slot)
-                        && !shell.faults.is_cut(me, k)
-                        && fetching.insert(k)
-                    {
+                let behind: Vec<usize> = shell.proto.behind().collect();
+                for slot in behind {
+                    let k = shell.proto.neighbour(slot);
+                    if shell.links.alive(slot) && !shell.is_cut(me, k) && fetching.insert(k) {
                         let (session, keys, tx) =
                             (session.clone(), shell.links.keys.clone(), resync_tx.clone());
                         let timeout = spec.round_timeout;
-                        let wanted = shell.resync_seq(slot);
+                        let wanted = shell.proto.resync_seq(slot);
                         let alive = shell.links.alive_probe(slot);
                         tokio::spawn(async move {
                             let s = fetch_state(&session, &keys, k, wanted, timeout, alive).await;
@@ -160,7 +162,7 @@ pub(crate) async fn run(
             }
         }
     }
-    if shell.core.iteration() > 0 && spec.iterations != Some(shell.core.iteration()) {
+    if shell.proto.core.iteration() > 0 && spec.iterations != Some(shell.proto.core.iteration()) {
         shell.report_now().await?;
     }
     Ok(shell.report())

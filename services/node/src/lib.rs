@@ -1,6 +1,8 @@
 //! # diffusion-node
 //!
-//! The async shell around [`NodeCore`]: it moves bytes and time, nothing else. Each node has
+//! A node service: its protocol beside [`NodeCore`] (`protocol`: which updates are applied,
+//! held or refused, who counts live, which configuration runs; sans-IO and unit-tested), and
+//! the async shell that feeds it, which moves bytes and time and nothing else. Each node has
 //! its own zenoh session and, under the key-expression prefix `diffusion/<network>/` (see
 //! [`Keys`]):
 //!
@@ -36,13 +38,13 @@
 
 mod config;
 mod cpu;
-mod faults;
 mod free_running;
-mod inspect;
+mod hooks;
 mod links;
 mod lockstep;
 pub mod loopback;
 mod progress;
+mod protocol;
 mod reporting;
 pub mod security;
 mod shell;
@@ -62,8 +64,7 @@ use zenoh::Session;
 pub use config::{ConfigFileError, NetworkFile, SecuritySection, ZenohSection};
 pub use cpu::process_cpu_time;
 pub use diffusion_proto::Keys;
-pub use faults::Faults;
-pub use inspect::{Inspection, Inspector, ReplicaState};
+pub use hooks::{Hooks, Inspection, ReplicaState};
 pub use links::SentBytes;
 pub use progress::{Progress, ProgressSnapshot};
 pub use source::{Observation, SourceError, SourceSpec, csv_path_for, load_csv};
@@ -133,10 +134,9 @@ pub struct NodeSpec {
     pub stale_after: Duration,
     /// What the node accepts from its neighbours (values, seq and version jumps).
     pub limits: InputLimits,
-    /// Fault injection (empty by default).
-    pub faults: Arc<Faults>,
-    /// In-process inspection of the node's replicas (none by default).
-    pub inspector: Option<Arc<Inspector>>,
+    /// A test harness's fault injection and inspection ([`Hooks`]; none by default, and
+    /// none in production).
+    pub hooks: Option<Arc<dyn Hooks>>,
     /// Updated every iteration, for in-process health checks (none by default).
     pub progress: Option<Arc<Progress>>,
     /// Red-team runs only: run the scenario's `[attack]` if it names this node (off by
@@ -172,8 +172,7 @@ impl NodeSpec {
             startup_timeout: Duration::from_secs(10),
             stale_after: Duration::from_secs(2),
             limits: InputLimits::default(),
-            faults: Arc::new(Faults::default()),
-            inspector: None,
+            hooks: None,
             progress: None,
             red_team: false,
         }
@@ -297,11 +296,10 @@ pub async fn run_node(
         core,
         links,
         spec.scenario.clone(),
-        spec.faults.clone(),
+        spec.hooks.clone(),
         spec.keyframe_every,
         spec.telemetry_hz,
     );
-    shell.inspector = spec.inspector.clone();
     shell.progress = spec.progress.clone();
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,

@@ -14,11 +14,10 @@
 //! something), and its own replicas of them are gaps too, repaired from their snapshots. So
 //! the network's rounds go on, none waiting for the restarted node's past updates.
 
-use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use diffusion_proto::{Sample, WireUpdate};
+use diffusion_proto::Sample;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
@@ -29,33 +28,6 @@ use crate::{Feed, NodeError, NodeReport, NodeSpec};
 /// How long a round waits for the updates themselves before asking the missing neighbours'
 /// state queryables.
 const RESYNC_GRACE: Duration = Duration::from_millis(20);
-
-/// Updates held per neighbour that arrived ahead of their round.
-const EARLY: usize = 64;
-
-/// An update of neighbour slot `slot` received during round `t`: applied now if it is of this
-/// round (no longer missing) or late (applied in order, or refused as stale when a resync
-/// already covered it), held if it is ahead.
-fn take(
-    shell: &mut Shell,
-    early: &mut [BTreeMap<u64, WireUpdate>],
-    missing: &mut Vec<usize>,
-    t: u64,
-    slot: usize,
-    update: WireUpdate,
-) {
-    if update.seq > t {
-        let held = &mut early[slot];
-        if held.len() < EARLY {
-            held.insert(update.seq, update);
-        }
-        return;
-    }
-    if update.seq == t {
-        missing.retain(|&x| x != slot);
-    }
-    shell.deliver(slot, update);
-}
 
 /// How long a starting node waits for its neighbours' latest snapshots.
 const JOIN_QUERY: Duration = Duration::from_secs(1);
@@ -93,7 +65,7 @@ pub(crate) async fn run(
     shell.start_config(session, &mut queues.configs).await?;
     // right before the first round, so that the network has not moved on meanwhile
     if let Some(round) = join_round(session, &shell).await
-        && shell.core.start_at(round)
+        && shell.proto.core.start_at(round)
     {
         if let Feed::Csv { next, .. } = &mut feed {
             // row t - 1 is iteration t's
@@ -106,9 +78,12 @@ pub(crate) async fn run(
         );
     }
     let slots = shell.links.neighbours.len();
-    let mut early: Vec<BTreeMap<u64, WireUpdate>> = vec![BTreeMap::new(); slots];
     loop {
-        if shutdown.is_cancelled() || spec.iterations.is_some_and(|n| shell.core.iteration() >= n) {
+        if shutdown.is_cancelled()
+            || spec
+                .iterations
+                .is_some_and(|n| shell.proto.core.iteration() >= n)
+        {
             break;
         }
         if !shell.wait_while_frozen(&shutdown).await {
@@ -120,14 +95,14 @@ pub(crate) async fn run(
         }
         shell.switch_if_due().await?;
         let (t, payload) = match &mut feed {
-            Feed::Synthetic => shell.core.adapt_and_encode(),
+            Feed::Synthetic => shell.proto.core.adapt_and_encode(),
             Feed::Csv { rows, next } => {
                 let Some(o) = rows.get(*next) else { break };
                 *next += 1;
-                match shell.core.adapt_and_encode_with(&o.u, o.d) {
+                match shell.proto.core.adapt_and_encode_with(&o.u, o.d) {
                     Ok(sent) => sent,
                     Err(_) => {
-                        shell.bad_samples += 1;
+                        shell.proto.counts.bad_samples += 1;
                         continue;
                     }
                 }
@@ -142,11 +117,11 @@ pub(crate) async fn run(
                 };
                 match Sample::decode(&bytes)
                     .ok()
-                    .map(|s| shell.core.adapt_and_encode_with(&s.u, s.d))
+                    .map(|s| shell.proto.core.adapt_and_encode_with(&s.u, s.d))
                 {
                     Some(Ok(sent)) => sent,
                     _ => {
-                        shell.bad_samples += 1;
+                        shell.proto.counts.bad_samples += 1;
                         continue;
                     }
                 }
@@ -156,57 +131,39 @@ pub(crate) async fn run(
         shell.send(t, payload).await?;
 
         // Collect the live neighbours' updates of round t that are due.
-        let mut missing: Vec<usize> = (0..slots).filter(|&s| shell.waits_for(s, t)).collect();
-        // (an update is held only ahead of its round, and its round takes it)
-        for (slot, held) in early.iter_mut().enumerate() {
-            if let Some(u) = held.remove(&t) {
-                shell.deliver(slot, u);
-                missing.retain(|&x| x != slot);
-            }
-        }
+        let mut round = shell.begin_round(t);
         // what arrived already, due or not (a neighbour that switched out of a batched scheme
         // sends before this node knows it will)
         while let Ok((slot, bytes)) = queues.updates.try_recv() {
             if let Some(update) = shell.accept(slot, &bytes) {
-                take(&mut shell, &mut early, &mut missing, t, slot, update);
+                shell.take(&mut round, slot, update);
             }
         }
         let start = tokio::time::Instant::now();
         let deadline = start + spec.round_timeout;
         let grace = start + RESYNC_GRACE.min(spec.round_timeout);
-        while !missing.is_empty() {
+        while !round.is_complete() {
             let (slot, bytes) = tokio::select! {
                 _ = shutdown.cancelled() => break,
                 _ = tokio::time::sleep_until(grace) => break,
                 s = queues.updates.recv() => match s { Some(s) => s, None => break },
             };
             if let Some(update) = shell.accept(slot, &bytes) {
-                take(&mut shell, &mut early, &mut missing, t, slot, update);
+                shell.take(&mut round, slot, update);
             }
         }
         // Whoever is live and missing or behind gets its replica from its state queryable.
-        let me = shell.core.index();
-        let mut behind: Vec<usize> = missing;
-        behind.extend((0..slots).filter(|&s| shell.core.is_behind(shell.links.neighbours[s])));
-        behind.sort_unstable();
-        behind.dedup();
+        let me = shell.proto.core.index();
         let mut timed_out = false;
-        for slot in behind {
-            let k = shell.links.neighbours[slot];
-            if !shell.links.alive(slot) || shell.faults.is_cut(me, k) || shutdown.is_cancelled() {
+        for (slot, at) in shell.proto.to_resync(round) {
+            let k = shell.proto.neighbour(slot);
+            if !shell.links.alive(slot) || shell.is_cut(me, k) || shutdown.is_cancelled() {
                 continue;
             }
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
             let alive = {
                 let (probe, stop) = (shell.links.alive_probe(slot), shutdown.clone());
                 move || probe() && !stop.is_cancelled()
-            };
-            // a rejoined neighbour's state is taken at its first update held, whatever this
-            // node's round (its life before that is not served)
-            let at = if shell.is_joining(slot) {
-                shell.resync_seq(slot)
-            } else {
-                Some(t)
             };
             match fetch_state(session, &shell.links.keys, k, at, left, alive).await {
                 Some(s) => shell.resynced(k, s.seq, s.config_version, &s.replica),
@@ -225,14 +182,14 @@ pub(crate) async fn run(
             }
         }
         if timed_out {
-            shell.rounds_timed_out += 1;
+            shell.proto.counts.rounds_timed_out += 1;
         }
-        shell.core.combine();
+        shell.proto.core.combine();
         shell.note_progress();
         shell.serve_inspection();
         shell.report_iteration(spec.iterations == Some(t)).await?;
     }
-    let done = shell.core.iteration();
+    let done = shell.proto.core.iteration();
     if done > 0 && spec.iterations.is_none_or(|n| n != done) {
         shell.report_now().await?;
     }

@@ -7,7 +7,8 @@ use std::time::Duration;
 use diffusion_estimator::Scenario;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::sim::Trial;
-use diffusion_node::{Faults, Mode, NodeReport, NodeSpec, run_node};
+use diffusion_harness::Faults;
+use diffusion_node::{Mode, NodeReport, NodeSpec, run_node};
 use tokio_util::sync::CancellationToken;
 
 mod common;
@@ -38,7 +39,7 @@ async fn run_network(
         spec.startup_timeout = Duration::from_secs(20);
         // keyframes would repair some losses without a resync: off, so every loss resyncs
         spec.keyframe_every = 0;
-        spec.faults = faults.clone();
+        spec.hooks = Some(faults.clone());
         let session = session.clone();
         let shutdown = shutdown.clone();
         tasks.push(tokio::spawn(async move {

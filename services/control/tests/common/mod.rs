@@ -8,10 +8,13 @@ use std::time::Duration;
 use axum::Router;
 use axum::body::Body;
 use axum::http::{HeaderMap, Method, Request, StatusCode, header};
-use diffusion_control::{ApiOptions, ControlState, FakeNodes, router};
+use diffusion_control::{ApiOptions, ControlState, router};
 use diffusion_estimator::Scenario;
 use serde_json::Value;
 use tower::ServiceExt;
+
+mod fake_nodes;
+pub use fake_nodes::FakeNodes;
 
 pub const TOKEN: &str = "s3cret-token";
 

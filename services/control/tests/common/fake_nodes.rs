@@ -1,4 +1,6 @@
-//! An in-memory network for tests: nodes that acknowledge at once, never, or are down.
+//! An in-memory network for the control service's tests: nodes that acknowledge at once,
+//! never, or are down. It lives with the tests, not in the library, so that no production
+//! build carries it.
 //!
 //! A fake that acknowledges instantly would hide the timeout path, so a version that some live
 //! node never acknowledges resolves only after the full timeout, as the real one does.
@@ -7,9 +9,7 @@ use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use super::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
-use crate::config::Versioned;
-use crate::validate::ValidConfig;
+use diffusion_control::{ApplyFuture, ApplyOutcome, NodeLive, Nodes, ValidConfig, Versioned};
 
 /// `N` simulated nodes.
 #[derive(Debug)]

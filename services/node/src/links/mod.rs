@@ -5,6 +5,10 @@
 //! session: updates and samples go into bounded queues (full: the message is dropped and
 //! counted; a dropped update is a gap, repaired by a resync), and liveliness and telemetry only
 //! update atomics the node loop reads.
+//!
+//! Here: the declarations and what the loop calls on them. `history`: the snapshots kept for
+//! resync queries; `serve`: the `state` and `config` queryables; `queries`: what the node asks
+//! of others (a neighbour's snapshot, whether it is rejoining, the current configuration).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -15,7 +19,6 @@ use diffusion_proto::{Snapshot, pb};
 use prost::Message;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
-use tracing::debug;
 use zenoh::Session;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -24,81 +27,12 @@ use zenoh::sample::SampleKind;
 use crate::{NodeError, zenoh_err};
 use diffusion_proto::Keys;
 
-/// Distinct snapshots a node keeps for resync queries (the last states; the iterations a
-/// batched node holds its bits share the state of its last batch, so one entry covers them).
-pub(crate) const SNAPSHOT_HISTORY: usize = 64;
+mod history;
+mod queries;
+mod serve;
 
-/// One state of the replica, from iteration `snapshot.seq` to `last` (the same state and
-/// version throughout).
-#[derive(Debug, Clone)]
-struct Recorded {
-    snapshot: Snapshot,
-    last: u64,
-}
-
-impl Recorded {
-    /// The snapshot as of iteration `seq` (within `snapshot.seq..=last`).
-    fn at(&self, seq: u64) -> Snapshot {
-        Snapshot {
-            seq,
-            ..self.snapshot.clone()
-        }
-    }
-}
-
-/// Adds the snapshot of the next iteration to `history`: it extends the last entry when the
-/// state and version are unchanged, else it is a new entry (the oldest goes beyond
-/// [`SNAPSHOT_HISTORY`]).
-fn record(history: &mut VecDeque<Recorded>, snapshot: Snapshot) {
-    if let Some(last) = history.back_mut()
-        && last.last + 1 == snapshot.seq
-        && last.snapshot.config_version == snapshot.config_version
-        && last.snapshot.replica == snapshot.replica
-    {
-        last.last = snapshot.seq;
-        return;
-    }
-    if history.len() == SNAPSHOT_HISTORY {
-        history.pop_front();
-    }
-    history.push_back(Recorded {
-        last: snapshot.seq,
-        snapshot,
-    });
-}
-
-/// The snapshot as of iteration `seq` if `history` still has it, or the latest (`None`).
-fn recorded(history: &VecDeque<Recorded>, seq: Option<u64>) -> Option<Snapshot> {
-    match seq {
-        Some(seq) => history
-            .iter()
-            .find(|r| (r.snapshot.seq..=r.last).contains(&seq))
-            .map(|r| r.at(seq)),
-        None => history.back().map(|r| r.at(r.last)),
-    }
-}
-
-/// The latest iteration `history` holds (0: none).
-fn latest(history: &VecDeque<Recorded>) -> u64 {
-    history.back().map_or(0, |r| r.last)
-}
-
-/// How far ahead of this node's latest iteration a `state?seq=` query may ask and still be
-/// held until the state exists (a lockstep neighbour asks for the round it is in, which this
-/// node is about to finish); farther is no neighbour's honest question and gets no answer.
-const PARK_AHEAD: u64 = 64;
-
-/// Queries held at once, and for how long (the requester's own timeout ends its wait
-/// earlier; the oldest held goes first when full).
-const PARKED: usize = 64;
-const PARK_FOR: Duration = Duration::from_secs(2);
-
-/// A `state?seq=` query for an iteration this node has not done yet, answered when it has.
-struct Parked {
-    seq: u64,
-    query: zenoh::query::Query,
-    until: tokio::time::Instant,
-}
+use history::{Recorded, SNAPSHOT_HISTORY, record};
+pub(crate) use queries::{fetch_config, fetch_state, latest_rounds};
 
 /// Messages buffered between zenoh's callbacks and the node loop (updates, samples).
 pub(crate) const QUEUE: usize = 1024;
@@ -348,129 +282,23 @@ impl Links {
             .map_err(zenoh_err)?;
         let history = Arc::new(Mutex::new(VecDeque::with_capacity(SNAPSHOT_HISTORY)));
         let sent = Arc::new(SentCounters::default());
-        let queryable = session
-            .declare_queryable(keys.state(id))
-            .await
-            .map_err(zenoh_err)?;
         let recorded_notify = Arc::new(tokio::sync::Notify::new());
-        let serve = {
-            let (history, sent) = (history.clone(), sent.clone());
-            let (presence, neighbours) = (presence.clone(), neighbours.clone());
-            let notify = recorded_notify.clone();
-            let key = keys.state(id);
-            tokio::spawn(async move {
-                let reply = |query: zenoh::query::Query, s: Snapshot| {
-                    let (key, sent) = (key.clone(), sent.clone());
-                    async move {
-                        let bytes = s.encode_to_vec();
-                        let len = bytes.len() as u64;
-                        match query.reply(key.as_str(), bytes).await {
-                            Ok(()) => {
-                                sent.replies.fetch_add(len, Ordering::Relaxed);
-                            }
-                            Err(e) => debug!("state reply failed: {e}"),
-                        }
-                    }
-                };
-                let mut parked: VecDeque<Parked> = VecDeque::new();
-                loop {
-                    let next_expiry = parked.iter().map(|p| p.until).min();
-                    tokio::select! {
-                        query = queryable.recv_async() => {
-                            let Ok(query) = query else { break };
-                            let wanted: Option<u64> =
-                                query.parameters().get("seq").and_then(|s| s.parse().ok());
-                            // `?rejoin=j`: neighbour j starting asks whether it restarted;
-                            // only a node that saw j's token go away answers (with its latest
-                            // snapshot)
-                            if let Some(j) = query.parameters().get("rejoin") {
-                                let left = j
-                                    .parse::<usize>()
-                                    .ok()
-                                    .and_then(|j| neighbours.iter().position(|&n| n + 1 == j))
-                                    .is_some_and(|slot| {
-                                        presence[slot].departures.load(Ordering::Relaxed) > 0
-                                    });
-                                if !left {
-                                    continue;
-                                }
-                            }
-                            let (snapshot, last) = {
-                                let h = history.lock().unwrap_or_else(|e| e.into_inner());
-                                (recorded(&h, wanted), latest(&h))
-                            };
-                            match (snapshot, wanted) {
-                                (Some(s), _) => reply(query, s).await,
-                                // not done yet: held until it is (no polling by the asker)
-                                (None, Some(seq))
-                                    if seq > last && seq - last <= PARK_AHEAD =>
-                                {
-                                    if parked.len() == PARKED {
-                                        parked.pop_front();
-                                    }
-                                    parked.push_back(Parked {
-                                        seq,
-                                        query,
-                                        until: tokio::time::Instant::now() + PARK_FOR,
-                                    });
-                                }
-                                _ => {}
-                            }
-                        }
-                        _ = notify.notified(), if !parked.is_empty() => {
-                            let ready: Vec<(Parked, Option<Snapshot>)> = {
-                                let h = history.lock().unwrap_or_else(|e| e.into_inner());
-                                let last = latest(&h);
-                                let (ready, waiting): (Vec<Parked>, Vec<Parked>) =
-                                    parked.drain(..).partition(|p| p.seq <= last);
-                                parked.extend(waiting);
-                                ready
-                                    .into_iter()
-                                    .map(|p| {
-                                        let s = recorded(&h, Some(p.seq));
-                                        (p, s)
-                                    })
-                                    .collect()
-                            };
-                            for (p, s) in ready {
-                                if let Some(s) = s {
-                                    reply(p.query, s).await;
-                                }
-                            }
-                        }
-                        _ = tokio::time::sleep_until(
-                            next_expiry.unwrap_or_else(tokio::time::Instant::now)
-                        ), if next_expiry.is_some() => {
-                            let now = tokio::time::Instant::now();
-                            parked.retain(|p| p.until > now);
-                        }
-                    }
-                }
-            })
-        };
+        let serve = serve::state(
+            session,
+            &keys,
+            id,
+            serve::StateServed {
+                history: history.clone(),
+                sent: sent.clone(),
+                presence: presence.clone(),
+                neighbours: neighbours.clone(),
+                recorded: recorded_notify.clone(),
+            },
+        )
+        .await?;
         let running_config: Arc<Mutex<Option<Vec<u8>>>> = Arc::new(Mutex::new(None));
-        let config_queryable = session
-            .declare_queryable(keys.node_config(id))
-            .await
-            .map_err(zenoh_err)?;
-        let serve_config = {
-            let (running, sent) = (running_config.clone(), sent.clone());
-            let key = keys.node_config(id);
-            tokio::spawn(async move {
-                while let Ok(query) = config_queryable.recv_async().await {
-                    let bytes = running.lock().unwrap_or_else(|e| e.into_inner()).clone();
-                    if let Some(bytes) = bytes {
-                        let len = bytes.len() as u64;
-                        match query.reply(key.as_str(), bytes).await {
-                            Ok(()) => {
-                                sent.replies.fetch_add(len, Ordering::Relaxed);
-                            }
-                            Err(e) => debug!("config reply failed: {e}"),
-                        }
-                    }
-                }
-            })
-        };
+        let serve_config =
+            serve::running_config(session, &keys, id, running_config.clone(), sent.clone()).await?;
         let token = session
             .liveliness()
             .declare_token(keys.alive(id))
@@ -603,160 +431,5 @@ impl Links {
             }
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
-    }
-}
-
-/// Asks neighbour `k` (0-based) for its replica snapshot: at exactly `seq` (lockstep: the
-/// neighbour holds the query until it has done round `seq` and answers then, so nobody polls;
-/// asked again only if a query ended unanswered; free-running: the seq of the newest update
-/// held from it), or its latest (`None`: nothing held). Every reply is looked at (no consolidation:
-/// another queryable on the same key must not hide the real one); only a snapshot that names
-/// `k` and, when asked for, exactly `seq` is taken, so an answer cannot move the replica past
-/// what its sender was heard to send. Gives up when `alive` turns false (the neighbour's
-/// liveliness token went away: it will not get there).
-pub(crate) async fn fetch_state(
-    session: &Session,
-    keys: &Keys,
-    k: usize,
-    seq: Option<u64>,
-    timeout: Duration,
-    alive: impl Fn() -> bool,
-) -> Option<Snapshot> {
-    let selector = match seq {
-        Some(seq) => format!("{}?seq={seq}", keys.state(k + 1)),
-        None => keys.state(k + 1),
-    };
-    let deadline = tokio::time::Instant::now() + timeout;
-    loop {
-        let left = deadline.saturating_duration_since(tokio::time::Instant::now());
-        if left.is_zero() || !alive() {
-            return None;
-        }
-        if let Some(s) = query_snapshot(session, &selector, k, seq, left).await {
-            return Some(s);
-        }
-        // unanswered: the neighbour held the query longer than it holds any, or is an older
-        // node that does not hold them
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
-}
-
-/// One query of `selector` (a `state` key of neighbour `k`, 0-based): the first reply that
-/// decodes, names `k` and, when `seq` is given, is exactly at `seq`. Every reply is looked at
-/// (no consolidation: another queryable on the same key must not hide the real one).
-async fn query_snapshot(
-    session: &Session,
-    selector: &str,
-    k: usize,
-    seq: Option<u64>,
-    timeout: Duration,
-) -> Option<Snapshot> {
-    let replies = session
-        .get(selector)
-        .consolidation(zenoh::query::ConsolidationMode::None)
-        .timeout(timeout)
-        .await
-        .ok()?;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.into_result()
-            && let Ok(s) = Snapshot::decode(&sample.payload().to_bytes())
-            && s.sender as usize == k + 1
-            && seq.is_none_or(|seq| s.seq == seq)
-        {
-            return Some(s);
-        }
-    }
-    None
-}
-
-/// Node `me` (1-based) starting: the latest rounds of those of its neighbours `ks` (0-based)
-/// that saw it leave before (`state?rejoin=<me>`: a neighbour answers with its latest
-/// snapshot only if it saw `me`'s liveliness token go away, so at a network's first start
-/// nobody answers), one query each, all at once, within `timeout`. Empty: `me` is not
-/// rejoining a running network.
-pub(crate) async fn latest_rounds(
-    session: &Session,
-    keys: &Keys,
-    me: usize,
-    ks: &[usize],
-    timeout: Duration,
-) -> Vec<u64> {
-    let mut queries = tokio::task::JoinSet::new();
-    for &k in ks {
-        let (session, key) = (
-            session.clone(),
-            format!("{}?rejoin={me}", keys.state(k + 1)),
-        );
-        queries.spawn(async move {
-            query_snapshot(&session, &key, k, None, timeout)
-                .await
-                .map(|s| s.seq)
-        });
-    }
-    queries.join_all().await.into_iter().flatten().collect()
-}
-
-/// Asks the control service for the current configuration (`None` when none answers within
-/// `timeout`, e.g. no control service is running: the node keeps the one it started with).
-pub(crate) async fn fetch_config(
-    session: &Session,
-    keys: &Keys,
-    timeout: Duration,
-) -> Option<Vec<u8>> {
-    let replies = session
-        .get(keys.config())
-        .timeout(timeout)
-        .await
-        .map_err(|e| debug!("config query failed: {e}"))
-        .ok()?;
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.into_result() {
-            return Some(sample.payload().to_bytes().into_owned());
-        }
-    }
-    None
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn snapshot(seq: u64, version: u64, x: f64) -> Snapshot {
-        Snapshot {
-            sender: 1,
-            seq,
-            config_version: version,
-            replica: vec![x, -x],
-        }
-    }
-
-    /// A batched node's held iterations share its last batch's state: one entry covers them,
-    /// so a resync query for any of them is answered long after 64 iterations, and a changed
-    /// state or version starts a new entry.
-    #[test]
-    fn unchanged_states_share_one_entry() {
-        let mut h = VecDeque::new();
-        for t in 1..=1000 {
-            // a new state every 100 iterations
-            record(&mut h, snapshot(t, 0, (t / 100) as f64));
-        }
-        assert_eq!(h.len(), 11);
-        let s = recorded(&h, Some(150)).expect("still there");
-        assert_eq!((s.seq, s.replica[0]), (150, 1.0));
-        let s = recorded(&h, None).expect("latest");
-        assert_eq!((s.seq, s.replica[0]), (1000, 10.0));
-        assert!(recorded(&h, Some(1001)).is_none());
-        // same state, new version: a new entry
-        record(&mut h, snapshot(1001, 1, 10.0));
-        assert_eq!(h.len(), 12);
-        assert_eq!(recorded(&h, Some(1001)).map(|s| s.config_version), Some(1));
-        assert_eq!(recorded(&h, Some(1000)).map(|s| s.config_version), Some(0));
-        // a changing state: one entry per iteration, the oldest evicted beyond the bound
-        for t in 1002..1002 + SNAPSHOT_HISTORY as u64 {
-            record(&mut h, snapshot(t, 1, t as f64));
-        }
-        assert_eq!(h.len(), SNAPSHOT_HISTORY);
-        assert!(recorded(&h, Some(1001)).is_none());
-        assert!(recorded(&h, Some(1002)).is_some());
     }
 }

@@ -1,12 +1,15 @@
-//! Fault injection, for tests and for users who want to see what loss does: drop a fraction
-//! of the updates on chosen links, cut links altogether, or freeze a node (a hung process: its
-//! session and liveliness token stay, but it neither iterates nor answers anything new). The coin for "drop update `seq` on
-//! link `from → to`" is a hash of the three, so a faulty run is repeatable. A node consults the
-//! [`Faults`] it was given on every update it receives and every resync it asks for; an empty
-//! `Faults` (the default) costs one uncontended lock per update.
+//! Fault injection for in-process runs: drop a fraction of the updates on chosen links, cut
+//! links altogether, or freeze a node (a hung process: its session and liveliness token stay,
+//! but it neither iterates nor answers anything new). The coin for "drop update `seq` on link
+//! `from → to`" is a hash of the three, so a faulty run is repeatable. A node given these
+//! [`Faults`] as its [`Hooks`] consults them on every update it receives and every resync it
+//! asks for (one uncontended lock each). Here, not in the node crate, so that production
+//! builds carry none of it ([`diffusion_node::Hooks`]).
 
 use std::collections::{HashMap, HashSet};
 use std::sync::RwLock;
+
+use diffusion_node::Hooks;
 
 /// Faults shared by the nodes of one process. Node ids are 0-based here, like the core's.
 #[derive(Debug, Default)]
@@ -87,6 +90,20 @@ impl Faults {
 
     fn write(&self) -> std::sync::RwLockWriteGuard<'_, Inner> {
         self.inner.write().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl Hooks for Faults {
+    fn drops(&self, from: usize, to: usize, seq: u64) -> bool {
+        Faults::drops(self, from, to, seq)
+    }
+
+    fn is_cut(&self, a: usize, b: usize) -> bool {
+        Faults::is_cut(self, a, b)
+    }
+
+    fn is_frozen(&self, k: usize) -> bool {
+        Faults::is_frozen(self, k)
     }
 }
 
