@@ -8,24 +8,29 @@
 //! [`Versioned`] of a [`ValidConfig`](crate::ValidConfig): parsing here checks shapes,
 //! [`crate::validate`] checks meaning.
 //!
-//! The JSON forms follow the scenario TOML (`services/estimator/src/scenario.rs`): scheme names
-//! are [`SchemeKind::name`], the combination is tagged by `rule` with the same kebab-case rule
-//! names, and a per-node value is either one number for every node or an array of `N`.
-//! Request types carry `deny_unknown_fields`, so a typo is an error rather than a silent no-op.
+//! The JSON forms are the scenario TOML's, the same types ([`SchemeBody`], [`Combination`],
+//! [`PerNode`], [`ResilienceBody`], defined once in the estimator): scheme names are
+//! [`SchemeName`], the combination is tagged by `rule` with kebab-case rule names, and a
+//! per-node value is either one number for every node or an array of `N`. Request types carry
+//! `deny_unknown_fields`, so a typo is an error rather than a silent no-op.
 
 use std::fmt;
 use std::marker::PhantomData;
 
-use diffusion_estimator::resilience::{DEFAULT_WINDOW, Resilience};
-use diffusion_estimator::scheme::{SchemeKind, SchemeLevel};
-use diffusion_estimator::topology::Topology;
-use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
+use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::{ConfigError, Scenario};
 use serde::de::value::MapAccessDeserializer;
-use serde::de::{self, MapAccess, SeqAccess, Visitor};
+use serde::de::{MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use thiserror::Error;
 use utoipa::ToSchema;
+
+// The forms the API shares with scenario files are the estimator's own (with its `openapi`
+// feature they describe themselves to the API's schema): one definition of each.
+pub use diffusion_estimator::per_node::PerNode;
+pub use diffusion_estimator::resilience::ResilienceBody;
+pub use diffusion_estimator::scheme::{SchemeBody, SchemeName};
+pub use diffusion_estimator::weights::{Combination, LinkWeight};
 
 /// A value tagged with the configuration version it belongs to. Version 0 is the
 /// configuration the network was started with; every accepted change adds 1.
@@ -33,301 +38,6 @@ use utoipa::ToSchema;
 pub struct Versioned<T> {
     pub version: u64,
     pub config: T,
-}
-
-/// A scheme name as it appears in JSON: exactly [`SchemeKind::name`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum SchemeName {
-    NoCooperation,
-    Full,
-    ReducedDim,
-    SingleBitSign,
-    SingleBitProjection,
-    AdaptiveSingleBit,
-    QuantizedDifferential,
-    PartialDiffusion,
-    BatchedSingleBit,
-}
-
-impl SchemeName {
-    pub const ALL: [SchemeName; 9] = [
-        Self::NoCooperation,
-        Self::Full,
-        Self::ReducedDim,
-        Self::SingleBitSign,
-        Self::SingleBitProjection,
-        Self::AdaptiveSingleBit,
-        Self::QuantizedDifferential,
-        Self::PartialDiffusion,
-        Self::BatchedSingleBit,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::NoCooperation => "no-cooperation",
-            Self::Full => "full",
-            Self::ReducedDim => "reduced-dim",
-            Self::SingleBitSign => "single-bit-sign",
-            Self::SingleBitProjection => "single-bit-projection",
-            Self::AdaptiveSingleBit => "adaptive-single-bit",
-            Self::QuantizedDifferential => "quantized-differential",
-            Self::PartialDiffusion => "partial-diffusion",
-            Self::BatchedSingleBit => "batched-single-bit",
-        }
-    }
-
-    pub fn of(kind: SchemeKind) -> Self {
-        match kind {
-            SchemeKind::NoCooperation => Self::NoCooperation,
-            SchemeKind::Full => Self::Full,
-            SchemeKind::ReducedDim { .. } => Self::ReducedDim,
-            SchemeKind::SingleBitSign => Self::SingleBitSign,
-            SchemeKind::SingleBitProjection => Self::SingleBitProjection,
-            SchemeKind::AdaptiveSingleBit => Self::AdaptiveSingleBit,
-            SchemeKind::QuantizedDifferential { .. } => Self::QuantizedDifferential,
-            SchemeKind::PartialDiffusion { .. } => Self::PartialDiffusion,
-            SchemeKind::BatchedSingleBit { .. } => Self::BatchedSingleBit,
-        }
-    }
-}
-
-impl fmt::Display for SchemeName {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// A scheme in JSON: `{"name": "reduced-dim", "r": 2}`. Each scheme with a compression
-/// level takes exactly its own parameter: `r` for `reduced-dim`, `bits` for
-/// `quantized-differential`, `coords` for `partial-diffusion`, `batch` for
-/// `batched-single-bit`; any other parameter is refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SchemeBody {
-    pub name: SchemeName,
-    /// Rank of the projection, `1..=m`: required for `reduced-dim`, refused for the others.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 1)]
-    pub r: Option<usize>,
-    /// Bits per coordinate, `2..=16`: required for `quantized-differential`, refused for the
-    /// others.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 2, maximum = 16)]
-    pub bits: Option<usize>,
-    /// Coordinates sent per iteration, `1..=m`: required for `partial-diffusion`, refused for
-    /// the others.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 1)]
-    pub coords: Option<usize>,
-    /// Bits sent per message (one per iteration, sent every `batch` iterations), `1..=1024`:
-    /// required for `batched-single-bit`, refused for the others.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 1, maximum = 1024)]
-    pub batch: Option<usize>,
-}
-
-impl SchemeBody {
-    pub fn of(kind: SchemeKind) -> Self {
-        let SchemeLevel {
-            r,
-            bits,
-            coords,
-            batch,
-        } = SchemeLevel::of(kind);
-        Self {
-            name: SchemeName::of(kind),
-            r,
-            bits,
-            coords,
-            batch,
-        }
-    }
-
-    /// The level as the estimator takes it.
-    pub fn level(&self) -> SchemeLevel {
-        SchemeLevel {
-            r: self.r,
-            bits: self.bits,
-            coords: self.coords,
-            batch: self.batch,
-        }
-    }
-
-    /// The estimator's scheme (parsed by [`SchemeKind::parse_level`], so the names agree): the
-    /// scheme's own parameter is required, any other refused. The range of the level needs
-    /// `m` and is checked by [`crate::validate`].
-    pub fn kind(&self) -> Result<SchemeKind, ConfigError> {
-        SchemeKind::parse_level(self.name.as_str(), self.level())
-    }
-}
-
-/// The combination step's weights: a rule applied to the graph, explicit weights on the
-/// graph's links (`links`: what `GET` shows when no rule rebuilds the matrix; `N + 2E`
-/// values), or an explicit dense matrix (`matrix`: `N^2` values). The rules have the same
-/// names and fields as `[combination]` in a scenario file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(tag = "rule", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum Combination {
-    /// `lambda_ik = alpha / max(n_i, n_k)` for neighbours (the paper: alpha = 0.1).
-    ScaledMetropolis { alpha: f64 },
-    /// `ScaledMetropolis` with `alpha = 1`.
-    Metropolis {},
-    /// `1 / n_i` over the closed neighbourhood.
-    Uniform {},
-    /// `n_k / sum_{l in N_i} n_l` over the closed neighbourhood.
-    RelativeDegree {},
-    /// An explicit `N x N` matrix; row `i` holds node `i`'s weights (rows sum to 1,
-    /// non-negative, zero outside the graph).
-    Matrix { rows: Vec<Vec<f64>> },
-    /// Explicit weights on the graph's links: `self_weights[i - 1] = lambda_ii`, and every
-    /// link given a weight (a link not listed weighs 0); each node's weights sum to 1.
-    Links {
-        self_weights: Vec<f64>,
-        links: Vec<LinkWeight>,
-    },
-}
-
-/// `lambda_ik`: the weight node `node` gives its graph neighbour `neighbour` (ids from 1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct LinkWeight {
-    pub node: usize,
-    pub neighbour: usize,
-    pub weight: f64,
-}
-
-impl Combination {
-    /// The estimator's rule.
-    pub fn rule(&self) -> CombinationRule {
-        match self {
-            Self::ScaledMetropolis { alpha } => CombinationRule::ScaledMetropolis { alpha: *alpha },
-            Self::Metropolis {} => CombinationRule::Metropolis,
-            Self::Uniform {} => CombinationRule::Uniform,
-            Self::RelativeDegree {} => CombinationRule::RelativeDegree,
-            Self::Matrix { rows } => CombinationRule::Matrix(rows.clone()),
-            Self::Links {
-                self_weights,
-                links,
-            } => CombinationRule::Links {
-                self_weights: self_weights.clone(),
-                // ids from 1; 0 (and anything past N) is refused by the graph check
-                links: links
-                    .iter()
-                    .map(|l| {
-                        (
-                            l.node.wrapping_sub(1),
-                            l.neighbour.wrapping_sub(1),
-                            l.weight,
-                        )
-                    })
-                    .collect(),
-            },
-        }
-    }
-
-    /// The named rule that builds exactly `weights` on `topology`, or the explicit links.
-    ///
-    /// A [`Scenario`] keeps only its checked matrix, not the rule it came from; recovering the
-    /// rule lets `GET /v1/network` show `{"rule": "scaled-metropolis", "alpha": 0.1}` for the
-    /// paper rather than 49 numbers. A rule is reported only if it rebuilds the matrix bit for
-    /// bit, so the initial configuration is exactly the scenario's.
-    pub fn infer(weights: &CombinationWeights, topology: &Topology) -> Self {
-        let mut candidates = Vec::new();
-        if let Some(&(i, k)) = topology.edges().first() {
-            let degree = topology.closed_degree(i).max(topology.closed_degree(k)) as f64;
-            let alpha = weights.matrix()[(i, k)] * degree;
-            // alpha as a user wrote it: 0.1, not 0.10000000000000002.
-            let rounded = format!("{alpha:.12e}").parse().unwrap_or(alpha);
-            for alpha in [rounded, alpha] {
-                if alpha == 1.0 {
-                    candidates.push(Self::Metropolis {});
-                } else {
-                    candidates.push(Self::ScaledMetropolis { alpha });
-                }
-            }
-        }
-        candidates.push(Self::Uniform {});
-        candidates.push(Self::RelativeDegree {});
-        candidates
-            .into_iter()
-            .find(|c| {
-                CombinationWeights::new(&c.rule(), topology)
-                    .is_ok_and(|w| w.matrix() == weights.matrix())
-            })
-            .unwrap_or_else(|| Self::links_of(weights, topology))
-    }
-
-    /// `weights` as explicit links (every graph link, both ways, zero weights included).
-    pub fn links_of(weights: &CombinationWeights, topology: &Topology) -> Self {
-        let m = weights.matrix();
-        Self::Links {
-            self_weights: (0..topology.len()).map(|i| m[(i, i)]).collect(),
-            links: (0..topology.len())
-                .flat_map(|i| {
-                    topology.neighbours(i).iter().map(move |&k| LinkWeight {
-                        node: i + 1,
-                        neighbour: k + 1,
-                        weight: m[(i, k)],
-                    })
-                })
-                .collect(),
-        }
-    }
-}
-
-/// One value for every node, or one per node (`N` values, node 1 first).
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
-#[serde(untagged)]
-pub enum PerNode {
-    All(f64),
-    Each(Vec<f64>),
-}
-
-impl PerNode {
-    /// The `n` values; a wrong-length array is refused (positivity is [`crate::validate`]'s).
-    pub fn expand(&self, what: &str, n: usize) -> Result<Vec<f64>, ConfigError> {
-        match self {
-            Self::All(x) => Ok(vec![*x; n]),
-            Self::Each(v) if v.len() == n => Ok(v.clone()),
-            Self::Each(v) => Err(ConfigError::WrongLength {
-                what: what.to_string(),
-                expected: n,
-                got: v.len(),
-            }),
-        }
-    }
-}
-
-/// By hand rather than `untagged`: serde's untagged error ("did not match any variant") does
-/// not say what was expected.
-impl<'de> Deserialize<'de> for PerNode {
-    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        struct PerNodeVisitor;
-        impl<'de> Visitor<'de> for PerNodeVisitor {
-            type Value = PerNode;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a number (for every node) or an array of numbers (one per node)")
-            }
-            fn visit_f64<E: de::Error>(self, v: f64) -> Result<PerNode, E> {
-                Ok(PerNode::All(v))
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> Result<PerNode, E> {
-                Ok(PerNode::All(v as f64))
-            }
-            fn visit_u64<E: de::Error>(self, v: u64) -> Result<PerNode, E> {
-                Ok(PerNode::All(v as f64))
-            }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<PerNode, A::Error> {
-                let mut values = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(4096));
-                while let Some(v) = seq.next_element::<f64>()? {
-                    values.push(v);
-                }
-                Ok(PerNode::Each(values))
-            }
-        }
-        deserializer.deserialize_any(PerNodeVisitor)
-    }
 }
 
 /// The runtime-changeable configuration of a whole network (node `k` is index `k - 1`).
@@ -480,35 +190,6 @@ pub struct NetworkPatch {
     pub resilience: Option<ResilienceBody>,
 }
 
-/// The resilient combination as the API takes and shows it: every node leaves out of its
-/// combination up to `exclude` neighbours that score clearly worse than its own estimate on
-/// its own last `window` samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ResilienceBody {
-    /// `F`: neighbours left out at most (below every node's neighbour count; 0: off).
-    pub exclude: usize,
-    /// `W`: samples a neighbour is scored over (1..=4096; default 100).
-    #[serde(default)]
-    pub window: Option<usize>,
-}
-
-impl ResilienceBody {
-    pub fn of(r: Resilience) -> Self {
-        Self {
-            exclude: r.exclude,
-            window: Some(r.window),
-        }
-    }
-
-    pub fn resilience(&self) -> Resilience {
-        Resilience {
-            exclude: self.exclude,
-            window: self.window.unwrap_or(DEFAULT_WINDOW),
-        }
-    }
-}
-
 impl NetworkPatch {
     pub fn is_empty(&self) -> bool {
         self == &Self::default()
@@ -588,6 +269,9 @@ pub enum PatchError {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use diffusion_estimator::scheme::SchemeLevel;
+    use diffusion_estimator::topology::Topology;
+    use diffusion_estimator::weights::{CombinationRule, CombinationWeights};
 
     #[test]
     fn scheme_names_are_the_estimators() {

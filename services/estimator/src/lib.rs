@@ -52,6 +52,7 @@ pub mod limits;
 pub mod mean_square;
 pub mod network;
 pub mod node;
+pub mod per_node;
 pub mod projection;
 pub mod resilience;
 pub mod rng;

@@ -17,6 +17,7 @@
 //! replay of `W` samples; the sum is recomputed from the ring once per window, so rounding
 //! does not accumulate.
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// The resilience of one scheme: leave the `exclude` worst neighbours out, scored over the
@@ -27,6 +28,37 @@ pub struct Resilience {
     pub exclude: usize,
     /// `W`: samples a cost is taken over.
     pub window: usize,
+}
+
+/// The resilient combination as configuration writes it, `{exclude = F, window = W}` in a
+/// scenario file and `{"exclude": F, "window": W}` in the control API: every node leaves out
+/// of its combination up to `exclude` neighbours that score clearly worse than its own
+/// estimate on its own last `window` samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ResilienceBody {
+    /// `F`: neighbours left out at most (below every node's neighbour count; 0: off).
+    pub exclude: usize,
+    /// `W`: samples a neighbour is scored over (1..=4096; default 100).
+    #[serde(default)]
+    pub window: Option<usize>,
+}
+
+impl ResilienceBody {
+    pub fn of(r: Resilience) -> Self {
+        Self {
+            exclude: r.exclude,
+            window: Some(r.window),
+        }
+    }
+
+    pub fn resilience(&self) -> Resilience {
+        Resilience {
+            exclude: self.exclude,
+            window: self.window.unwrap_or(DEFAULT_WINDOW),
+        }
+    }
 }
 
 /// A resilience setting that cannot work on a graph.

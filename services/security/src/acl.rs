@@ -18,15 +18,51 @@
 //! `P/alive/k` and serves only `P/node/k/{state,config}`; `control` writes and serves only
 //! `P/config`; `dashboard` and `observer` only read. Everyone reads everything under `P`.
 
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 
 use crate::identity::{self, Identity};
 
 const INGRESS: &[&str] = &["ingress"];
 const EGRESS: &[&str] = &["egress"];
 
+/// zenoh's `access_control` value, typed: what [`access_control`] serializes.
+#[derive(Debug, Serialize)]
+struct AccessControl {
+    enabled: bool,
+    default_permission: &'static str,
+    rules: Vec<Rule>,
+    subjects: Vec<Subject>,
+    policies: Vec<Policy>,
+}
+
+/// One allow rule: `messages` on `flows` for the keys `key_exprs` include.
+#[derive(Debug, Clone, Serialize)]
+struct Rule {
+    id: String,
+    messages: &'static [&'static str],
+    flows: &'static [&'static str],
+    permission: &'static str,
+    key_exprs: Vec<String>,
+}
+
+/// An identity, matched on its certificate's common name.
+#[derive(Debug, Serialize)]
+struct Subject {
+    id: String,
+    cert_common_names: [String; 1],
+}
+
+/// The rules (by id) a subject has.
+#[derive(Debug, Serialize)]
+struct Policy {
+    id: String,
+    rules: Vec<String>,
+    subjects: [String; 1],
+}
+
 /// The rules every identity except the router has: reading anything under the prefix.
-fn read_rules(prefix: &str) -> Vec<Value> {
+fn read_rules(prefix: &str) -> Vec<Rule> {
     let all = format!("{prefix}/**");
     let alive = format!("{prefix}/alive/**");
     vec![
@@ -58,23 +94,23 @@ fn read_rules(prefix: &str) -> Vec<Value> {
     ]
 }
 
-/// The ids of [`read_rules`], for the policies.
-fn read_rule_ids(rules: &[Value]) -> Vec<Value> {
-    rules.iter().map(|r| r["id"].clone()).collect()
-}
-
-fn rule(id: &str, flows: &[&str], messages: &[&str], key_exprs: &[&str]) -> Value {
-    json!({
-        "id": id,
-        "messages": messages,
-        "flows": flows,
-        "permission": "allow",
-        "key_exprs": key_exprs,
-    })
+fn rule(
+    id: &str,
+    flows: &'static [&'static str],
+    messages: &'static [&'static str],
+    key_exprs: &[&str],
+) -> Rule {
+    Rule {
+        id: id.to_string(),
+        messages,
+        flows,
+        permission: "allow",
+        key_exprs: key_exprs.iter().map(|k| k.to_string()).collect(),
+    }
 }
 
 /// The rules only `who` has (writing and serving its own keys), named `<cn>-...`.
-fn own_rules(prefix: &str, who: &Identity) -> Vec<Value> {
+fn own_rules(prefix: &str, who: &Identity) -> Vec<Rule> {
     let cn = who.common_name();
     match who {
         Identity::Node(k) => {
@@ -142,7 +178,7 @@ fn own_rules(prefix: &str, who: &Identity) -> Vec<Value> {
 pub fn access_control(network: &str, nodes: usize) -> Value {
     let prefix = format!("diffusion/{network}");
     let mut rules = read_rules(&prefix);
-    let read_ids = read_rule_ids(&rules);
+    let read_ids: Vec<String> = rules.iter().map(|r| r.id.clone()).collect();
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
     for who in identity::all(nodes) {
@@ -152,18 +188,27 @@ pub fn access_control(network: &str, nodes: usize) -> Value {
         let cn = who.common_name();
         let own = own_rules(&prefix, &who);
         let mut ids = read_ids.clone();
-        ids.extend(own.iter().map(|r| r["id"].clone()));
+        ids.extend(own.iter().map(|r| r.id.clone()));
         rules.extend(own);
-        subjects.push(json!({ "id": cn, "cert_common_names": [cn] }));
-        policies.push(json!({ "id": cn, "rules": ids, "subjects": [cn] }));
+        subjects.push(Subject {
+            id: cn.clone(),
+            cert_common_names: [cn.clone()],
+        });
+        policies.push(Policy {
+            id: cn.clone(),
+            rules: ids,
+            subjects: [cn],
+        });
     }
-    json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    })
+    let acl = AccessControl {
+        enabled: true,
+        default_permission: "deny",
+        rules,
+        subjects,
+        policies,
+    };
+    // strings, bools and sequences only: serializing to a `Value` cannot fail
+    serde_json::to_value(acl).unwrap_or(Value::Null)
 }
 
 /// [`access_control`] as the text of `acl.json5` (pretty JSON, which is valid JSON5).
@@ -175,6 +220,7 @@ pub fn access_control_json5(network: &str, nodes: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     const P: &str = "diffusion/paper";
 

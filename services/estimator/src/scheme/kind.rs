@@ -9,6 +9,7 @@
 
 use std::fmt;
 
+use super::SchemeName;
 use crate::error::ConfigError;
 
 /// Bits of one transmitted real number (`f64`).
@@ -69,31 +70,19 @@ impl SchemeLevel {
 impl SchemeKind {
     /// The scheme's name without parameters (`reduced-dim`).
     pub fn name(self) -> &'static str {
-        match self {
-            Self::NoCooperation => "no-cooperation",
-            Self::Full => "full",
-            Self::ReducedDim { .. } => "reduced-dim",
-            Self::SingleBitSign => "single-bit-sign",
-            Self::SingleBitProjection => "single-bit-projection",
-            Self::AdaptiveSingleBit => "adaptive-single-bit",
-            Self::QuantizedDifferential { .. } => "quantized-differential",
-            Self::PartialDiffusion { .. } => "partial-diffusion",
-            Self::BatchedSingleBit { .. } => "batched-single-bit",
-        }
+        SchemeName::of(self).as_str()
     }
 
-    /// Every scheme name.
-    pub const NAMES: [&'static str; 9] = [
-        "no-cooperation",
-        "full",
-        "reduced-dim",
-        "single-bit-sign",
-        "single-bit-projection",
-        "adaptive-single-bit",
-        "quantized-differential",
-        "partial-diffusion",
-        "batched-single-bit",
-    ];
+    /// Every scheme name ([`SchemeName::ALL`] as text).
+    pub const NAMES: [&'static str; 9] = {
+        let mut names = [""; 9];
+        let mut i = 0;
+        while i < names.len() {
+            names[i] = SchemeName::ALL[i].as_str();
+            i += 1;
+        }
+        names
+    };
 
     /// Parses a scheme name; `r` is required for (and only used by) `reduced-dim`.
     pub fn parse(name: &str, r: Option<usize>) -> Result<Self, ConfigError> {
@@ -109,30 +98,34 @@ impl SchemeKind {
     /// Parses a scheme name with its level: the scheme's own parameter is required, any other
     /// is an error (a `bits` given to `reduced-dim` is a mistake, not something to ignore).
     pub fn parse_level(name: &str, level: SchemeLevel) -> Result<Self, ConfigError> {
+        Self::from_level(name.parse()?, level)
+    }
+
+    /// The scheme `name` at `level`: its own parameter is required, any other is an error.
+    pub fn from_level(name: SchemeName, level: SchemeLevel) -> Result<Self, ConfigError> {
         let need = |value: Option<usize>, key: &str| {
             value.ok_or_else(|| {
                 ConfigError::out_of_range(format!("{name} {key}"), "given", "nothing")
             })
         };
         let kind = match name {
-            "no-cooperation" => Self::NoCooperation,
-            "full" => Self::Full,
-            "reduced-dim" => Self::ReducedDim {
+            SchemeName::NoCooperation => Self::NoCooperation,
+            SchemeName::Full => Self::Full,
+            SchemeName::ReducedDim => Self::ReducedDim {
                 r: need(level.r, "r")?,
             },
-            "single-bit-sign" => Self::SingleBitSign,
-            "single-bit-projection" => Self::SingleBitProjection,
-            "adaptive-single-bit" => Self::AdaptiveSingleBit,
-            "quantized-differential" => Self::QuantizedDifferential {
+            SchemeName::SingleBitSign => Self::SingleBitSign,
+            SchemeName::SingleBitProjection => Self::SingleBitProjection,
+            SchemeName::AdaptiveSingleBit => Self::AdaptiveSingleBit,
+            SchemeName::QuantizedDifferential => Self::QuantizedDifferential {
                 bits: need(level.bits, "bits")?,
             },
-            "partial-diffusion" => Self::PartialDiffusion {
+            SchemeName::PartialDiffusion => Self::PartialDiffusion {
                 coords: need(level.coords, "coords")?,
             },
-            "batched-single-bit" => Self::BatchedSingleBit {
+            SchemeName::BatchedSingleBit => Self::BatchedSingleBit {
                 batch: need(level.batch, "batch")?,
             },
-            other => return Err(ConfigError::UnknownScheme(other.to_string())),
         };
         let own = SchemeLevel::of(kind);
         for (key, given, wanted, expected) in [

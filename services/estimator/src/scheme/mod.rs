@@ -19,6 +19,7 @@
 
 // One idea per file:
 // * `kind`: which scheme (SchemeKind, SchemeLevel): names, parsing, levels, bits, schedule;
+// * `name`: the scheme as configuration writes it (SchemeName, SchemeBody);
 // * `payload`: what goes on the wire (Payload);
 // * `kernel`: the per-scheme arithmetic every path shares, generic over the number type;
 // * `atc`: LMS adaptation and ATC combination for one trial (the f64 entry points);
@@ -31,6 +32,7 @@ mod decoder;
 mod encoder;
 pub mod kernel;
 mod kind;
+mod name;
 mod payload;
 #[cfg(test)]
 mod tests;
@@ -39,4 +41,5 @@ pub use atc::{adapt, combine, dot, squared_distance};
 pub use decoder::Decoder;
 pub use encoder::Encoder;
 pub use kind::{BITS_PER_REAL, SchemeKind, SchemeLevel};
+pub use name::{SchemeBody, SchemeName};
 pub use payload::Payload;

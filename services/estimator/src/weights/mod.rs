@@ -3,11 +3,16 @@
 //! A [`CombinationRule`] is what a user asks for; [`CombinationWeights`] is the checked result:
 //! rows sum to 1, entries non-negative and finite, and `lambda_ik > 0` only where `i = k` or
 //! `i`, `k` are linked. Only checked weights reach the algorithms (the `Valid*` pattern of linfa).
+//! [`Combination`] is the rule as files and the control API write it.
 
 use nalgebra::DMatrix;
 
 use crate::error::ConfigError;
 use crate::topology::Topology;
+
+mod combination;
+
+pub use combination::{Combination, LinkWeight};
 
 /// Tolerance on row sums.
 pub const ROW_SUM_TOLERANCE: f64 = 1e-9;
