@@ -19,6 +19,7 @@ const SENDER: usize = 1;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_updates_are_counted_and_change_nothing() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let scenario = Arc::new(Scenario::paper_fig3());
     let scheme = scheme_index(&scenario, "reduced-dim-r1").expect("a scheme of paper-fig3");
     let mut config = HarnessConfig::new("malformed", scenario.clone(), scheme, 8);

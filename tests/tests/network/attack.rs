@@ -15,6 +15,7 @@ use diffusion_node::Mode;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_attack_model_over_zenoh_equals_the_simulator_and_is_left_out() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let (seed, iterations, attacker) = (4, 600, 3);
     let label = "adaptive-single-bit+resilient";
     for (model, strength) in [

@@ -16,6 +16,7 @@ const B: usize = 3;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cut_link_is_survived_and_resynced_after_healing() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let started = Instant::now();
     let scenario = Arc::new(Scenario::paper_fig3());
     assert!(scenario.topology.are_linked(A, B));

@@ -45,6 +45,7 @@ async fn unknown_schemes_and_nodes_are_refused() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_and_restart_need_the_right_state() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let scenario = Arc::new(Scenario::paper_fig3());
     let full = scheme_index(&scenario, "full").expect("full");
     let mut harness = Harness::start(HarnessConfig::new("errors-state", scenario, full, 1))

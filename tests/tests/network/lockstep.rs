@@ -12,6 +12,7 @@ use diffusion_node::Mode;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_through_the_harness_equals_the_simulator() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let scenario = Arc::new(Scenario::paper_fig3());
     let (seed, iterations) = (9, 200);
     let mut trial = Trial::new(&scenario, seed);
@@ -92,6 +93,7 @@ async fn snapshots(
 /// (no neighbour's honest one) is not held and gets nothing.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_state_query_ahead_is_answered_when_the_round_is_done() {
+    let _serial = diffusion_harness::one_at_a_time().await;
     let scenario = Arc::new(Scenario::paper_fig3());
     let scheme = scheme_index(&scenario, "reduced-dim-r1").expect("a scheme of paper-fig3");
     let mut config = HarnessConfig::new("lockstep-parked", scenario.clone(), scheme, 4);
