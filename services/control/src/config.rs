@@ -17,6 +17,7 @@
 use std::fmt;
 use std::marker::PhantomData;
 
+use diffusion_estimator::resilience::Resilience;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::{ConfigError, Scenario};
 use serde::de::value::MapAccessDeserializer;

@@ -49,7 +49,7 @@
 //! ```no_run
 //! # use std::sync::Arc;
 //! # use diffusion_control::{ApiOptions, serve, zenoh_state};
-//! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
+//! # async fn run() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
 //! let scenario = Arc::new(diffusion_estimator::Scenario::paper_fig3());
 //! let session = zenoh::open(zenoh::Config::default()).await?;
 //! // the nodes of network "paper" on that session, scheme 1 of the scenario at version 0
