@@ -207,8 +207,10 @@ pub fn access_control(network: &str, nodes: usize) -> Value {
         subjects,
         policies,
     };
-    // strings, bools and sequences only: serializing to a `Value` cannot fail
-    serde_json::to_value(acl).unwrap_or(Value::Null)
+    // Strings, bools and sequences only (no map with non-string keys, no custom `Serialize`):
+    // serde_json cannot fail on them, and if a change ever made it fail, a loud panic at
+    // startup beats a silent `null` that zenoh would reject with a confusing message.
+    serde_json::to_value(acl).expect("the ACL structs serialize to JSON")
 }
 
 /// [`access_control`] as the text of `acl.json5` (pretty JSON, which is valid JSON5).

@@ -6,6 +6,7 @@ use serde::Deserialize;
 
 use crate::per_node::PerNode;
 use crate::resilience::ResilienceBody;
+use crate::scheme::SchemeLevel;
 use crate::weights::Combination;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -104,4 +105,17 @@ pub(super) struct RawScheme {
     pub(super) sigma: Option<PerNode>,
     pub(super) projection_std: Option<f64>,
     pub(super) resilience: Option<ResilienceBody>,
+}
+
+impl RawScheme {
+    /// The scheme's level as [`parse_level`](crate::scheme::SchemeKind::parse_level) takes
+    /// it: one parse path for the file, the API and the wire.
+    pub(super) fn level(&self) -> SchemeLevel {
+        SchemeLevel {
+            r: self.r,
+            bits: self.bits,
+            coords: self.coords,
+            batch: self.batch,
+        }
+    }
 }

@@ -7,7 +7,7 @@ use crate::error::ConfigError;
 use crate::network::SchemeSpec;
 use crate::per_node::PerNode;
 use crate::resilience::Resilience;
-use crate::scheme::{SchemeKind, SchemeLevel};
+use crate::scheme::SchemeKind;
 use crate::topology::Topology;
 use crate::weights::CombinationWeights;
 
@@ -86,15 +86,7 @@ impl RawScenario {
             .collect();
         let mut schemes: Vec<SchemeSpec> = Vec::new();
         for raw in self.scheme {
-            let kind = SchemeKind::parse_level(
-                &raw.name,
-                SchemeLevel {
-                    r: raw.r,
-                    bits: raw.bits,
-                    coords: raw.coords,
-                    batch: raw.batch,
-                },
-            )?;
+            let kind = SchemeKind::parse_level(&raw.name, raw.level())?;
             kind.check(m)?;
             let (paper_sigma, paper_std) = kind.default_reconstruction();
             let label = raw.label.unwrap_or_else(|| kind.to_string());
