@@ -43,12 +43,14 @@
 //! ## Checking a recording
 //!
 //! `dashboard/check_rrd.py` reads an `.rrd` with rerun's Python SDK (`pip install
-//! 'rerun-sdk[datafusion]==0.36.3'`) and validates `network/msd_db`; `examples/watch.rs`
-//! attaches a dashboard to a running network for a while and prints what it did:
+//! 'rerun-sdk[datafusion]==0.36.3'`) and validates `network/msd_db`. To attach a dashboard
+//! to a running network for a while (it prints what it received, logged and decimated when
+//! it stops):
 //!
 //! ```text
 //! diffusion run --no-api &
-//! cargo run --release -p diffusion-dashboard --example watch -- tcp/127.0.0.1:7447 10 run.rrd
+//! timeout -s INT 10 diffusion dashboard --config config/network.toml \
+//!     --connect tcp/127.0.0.1:7447 --rrd run.rrd
 //! python3 dashboard/check_rrd.py run.rrd --min-rows 1000 --nodes 7
 //! ```
 //!

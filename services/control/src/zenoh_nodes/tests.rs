@@ -1,5 +1,5 @@
 //! Unit tests of the pieces without a session: acknowledgements, distrust, the wire form and
-//! network names (the zenoh behaviour is tested against simulated nodes in `tests/zenoh_nodes.rs`).
+//! network names (the zenoh behaviour is tested against simulated nodes in `tests/service/zenoh_nodes.rs`).
 
 use std::sync::Arc;
 

@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 use std::process::Child;
 
+use tokio::sync::{Mutex, MutexGuard};
+
 /// A loopback port free right now (the process that gets it binds it a moment later).
 pub fn free_port() -> u16 {
     diffusion_node::loopback::free_port().expect("a free loopback port")
@@ -57,3 +59,19 @@ mu = 0.3
 sigma = 0.01
 projection_std = 0.1
 "#;
+
+/// Serializes the tests that start a network of processes (the tests of this binary run in
+/// parallel threads, and two networks at once on two cores would slow each other into their
+/// timeouts); the short commands of `cli` run beside them. Hold the guard for the whole test.
+/// A panicking test releases it (tokio's mutex is not poisoned).
+static NETWORKS: Mutex<()> = Mutex::const_new(());
+
+/// [`NETWORKS`] for a synchronous test.
+pub fn one_network_at_a_time() -> MutexGuard<'static, ()> {
+    NETWORKS.blocking_lock()
+}
+
+/// [`NETWORKS`] for a test on a tokio runtime.
+pub async fn one_network_at_a_time_async() -> MutexGuard<'static, ()> {
+    NETWORKS.lock().await
+}

@@ -8,15 +8,13 @@
 //!   changes nothing, neither the version nor what the nodes were handed;
 //! - a corrupt state file is a start error naming it, and it is left as it was.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::common::{Call, FakeNodes, TOKEN};
 use axum::Router;
 use axum::http::StatusCode;
-use common::{Call, FakeNodes, TOKEN};
 use diffusion_control::{ApiOptions, ControlState, StateFile, router};
 use diffusion_estimator::Scenario;
 
@@ -84,7 +82,7 @@ async fn a_restart_comes_back_to_the_running_configuration() {
 
     let (app, nodes) = start(&path).expect("restarts on its state file");
     assert_eq!(views(&app).await, before, "GET differs after a restart");
-    assert_eq!(common::version(&app).await, 2);
+    assert_eq!(crate::common::version(&app).await, 2);
     // a PATCH of mu alone keeps the running scheme and rule
     let r = Call::patch("/v1/network", r#"{"mu": 0.2}"#)
         .send(&app)
@@ -120,7 +118,7 @@ async fn an_unwritable_state_file_refuses_the_change_and_changes_nothing() {
     assert_eq!(error["code"], "state_unwritable", "{error}");
     let message = error["message"].as_str().unwrap_or("");
     assert!(message.contains(&path.display().to_string()), "{message}");
-    assert_eq!(common::version(&app).await, 0, "the version moved");
+    assert_eq!(crate::common::version(&app).await, 0, "the version moved");
     assert!(nodes.distributed().is_empty(), "a node was handed it");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,10 +1,8 @@
 //! Bad requests: each is a 4xx with our JSON error shape and a message that says what was
 //! wrong, and none of them changes anything (version 0, nothing distributed).
 
-mod common;
-
+use crate::common::{Call, FakeNodes, TOKEN, app, version};
 use axum::http::{Method, StatusCode};
-use common::{Call, FakeNodes, TOKEN, app, version};
 use serde_json::json;
 
 struct Case {
@@ -155,7 +153,10 @@ fn cases() -> Vec<Case> {
 #[tokio::test(flavor = "multi_thread")]
 async fn every_bad_request_is_a_clear_4xx_that_changes_nothing() {
     let (app, nodes, _) = app(FakeNodes::new(7), Some(TOKEN));
-    let before = common::Call::get("/v1/network").send(&app).await.text;
+    let before = crate::common::Call::get("/v1/network")
+        .send(&app)
+        .await
+        .text;
     let cases = cases();
     let mut names = std::collections::BTreeSet::new();
     for case in cases {

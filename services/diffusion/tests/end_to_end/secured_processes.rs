@@ -5,13 +5,11 @@
 //! PATCH applied by every node). A service given the wrong files fails at once with one line
 //! (exit 2): another identity's certificate, a missing key, a plaintext endpoint.
 
-mod common;
-
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, dir, free_port};
 use serde_json::{Value, json};
 
 fn bin() -> Command {
@@ -109,6 +107,7 @@ apply_timeout_secs = 10.0
 
 #[test]
 fn a_secured_deployment_of_processes() {
+    let _serial = crate::common::one_network_at_a_time();
     let d = dir("secured", "procs");
     std::fs::write(d.join("triangle.toml"), SCENARIO).unwrap();
     let (router, api) = (free_port(), free_port());

@@ -2,14 +2,12 @@
 //! declare `alive/<k>`, fetch and follow `config`, and publish `ConfigAck` and `Telemetry` the
 //! way the module docs of `diffusion_control::zenoh_nodes` say a node must.
 
-mod common;
-
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use crate::common::Call;
 use axum::http::StatusCode;
-use common::Call;
 use diffusion_control::config::Versioned;
 use diffusion_control::validate::{self, ValidConfig};
 use diffusion_control::{

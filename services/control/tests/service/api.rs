@@ -1,13 +1,11 @@
 //! Handler tests with `oneshot` on the paper network: scheme switches, step sizes and weights,
 //! versions and ETags, laggards, concurrency, analysis, metrics, the OpenAPI document, `serve`.
 
-mod common;
-
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::common::{Call, FakeNodes, TOKEN, app, version};
 use axum::http::{Method, StatusCode};
-use common::{Call, FakeNodes, TOKEN, app, version};
 use diffusion_control::{
     ApiOptions, ApplyFuture, ApplyOutcome, ControlState, NodeLive, Nodes, StartError, ValidConfig,
     Versioned, router, serve,

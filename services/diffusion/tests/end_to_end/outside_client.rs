@@ -15,6 +15,7 @@ use prost::Message;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_outside_peer_sees_every_update_and_telemetry() {
+    let _serial = crate::common::one_network_at_a_time_async().await;
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()

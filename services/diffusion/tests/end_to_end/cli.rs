@@ -426,6 +426,7 @@ fn run_and_node_refuse_bad_input() {
 /// dashboard records every iteration of `network/msd_db` to the file.
 #[test]
 fn run_stops_after_its_iterations() {
+    let _serial = crate::common::one_network_at_a_time();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -471,6 +472,7 @@ fn run_stops_after_its_iterations() {
 /// where to open it.
 #[test]
 fn run_without_a_viewer_serves_the_web_viewer() {
+    let _serial = crate::common::one_network_at_a_time();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()

@@ -2,10 +2,8 @@
 //! numbers) and arbitrary node ids never get a 5xx, always get JSON, and whatever is accepted
 //! is a valid, mean-stable configuration.
 
-mod common;
-
+use crate::common::{Call, FakeNodes, TOKEN, app};
 use axum::http::StatusCode;
-use common::{Call, FakeNodes, TOKEN, app};
 use proptest::prelude::*;
 use serde_json::{Map, Value, json};
 

@@ -4,11 +4,9 @@
 //! acknowledged, and `GET /v1/nodes/{k}` shows each node running the new version; SIGTERM
 //! stops everything with exit 0.
 
-mod common;
-
 use std::process::{Child, Command, Stdio};
 
-use common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, dir, free_port};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
@@ -92,6 +90,7 @@ fn running_versions(base: &str, n: usize) -> Vec<u64> {
 
 #[test]
 fn run_serves_the_control_api() {
+    let _serial = crate::common::one_network_at_a_time();
     let api = free_port();
     let base = format!("http://127.0.0.1:{api}");
     let child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
@@ -156,6 +155,7 @@ fn run_serves_the_control_api() {
 
 #[test]
 fn the_control_process_reconfigures_node_processes() {
+    let _serial = crate::common::one_network_at_a_time();
     let d = dir("api", "control");
     std::fs::write(d.join("triangle.toml"), SCENARIO).unwrap();
     let (api, control_port) = (free_port(), free_port());

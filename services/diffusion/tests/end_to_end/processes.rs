@@ -2,12 +2,10 @@
 //! and connects to the ones before it; multicast off) form a 3-node network from one network
 //! file. In lockstep they reproduce the simulator's trial exactly; free-running they converge.
 
-mod common;
-
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, dir, free_port};
 use std::time::{Duration, Instant};
 
 use diffusion_estimator::Scenario;
@@ -63,6 +61,7 @@ fn estimate(report: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn three_processes_in_lockstep_equal_the_simulator() {
+    let _serial = crate::common::one_network_at_a_time();
     let d = dir("procs", "lockstep");
     let reports = run_three(
         &d,
@@ -91,6 +90,7 @@ mode = "lockstep"
 
 #[test]
 fn three_free_running_processes_converge() {
+    let _serial = crate::common::one_network_at_a_time();
     let d = dir("procs", "free");
     let reports = run_three(
         &d,
