@@ -22,6 +22,10 @@ async fn run_network(
     iterations: u64,
     drop_fraction: f64,
 ) -> Vec<NodeReport> {
+    // One network at a time in this binary: a round waits 20 ms for its updates before it
+    // resyncs, and three 7-node networks at once on two cores can stall a node that long
+    // (a lossless run then counts resyncs that no loss caused).
+    let _serial = diffusion_harness::one_at_a_time().await;
     let shutdown = CancellationToken::new();
     let faults = Arc::new(Faults::default());
     faults.set_drop_all(drop_fraction);
