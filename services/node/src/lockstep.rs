@@ -205,6 +205,8 @@ pub(crate) async fn run(
         .any(|s| shell.links.alive(s) && shell.links.reported[s].load(Ordering::Relaxed) < done)
         && tokio::time::Instant::now() < linger
     {
+        // still between rounds: an inspection asked now is answered, not left to time out
+        shell.serve_inspection();
         tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = tokio::time::sleep(Duration::from_millis(5)) => {}

@@ -14,7 +14,9 @@ use diffusion_node::Mode;
 async fn lockstep_through_the_harness_equals_the_simulator() {
     let _serial = diffusion_harness::one_at_a_time().await;
     let scenario = Arc::new(Scenario::paper_fig3());
-    let (seed, iterations) = (9, 200);
+    // long enough that the replica checks below (7 nodes, each a few state queries) are done
+    // well before the last round: a node past it lingers briefly, then stops answering
+    let (seed, iterations) = (9, 1000);
     let mut trial = Trial::new(&scenario, seed);
     trial.run(iterations);
     for (label, loss) in [("reduced-dim-r1", 0.0), ("single-bit-projection", 0.1)] {
