@@ -1,4 +1,4 @@
-# diffusion-net on a LAN: the paper's 7 nodes, the control API and a zenoh router, one
+# diffusion-net on a LAN: the paper's 7 nodes, the control API and two zenoh routers, one
 # container each, and the rerun dashboard (a web viewer served on WEB_PORT), from one build
 # (the command picks the service; the dashboard's image has rerun, the others a slim binary). Secured by default.
 #
@@ -13,17 +13,17 @@
 # once (`diffusion certs --if-empty`): a CA, one certificate per identity, the API token. Each
 # service mounts only its own identity's volume (`certs-node-3` holds node-3's key and nobody
 # else's); the CA key, the token and the observer identity stay in `certs`, which only the
-# one-shot mounts. The router listens on TLS only (7447), requires a client certificate of the
+# one-shot mounts. Each router listens on TLS only (7447), requires a client certificate of the
 # CA and enforces the ACL generated from the network file (node k puts only on node/k/...;
 # only control puts the config). The API speaks HTTPS and requires the token for mutations.
 #
-# How they find each other: every service is a zenoh client of `router` (tls/router:7447,
-# config/docker/network.toml); nothing relies on multicast. To spread the nodes over several
-# hosts, run `router` (and `control`) on one host, publish port 7447, and on the others run
-# only node services whose network file connects to tls/<router-host>:7447 (generate the
-# certificates with `--san <router-host>`; docs/deployment.md, "Containers on a LAN"). Configuration: the
-# network file (mounted read-only at /etc/diffusion) and the environment (RUST_LOG, the
-# published ports API_PORT, ZENOH_PORT, WEB_PORT and GRPC_PORT and the addresses they bind,
+# How they find each other: every service is a zenoh client of both routers, `router-a` and
+# `router-b` (config/docker/network.toml [routers]), linked to one and failing over to the
+# other; nothing relies on multicast. To spread them over several hosts, name each router's
+# host in [routers] and generate the certificates with `--san <host>` (docs/deployment.md,
+# "Several hosts"). Configuration: the network file (mounted read-only at /etc/diffusion) and
+# the environment (RUST_LOG, the published ports API_PORT, ZENOH_PORT (router-a),
+# ZENOH_PORT_B (router-b), WEB_PORT and GRPC_PORT and the addresses they bind,
 # DIFFUSION_IMAGE).
 #
 # The image has no shell: health checks run `diffusion probe`.
@@ -51,12 +51,17 @@ x-certs-done: &certs-done
   certs:
     condition: service_completed_successfully
 
+# the clients wait for both routers at `up`; afterwards they ride out either one's absence
+x-routers-up: &routers-up
+  <<: *certs-done
+  router-a:
+    condition: service_healthy
+  router-b:
+    condition: service_healthy
+
 x-node: &node
   <<: *service
-  depends_on:
-    <<: *certs-done
-    router:
-      condition: service_healthy
+  depends_on: *routers-up
   healthcheck:
     # in-process state of the node (plain HTTP inside the container, not published)
     test: ["CMD", "/usr/local/bin/diffusion", "probe", "http://127.0.0.1:9000/healthz"]
@@ -74,7 +79,8 @@ services:
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - certs:/certs
-      - certs-router:/certs/router
+      - certs-router-a:/certs/router-a
+      - certs-router-b:/certs/router-b
       - certs-control:/certs/control
       - certs-dashboard:/certs/dashboard
       - certs-node-1:/certs/node-1
@@ -85,22 +91,36 @@ services:
       - certs-node-6:/certs/node-6
       - certs-node-7:/certs/node-7
 
-  router:
+  # two routers in a mesh (config/docker/network.toml [routers]): each enforces the ACL on its
+  # own clients' links and links to the other over mutual TLS; every client lists both and
+  # fails over when it loses its router. Spread them over hosts on a LAN (docs/deployment.md).
+  router-a:
     <<: *service
-    # TLS only, mutual TLS, the ACL generated from the network file
-    command: ["router", "--config", "/etc/diffusion/network.toml", "--listen", "tls/0.0.0.0:7447"]
+    command: ["router", "--config", "/etc/diffusion/network.toml", "--name", "a"]
     volumes:
       - ./config/docker:/etc/diffusion:ro
-      - certs-router:/certs/router:ro
+      - certs-router-a:/certs/router-a:ro
     depends_on:
       <<: *certs-done
     ports:
       - "${ZENOH_BIND:-127.0.0.1}:${ZENOH_PORT:-7447}:7447"
-    healthcheck:
+    healthcheck: &router-health
       test: ["CMD", "/usr/local/bin/diffusion", "probe", "tcp/127.0.0.1:7447"]
       interval: 2s
       timeout: 2s
       retries: 15
+
+  router-b:
+    <<: *service
+    command: ["router", "--config", "/etc/diffusion/network.toml", "--name", "b"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - certs-router-b:/certs/router-b:ro
+    depends_on:
+      <<: *certs-done
+    ports:
+      - "${ZENOH_BIND:-127.0.0.1}:${ZENOH_PORT_B:-7448}:7447"
+    healthcheck: *router-health
 
   control:
     <<: *service
@@ -113,10 +133,7 @@ services:
       - control-state:/var/lib/diffusion
     ports:
       - "${API_BIND:-127.0.0.1}:${API_PORT:-8080}:8080"
-    depends_on:
-      <<: *certs-done
-      router:
-        condition: service_healthy
+    depends_on: *routers-up
     healthcheck:
       test: ["CMD", "/usr/local/bin/diffusion", "probe", "https://127.0.0.1:8080/healthz",
              "--ca", "/certs/control/ca.pem"]
@@ -136,10 +153,7 @@ services:
     ports:
       - "${VIEWER_BIND:-127.0.0.1}:${WEB_PORT:-9090}:${WEB_PORT:-9090}"
       - "${VIEWER_BIND:-127.0.0.1}:${GRPC_PORT:-9876}:${GRPC_PORT:-9876}"
-    depends_on:
-      <<: *certs-done
-      router:
-        condition: service_healthy
+    depends_on: *routers-up
     healthcheck:
       test: ["CMD", "/usr/local/bin/diffusion", "probe", "http://127.0.0.1:${WEB_PORT:-9090}/"]
       interval: 5s
@@ -201,7 +215,8 @@ services:
 volumes:
   control-state:
   certs:
-  certs-router:
+  certs-router-a:
+  certs-router-b:
   certs-control:
   certs-dashboard:
   certs-node-1:

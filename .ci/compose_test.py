@@ -24,6 +24,9 @@ ZENOH = f"tls/127.0.0.1:{PORT}"
 WEB = f"http://127.0.0.1:{os.environ['WEB_PORT']}/"
 PROJECT = os.environ["COMPOSE_PROJECT_NAME"]
 NODES = 7
+ROUTERS = ["router-a", "router-b"]
+SERVICES = ROUTERS + ["control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]
+PORT_B = os.environ["ZENOH_PORT_B"]
 START = time.time()
 CERTS = tempfile.mkdtemp(prefix="diffusion-compose-certs-")
 TLS = None  # the SSL context trusting the deployment's CA, once fetched
@@ -172,6 +175,169 @@ def identity(name):
             "--key", os.path.join(d, "key.pem")]
 
 
+def try_live():
+    """The nodes' live state, or None while the API cannot tell (no router, a restart)."""
+    try:
+        return live()
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError):
+        return None
+
+
+def health():
+    """`GET /healthz` of control: (HTTP status, body); 503 while it has no router."""
+    try:
+        with urllib.request.urlopen(API + "/healthz", timeout=5, context=TLS) as r:
+            return r.status, json.load(r)
+    except urllib.error.HTTPError as e:
+        return e.code, json.load(e)
+
+
+def heard_since(t0):
+    """Every node alive and heard from after time t0 (its telemetry crossed a router since)."""
+    l = try_live()
+    if not l:
+        return None
+    gone = time.time() - t0
+    return all(x.get("alive") and x.get("last_seen_secs", 1e9) < gone for x in l) and l
+
+
+def outage(what, action, bound, steady):
+    """Runs `action` (a router lost), then samples the network until every node has been
+    heard from again through the routers left: the time that took, and the worst network MSD
+    over it and the 5 s after."""
+    t0 = time.time()
+    action()
+    worst, back = steady, None
+    while time.time() - t0 < bound + 5:
+        l = try_live()
+        m = network_msd_db(l) if l else None
+        if m is not None:
+            worst = max(worst, m)
+        if back is None and heard_since(t0 + 0.05):
+            back = time.time() - t0
+        if back is not None and time.time() - t0 > back + 5:
+            break
+        time.sleep(0.2)
+    if back is None or back > bound:
+        print(dc("logs", "--tail", "20", check=False))
+        sys.exit(f"{what}: not every node heard from again within {bound} s ({back})")
+    log(f"{what}: every node heard from again after {back:.1f} s; network MSD {steady:.2f} dB "
+        f"before, worst {worst:.2f} dB (+{worst - steady:.2f} dB)")
+    if worst > steady + 3.0:
+        sys.exit(f"{what}: the MSD excursion {worst - steady:.2f} dB is over 3 dB")
+    return back
+
+
+def restarts():
+    return {s: int(docker("inspect", "-f", "{{.RestartCount}}", container(s)).strip())
+            for s in SERVICES}
+
+
+def routers_and_floods(running):
+    """No single point of failure, no lockout: each router lost in turn, both lost, floods."""
+    net = f"{PROJECT}_default"
+    steady = network_msd_db(live())
+    before = restarts()
+    resyncs = [x.get("resyncs", 0) for x in live()]
+    # router-a killed (its sockets reset): its clients link through router-b
+    outage("router-a killed", lambda: docker("kill", container("router-a")), 5.0, steady)
+    status, body = request("PATCH", "/v1/network", {"mu": 0.28})
+    if status != 200 or body["outcome"]["applied"] != list(range(1, NODES + 1)):
+        sys.exit(f"PATCH during router-a's outage: {status} {body}")
+    log(f"PATCH mu during router-a's outage: version {body['version']}, applied by all 7")
+    dc("start", "router-a")
+    wait("router-a healthy again", lambda: docker(
+        "inspect", "-f", "{{.State.Health.Status}}", container("router-a")).strip() == "healthy", 60)
+    after = [x.get("resyncs", 0) for x in live()]
+    log(f"router-a back; resyncs over its outage {[b - a for a, b in zip(resyncs, after)]}")
+    # router-b cut off the network (no reset: its clients find out when the lease expires)
+    steady = network_msd_db(live())
+    outage("router-b disconnected", lambda: docker("network", "disconnect", net,
+                                                   container("router-b")), 14.0, steady)
+    docker("network", "connect", net, container("router-b"))
+    # both routers down for 20 s: nothing exits, everyone reports it, and cooperation
+    # resumes within 5 s of one router's return
+    dc("stop", "-t", "5", "router-a", "router-b")
+    time.sleep(3)
+    code, body = health()
+    if code != 503 or body.get("status") != "no-router":
+        sys.exit(f"control's /healthz without routers: {code} {body}")
+    log(f"both routers down: control /healthz {code} {body['status']}: {body['problems'][-1][:100]}")
+    time.sleep(17)
+    states = {s: docker("inspect", "-f", "{{.State.Status}}", container(s)).strip()
+              for s in SERVICES if s not in ROUTERS}
+    if any(v != "running" for v in states.values()):
+        sys.exit(f"after 20 s without routers: {states}")
+    t0 = time.time()
+    dc("start", "router-a")
+    l = wait("every node heard from through router-a", lambda: heard_since(t0), 30)
+    back = time.time() - t0
+    log(f"both routers down 20 s: every service kept running; router-a started: every node "
+        f"heard from after {back:.1f} s (network MSD {network_msd_db(l):.2f} dB)")
+    if back > 5.0 + 3.0:
+        sys.exit(f"cooperation resumed {back:.1f} s after router-a's start (5 s allowed, "
+                 f"plus its own start)")
+    dc("start", "router-b")
+    wait("router-b healthy again", lambda: docker(
+        "inspect", "-f", "{{.State.Health.Status}}", container("router-b")).strip() == "healthy", 60)
+    grew = {s: n - before[s] for s, n in restarts().items() if n != before[s]}
+    if any(s not in ROUTERS for s in grew):
+        sys.exit(f"services restarted by docker during the router outages: {grew}")
+    log(f"no client restarted by docker during the router outages ({grew or 'none'})")
+
+    # a flood from this host against both routers' ports and the API: idle TCP connections
+    # and stalled TLS handshakes, re-opened as fast as they are closed. Node 4, restarted
+    # meanwhile, links; the others keep their rate; the API answers requests from elsewhere.
+    wait("all 7 converged before the flood", lambda: converged(range(1, 8), -10.0), 120)
+    a = live()
+    time.sleep(4)
+    b = live()
+    quiet = sum(y["seq"] - x["seq"] for x, y in zip(a, b)) / 4.0
+    flood = subprocess.Popen(
+        [sys.executable, ".ci/flood.py", "--idle", "3000", "--stalled", "200", "--seconds", "40",
+         "--target", f"127.0.0.1:{PORT}", "--target", f"127.0.0.1:{PORT_B}"],
+        stdout=subprocess.PIPE, text=True)
+    api_flood = subprocess.Popen(
+        [sys.executable, ".ci/flood.py", "--idle", "2000", "--stalled", "0", "--seconds", "40",
+         "--churn", "--target", f"127.0.0.1:{os.environ['API_PORT']}"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(5)
+        a = live()
+        time.sleep(4)
+        b = live()
+        flooded = sum(y["seq"] - x["seq"] for x, y in zip(a, b)) / 4.0
+        log(f"under the flood the nodes iterate at {flooded:.0f} node-iterations/s "
+            f"against {quiet:.0f} before ({100 * flooded / quiet:.0f} %)")
+        if flooded < 0.9 * quiet:
+            sys.exit("the flood cost the linked nodes more than 10 % of their rate")
+        dc("stop", "-t", "10", "node4")
+        wait("node 4 gone", lambda: not live()[3].get("alive"), 30)
+        t0 = time.time()
+        dc("start", "node4")
+        wait("node 4 back during the flood", lambda: (
+            lambda l: l[3].get("alive") and l[3].get("last_seen_secs", 1e9) < time.time() - t0
+            and l)(live()), 60)
+        log(f"node 4 restarted during the flood: heard from {time.time() - t0:.1f} s after its start")
+        ok, asked = 0, 40
+        for _ in range(asked):
+            r = subprocess.run(["docker", "exec", container("control"), "/usr/local/bin/diffusion",
+                                "probe", "https://127.0.0.1:8080/healthz", "--ca",
+                                "/certs/control/ca.pem", "--timeout-secs", "2"],
+                               capture_output=True, text=True)
+            ok += r.returncode == 0
+        log(f"the API under a churning flood of 2000 connections: {ok} of {asked} requests from "
+            f"another address answered within 2 s")
+        if ok < asked:
+            sys.exit("the API's flood cut off a request from another address")
+    finally:
+        for p in (flood, api_flood):
+            p.terminate()
+    for name, p in (("routers", flood), ("API", api_flood)):
+        out, _ = p.communicate(timeout=30)
+        log(f"flood of the {name}: {out.strip()}")
+
+
 def main():
     log("docker-compose up")
     dc("up", "-d", "--no-build")
@@ -184,9 +350,8 @@ def main():
          lambda: get("/healthz")["nodes_alive"] == NODES, 180)
     wait("every container healthy", lambda: all(
         docker("inspect", "-f", "{{.State.Health.Status}}", container(s)).strip() == "healthy"
-        for s in ["router", "control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]),
-        180)
-    log("all 10 containers healthy")
+        for s in SERVICES), 180)
+    log(f"all {len(SERVICES)} containers healthy")
     # the API: HTTPS only, mutations need the token
     status, body = request("PATCH", "/v1/network", {"mu": 0.3}, token=False)
     if status != 401:
@@ -331,6 +496,9 @@ def main():
     log(f"partition healed: node 5 at its iteration {n5['seq']}, {n5['resyncs']} resyncs; "
         f"network MSD {m:.2f} dB")
 
+    routers_and_floods(running)
+    running = get("/v1/network")["version"]
+
     # a compromised node: resilience on, then node 3's container replaced by one of the same
     # image and certificate that runs the red-team attack (config/docker/red-team.toml: from
     # its first iteration it broadcasts -w_o through the running scheme's encoder). Its
@@ -398,8 +566,8 @@ def main():
         "inspect", "-f", "{{.State.ExitCode}}", i).strip() for i in ids}
     if any(c != "0" for c in codes.values()):
         sys.exit(f"exit codes on stop: {codes}")
-    if len(codes) != NODES + 4:
-        sys.exit(f"expected {NODES + 4} containers (the certs one-shot included), got {codes}")
+    if len(codes) != len(SERVICES) + 1:
+        sys.exit(f"expected {len(SERVICES) + 1} containers (the certs one-shot included), got {codes}")
     log(f"docker-compose stop: {len(codes)} containers exited 0")
     reports = {k: report(container(f"node{k}")) for k in watchers}
     if any(r.get("exclusions", 0) < 1 for r in reports.values()):

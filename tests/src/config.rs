@@ -66,6 +66,11 @@ pub struct HarnessConfig {
     /// service (identity `control`, on its own session) its clients, each with its identity's
     /// certificate. `links` is ignored then.
     pub security: Option<std::path::PathBuf>,
+    /// Secured: how many routers (at least 1). Beyond one they are a mesh of named routers,
+    /// `router-a`, `router-b`, ... ([`crate::router_names`]; the certificates must hold their
+    /// identities), every client lists all of them, and node `k` starts from the
+    /// `k mod R`-th.
+    pub routers: usize,
     /// Red-team runs: the nodes the scenario's `[attack]` names run it (off by default).
     pub red_team: bool,
 }
@@ -100,6 +105,7 @@ impl HarnessConfig {
             faults: Arc::new(Faults::default()),
             control: None,
             security: None,
+            routers: 1,
             red_team: false,
         }
     }

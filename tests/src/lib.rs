@@ -103,20 +103,24 @@ pub use diffusion_security::Identity;
 mod config;
 mod control;
 mod faults;
+mod flood;
 mod inspector;
 mod lifecycle;
 mod measure;
 mod observer;
 mod replicas;
+mod routers;
 mod sessions;
 pub mod wire;
 
 pub use config::{HARNESS_TELEMETRY_HZ, HarnessConfig, LinkPlan};
 pub use control::ApiResponse;
 pub use faults::Faults;
+pub use flood::{ConnectionFlood, FloodStats};
 pub use inspector::Inspector;
 pub use measure::{db, one_at_a_time, rss_bytes, scheme_index, simulated_mean_msd};
 pub use replicas::ReplicaCheck;
+pub use routers::router_names;
 pub use sessions::open_secured;
 
 use control::Control;
@@ -190,10 +194,10 @@ pub struct Harness {
     keys: Keys,
     root: CancellationToken,
     observer: Option<Session>,
-    /// What the nodes connect to: the observer (a peer mesh), or the router (secured).
+    /// What the nodes connect to: the observer (a peer mesh), or the first router (secured).
     observer_endpoint: String,
-    /// Secured: the router's session, and the control service's own.
-    router: Option<Session>,
+    /// Secured: the routers, and the control service's own session.
+    routers: Option<routers::Routers>,
     control_session: Option<Session>,
     observed: Arc<Mutex<Observed>>,
     _subscribers: Vec<Subscriber<()>>,

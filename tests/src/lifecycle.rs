@@ -14,7 +14,8 @@ use zenoh::sample::SampleKind;
 use crate::control::open_control;
 use crate::observer::{Observed, View, lock};
 use crate::replicas::NodeHooks;
-use crate::sessions::{close, open_fresh, open_router, open_secured, reopen};
+use crate::routers::Routers;
+use crate::sessions::{close, open_fresh, open_secured, reopen};
 use crate::{
     Faults, Harness, HarnessConfig, HarnessError, Identity, Inspector, LinkPlan, Running, Slot,
     zenoh_err,
@@ -33,26 +34,31 @@ impl Harness {
             });
         }
         let keys = Keys::new(&config.network);
-        let (router, observer, observer_endpoint) = match &config.security {
+        let (routers, observer, observer_endpoint) = match &config.security {
             None => {
                 let (observer, endpoint) = open_fresh(&[]).await?;
                 (None, observer, endpoint)
             }
             Some(dir) => {
-                let (router, endpoint) = open_router(dir, &config.network, n).await?;
-                let observer =
-                    open_secured(dir, &Identity::Observer, &config.network, n, &endpoint).await?;
-                (Some(router), observer, endpoint)
+                let routers = Routers::open(dir, &config.network, n, config.routers.max(1)).await?;
+                let observer = open_secured(
+                    dir,
+                    &Identity::Observer,
+                    routers.deployment(),
+                    &routers.connect_for(0),
+                )
+                .await?;
+                let endpoint = routers.endpoints()[0].clone();
+                (Some(routers), observer, endpoint)
             }
         };
-        let control_session = match (&config.security, &config.control) {
-            (Some(dir), Some(_)) => Some(
+        let control_session = match (&config.security, &config.control, &routers) {
+            (Some(dir), Some(_), Some(routers)) => Some(
                 open_secured(
                     dir,
                     &Identity::Control,
-                    &config.network,
-                    n,
-                    &observer_endpoint,
+                    routers.deployment(),
+                    &routers.connect_for(1),
                 )
                 .await?,
             ),
@@ -108,7 +114,7 @@ impl Harness {
             root: CancellationToken::new(),
             observer: Some(observer),
             observer_endpoint,
-            router,
+            routers,
             control_session,
             observed,
             _subscribers: vec![telemetry, alive],
@@ -127,7 +133,7 @@ impl Harness {
                 Some(dir) => {
                     let endpoint = harness.observer_endpoint.clone();
                     let who = Identity::Node(k + 1);
-                    let s = open_secured(dir, &who, &harness.config.network, n, &endpoint).await?;
+                    let s = harness.open_client(dir, &who, k).await?;
                     (s, endpoint)
                 }
             };
@@ -243,14 +249,79 @@ impl Harness {
             .security
             .as_ref()
             .ok_or_else(|| HarnessError::Zenoh("the harness is not secured".into()))?;
-        open_secured(
-            dir,
-            who,
-            &self.config.network,
-            self.slots.len(),
-            &self.observer_endpoint,
-        )
-        .await
+        self.open_client(dir, who, 0).await
+    }
+
+    /// Secured: a client session of `who` to the routers, from the `first mod R`-th.
+    async fn open_client(
+        &self,
+        dir: &std::path::Path,
+        who: &Identity,
+        first: usize,
+    ) -> Result<Session, HarnessError> {
+        let routers = self
+            .routers
+            .as_ref()
+            .ok_or_else(|| HarnessError::Zenoh("the harness has no router".into()))?;
+        open_secured(dir, who, routers.deployment(), &routers.connect_for(first)).await
+    }
+
+    fn routers_mut(&mut self) -> Result<&mut Routers, HarnessError> {
+        self.routers
+            .as_mut()
+            .ok_or_else(|| HarnessError::Zenoh("the harness has no router (not secured)".into()))
+    }
+
+    /// Secured: every router's `tls/` endpoint, in order.
+    pub fn router_endpoints(&self) -> Vec<String> {
+        self.routers
+            .as_ref()
+            .map(Routers::endpoints)
+            .unwrap_or_default()
+    }
+
+    /// Secured: how many routers run the network (running or not).
+    pub fn routers(&self) -> usize {
+        self.routers.as_ref().map_or(0, Routers::len)
+    }
+
+    /// Secured: whether router `i` runs.
+    pub fn router_running(&self, i: usize) -> bool {
+        self.routers.as_ref().is_some_and(|r| r.is_running(i))
+    }
+
+    /// Secured: stops router `i` (its session closed): the clients linked to it lose their
+    /// link and go to another router, if one runs.
+    pub async fn kill_router(&mut self, i: usize) -> Result<(), HarnessError> {
+        let timeout = self.config.close_timeout;
+        self.routers_mut()?.kill(i, timeout).await
+    }
+
+    /// Secured: starts router `i` again on its endpoint, linked to the others.
+    pub async fn restart_router(&mut self, i: usize) -> Result<(), HarnessError> {
+        self.routers_mut()?.restart(i).await
+    }
+
+    /// Secured: the index of the router node `k`'s session is linked to now (`None`: no
+    /// router link, or not running).
+    pub async fn router_of(&self, k: usize) -> Option<usize> {
+        let session = &self.slots.get(k)?.running.as_ref()?.session;
+        let linked: Vec<String> = session
+            .info()
+            .routers_zid()
+            .await
+            .map(|z| z.to_string())
+            .collect();
+        let routers = self.routers.as_ref()?;
+        (0..routers.len()).find(|&i| routers.zid(i).is_some_and(|z| linked.contains(&z)))
+    }
+
+    /// Secured: whether the observer has a router link now.
+    pub async fn observer_linked(&self) -> bool {
+        match &self.observer {
+            Some(s) => s.info().routers_zid().await.next().is_some(),
+            None => false,
+        }
     }
 
     /// Number of nodes.
@@ -352,9 +423,8 @@ impl Harness {
                 reopen(&self.slots[k].endpoint, &connect).await?
             }
             Some(dir) => {
-                let n = self.slots.len();
                 let who = Identity::Node(k + 1);
-                open_secured(dir, &who, &self.config.network, n, &self.observer_endpoint).await?
+                self.open_client(&dir.clone(), &who, k).await?
             }
         };
         {
@@ -390,15 +460,14 @@ impl Harness {
         self._subscribers.clear();
         // the control's declarations live on the observer's session (or, secured, its own)
         self.control = None;
-        for session in [
-            self.control_session.take(),
-            self.observer.take(),
-            self.router.take(),
-        ]
-        .into_iter()
-        .flatten()
+        for session in [self.control_session.take(), self.observer.take()]
+            .into_iter()
+            .flatten()
         {
             close(session, self.config.close_timeout).await;
+        }
+        if let Some(routers) = &mut self.routers {
+            routers.close_all(self.config.close_timeout).await;
         }
         match first_error {
             Some(e) => Err(e),

@@ -1,7 +1,7 @@
 //! The harness's zenoh sessions: loopback peers without gossip that open without waiting for
 //! scouted peers (the harness waits for liveliness instead), on a fresh port or again on an old
-//! one after a kill, and, secured, a router and its clients with their certificates, exactly as
-//! the services configure them. Closing is bounded (it can block under loss).
+//! one after a kill, and, secured, the clients of the routers ([`crate::routers`]) with their
+//! certificates, exactly as the services configure them. Closing is bounded (it can block under loss).
 
 use std::path::Path;
 use std::time::Duration;
@@ -35,51 +35,19 @@ pub(crate) async fn open_fresh(connect: &[String]) -> Result<(Session, String), 
     loopback::open_on_free_port("tcp", |endpoint| session_config(endpoint, connect)).await
 }
 
-/// The zenoh configuration of `who` in a secured harness: `listen` (the router) or `connect`
-/// (a client), exactly as the services apply it.
-fn secured_config(
-    dir: &Path,
-    who: &Identity,
-    network: &str,
-    nodes: usize,
-    listen: &[String],
-    connect: &[String],
-) -> Result<zenoh::Config, HarnessError> {
-    diffusion_node::security::secured_config(dir, who, network, nodes, listen, connect)
-        .map_err(|e| HarnessError::Zenoh(e.to_string()))
-}
-
-/// The secured harness's router on a fresh loopback port: `(session, tls endpoint)`.
-pub(crate) async fn open_router(
-    dir: &Path,
-    network: &str,
-    nodes: usize,
-) -> Result<(Session, String), HarnessError> {
-    loopback::open_on_free_port("tls", |endpoint| {
-        secured_config(
-            dir,
-            &Identity::Router,
-            network,
-            nodes,
-            &[endpoint.to_string()],
-            &[],
-        )
-    })
-    .await
-}
-
-/// A client session of `who` to the secured harness's router at `endpoint` (with a router
-/// link, or an error).
+/// A client session of `who` to the secured harness's routers `connect` (the first it
+/// reaches; with a router link, or an error), configured exactly as the services are.
 pub async fn open_secured(
     dir: &Path,
     who: &Identity,
-    network: &str,
-    nodes: usize,
-    endpoint: &str,
+    deployment: diffusion_node::security::Deployment<'_>,
+    connect: &[String],
 ) -> Result<Session, HarnessError> {
-    let config = secured_config(dir, who, network, nodes, &[], &[endpoint.to_string()])?;
+    let endpoint = connect.join(", ");
+    let config = diffusion_node::security::secured_config(dir, who, deployment, &[], connect)
+        .map_err(|e| HarnessError::Zenoh(e.to_string()))?;
     let session = zenoh::open(config).await.map_err(|e| HarnessError::Open {
-        endpoint: endpoint.to_string(),
+        endpoint: endpoint.clone(),
         attempts: 1,
         reason: format!("as {who}: {e}"),
     })?;
@@ -87,7 +55,7 @@ pub async fn open_secured(
         diffusion_node::security::await_router(&session, Duration::from_secs(10)).await
     {
         return Err(HarnessError::Open {
-            endpoint: endpoint.to_string(),
+            endpoint,
             attempts: 1,
             reason: format!("as {who}: {problem}"),
         });

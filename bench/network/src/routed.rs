@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use anyhow::{Result, anyhow};
-use diffusion_node::security::{await_router, secured_config};
+use diffusion_node::security::{Deployment, await_router, secured_config};
 use diffusion_security::Identity;
 use std::time::Duration;
 use zenoh::Session;
@@ -39,11 +39,16 @@ fn plain_config(mode: &str, listen: &[String], connect: &[String]) -> Result<zen
 /// `certs` (then the router's ACL is the one of `network`).
 pub async fn open(nodes: usize, network: &str, certs: Option<&Path>) -> Result<Routed> {
     let scheme = if certs.is_some() { "tls" } else { "tcp" };
+    let deployment = Deployment {
+        network,
+        nodes,
+        routers: &[],
+    };
     let (router, endpoint) =
         diffusion_node::loopback::open_on_free_port::<anyhow::Error, _>(scheme, |endpoint| {
             let listen = &[endpoint.to_string()];
             Ok(match certs {
-                Some(dir) => secured_config(dir, &Identity::Router, network, nodes, listen, &[])?,
+                Some(dir) => secured_config(dir, &Identity::ROUTER, deployment, listen, &[])?,
                 None => plain_config("router", listen, &[])?,
             })
         })
@@ -53,7 +58,7 @@ pub async fn open(nodes: usize, network: &str, certs: Option<&Path>) -> Result<R
     let mut clients = Vec::with_capacity(nodes);
     for k in 1..=nodes {
         let config = match certs {
-            Some(dir) => secured_config(dir, &Identity::Node(k), network, nodes, &[], connect)
+            Some(dir) => secured_config(dir, &Identity::Node(k), deployment, &[], connect)
                 .map_err(anyhow::Error::from),
             None => plain_config("client", &[], connect),
         };

@@ -250,12 +250,20 @@ pub async fn get_analysis(State(state): State<ControlState>) -> Response {
     get,
     path = "/healthz",
     tag = "service",
-    responses((status = 200, description = "The service is up", body = HealthView))
+    responses(
+        (status = 200, description = "The service is up", body = HealthView),
+        (status = 503, description = "The service has no zenoh router link (it keeps retrying; `problems` says since when and why)", body = HealthView)
+    )
 )]
-pub async fn healthz(State(state): State<ControlState>) -> axum::Json<HealthView> {
+pub async fn healthz(State(state): State<ControlState>) -> (StatusCode, axum::Json<HealthView>) {
     let current = state.current();
     let live = state.nodes().live();
-    let problems: Vec<String> = live
+    let no_router = state
+        .options()
+        .router_link
+        .as_ref()
+        .and_then(|l| (l.0)().problem);
+    let mut problems: Vec<String> = live
         .iter()
         .filter(|l| l.alive)
         .flat_map(|l| {
@@ -264,18 +272,25 @@ pub async fn healthz(State(state): State<ControlState>) -> axum::Json<HealthView
                 .map(move |p| format!("node {}: {p}", l.id))
         })
         .collect();
-    axum::Json(HealthView {
-        status: if problems.is_empty() {
-            "ok"
-        } else {
-            "degraded"
-        }
-        .into(),
+    let status = match (&no_router, problems.is_empty()) {
+        (Some(_), _) => "no-router",
+        (None, true) => "ok",
+        (None, false) => "degraded",
+    };
+    let code = if no_router.is_some() {
+        StatusCode::SERVICE_UNAVAILABLE
+    } else {
+        StatusCode::OK
+    };
+    problems.extend(no_router);
+    let view = HealthView {
+        status: status.into(),
         problems,
         version: current.version,
         nodes: current.config.nodes(),
         nodes_alive: live.iter().filter(|l| l.alive).count(),
-    })
+    };
+    (code, axum::Json(view))
 }
 
 /// Prometheus metrics: per-node MSD, bits, drops, resyncs, config version.
@@ -288,10 +303,12 @@ pub async fn healthz(State(state): State<ControlState>) -> axum::Json<HealthView
 )]
 pub async fn get_metrics(State(state): State<ControlState>) -> Response {
     let current = state.current();
+    let link = state.options().router_link.as_ref().map(|l| (l.0)());
     let text = metrics::render(
         current.version,
         current.config.nodes(),
         &state.nodes().live(),
+        link.as_ref(),
     );
     ([(header::CONTENT_TYPE, metrics::CONTENT_TYPE)], text).into_response()
 }

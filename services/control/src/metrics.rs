@@ -6,15 +6,45 @@
 use std::fmt::Write;
 
 use crate::nodes::NodeLive;
+use crate::options::RouterLinkHealth;
 
 /// The content type of the exposition format.
 pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
 
-/// Renders the metrics of configuration `version` and the nodes' live state.
-pub fn render(version: u64, nodes: usize, live: &[NodeLive]) -> String {
+/// Renders the metrics of configuration `version`, the nodes' live state and, for a client
+/// of the routers, its link.
+pub fn render(
+    version: u64,
+    nodes: usize,
+    live: &[NodeLive],
+    link: Option<&RouterLinkHealth>,
+) -> String {
     let mut live: Vec<&NodeLive> = live.iter().collect();
     live.sort_by_key(|n| n.id);
     let mut out = String::new();
+    if let Some(link) = link {
+        family(
+            &mut out,
+            "diffusion_control_router_linked",
+            "gauge",
+            "1 while the control service has a zenoh router link.",
+        );
+        let up = if link.linked { 1.0 } else { 0.0 };
+        sample(&mut out, "diffusion_control_router_linked", None, up);
+        family(
+            &mut out,
+            "diffusion_control_router_link_losses_total",
+            "counter",
+            "Zenoh router links the control service lost (each was retried).",
+        );
+        let losses = link.losses as f64;
+        sample(
+            &mut out,
+            "diffusion_control_router_link_losses_total",
+            None,
+            losses,
+        );
+    }
     family(
         &mut out,
         "diffusion_config_version",
@@ -169,7 +199,11 @@ mod tests {
         a.msd = Some(f64::NAN);
         a.payload_bits_sent = 384;
         let b = NodeLive::new(1);
-        let text = render(3, 2, &[a, b]);
+        let text = render(3, 2, &[a, b], None);
+        assert!(
+            !text.contains("router"),
+            "a peer has no router link to report"
+        );
         assert!(text.contains("diffusion_config_version 3\n"));
         assert!(text.contains("diffusion_node_msd{node=\"2\"} NaN\n"));
         assert!(!text.contains("diffusion_node_msd{node=\"1\"}"));
@@ -183,5 +217,23 @@ mod tests {
                 "{line}"
             );
         }
+    }
+
+    #[test]
+    fn a_client_reports_its_router_link() {
+        let lost = RouterLinkHealth {
+            linked: false,
+            losses: 2,
+            problem: Some("no zenoh router link".into()),
+        };
+        let text = render(1, 0, &[], Some(&lost));
+        assert!(
+            text.contains("diffusion_control_router_linked 0\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("diffusion_control_router_link_losses_total 2\n"),
+            "{text}"
+        );
     }
 }

@@ -29,6 +29,37 @@ pub struct ApiOptions {
     /// Version 0's telemetry rate, in reports per second per node: what the nodes run before
     /// any change (the network file's `[node] telemetry_hz`).
     pub telemetry_hz: f64,
+    /// The service's link to the zenoh routers, when it is a client of them (read at each
+    /// request): `/healthz` answers 503 with the reason while there is none, `/metrics`
+    /// counts the losses.
+    pub router_link: Option<RouterLinkProbe>,
+}
+
+/// What a client of the routers knows of its link right now.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RouterLinkHealth {
+    pub linked: bool,
+    /// Links lost since the service started.
+    pub losses: u64,
+    /// Why there is no link, since when (`None` while linked).
+    pub problem: Option<String>,
+}
+
+/// Reads the service's [`RouterLinkHealth`] (the binary's zenoh session knows it).
+#[derive(Clone)]
+pub struct RouterLinkProbe(pub std::sync::Arc<dyn Fn() -> RouterLinkHealth + Send + Sync>);
+
+impl PartialEq for RouterLinkProbe {
+    /// The same probe (the options of one service compare equal).
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl std::fmt::Debug for RouterLinkProbe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("RouterLinkProbe").field(&(self.0)()).finish()
+    }
 }
 
 /// The environment variable that holds the API token when nothing else names one
@@ -48,6 +79,7 @@ impl Default for ApiOptions {
             request_timeout: Duration::from_secs(30),
             state_file: None,
             telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
+            router_link: None,
         }
     }
 }

@@ -159,8 +159,9 @@ impl AnalysisView {
 /// `GET /healthz`.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct HealthView {
-    /// `ok`, or `degraded` when a live node reports what the service cannot trust (a version
-    /// it never issued, a diverged or non-finite estimate): `problems` says what.
+    /// `ok`; `degraded` when a live node reports what the service cannot trust (a version
+    /// it never issued, a diverged or non-finite estimate); `no-router` (HTTP 503) while the
+    /// service has no zenoh router link. `problems` says what.
     pub status: String,
     /// One line per problem, naming the node (absent when there is none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -7,6 +7,13 @@
 //!   open, a new zenoh session still links to the zenoh listener of the same process (they
 //!   share its descriptors, which an unbounded server exhausted), and the server's resident
 //!   memory comes back to its level before.
+//! - A flood from another address (127.0.0.2; Linux routes all of 127/8 to loopback), idle and
+//!   then churning (every connection the server closes is opened again at once, by 8
+//!   connectors): at least 99 % of well-formed requests from 127.0.0.1, each sent 100 ms after
+//!   its connection opened, are answered within 2 s, because the flood's address holds at
+//!   most its share and only ever evicts its own (evicting the oldest idle connection of
+//!   anyone, as before, cut most of them off: the flood opens far more than 256 connections
+//!   in 100 ms).
 //! - A slow client (slowloris): a connection that sends half a request head and then nothing is
 //!   closed after the header timeout.
 
@@ -81,7 +88,7 @@ async fn an_idle_flood_leaves_healthz_and_the_zenoh_listener_answering() {
     let (addr, stats, stop) = start(ServeOptions {
         max_connections: max,
         header_timeout: Duration::from_secs(30),
-        tls: None,
+        ..ServeOptions::default()
     })
     .await;
     assert!(
@@ -210,7 +217,7 @@ async fn a_slow_client_is_closed_after_the_header_timeout() {
     let (addr, stats, stop) = start(ServeOptions {
         max_connections: 16,
         header_timeout: Duration::from_millis(500),
-        tls: None,
+        ..ServeOptions::default()
     })
     .await;
     let closed_after = tokio::task::spawn_blocking(move || {
@@ -242,5 +249,109 @@ async fn a_slow_client_is_closed_after_the_header_timeout() {
             .contains("200")
     );
     assert_eq!(stats.refused.load(Ordering::Relaxed), 0);
+    stop.cancel();
+}
+
+/// `GET /healthz` from 127.0.0.1 with a deadline of `limit` for the whole exchange; the
+/// request goes `think` after connecting (a client across a LAN, or busy with a TLS
+/// handshake: during that time the connection is idle, and a flood that opens connections
+/// faster than the table's size per `think` would have it evicted under a policy that
+/// evicts the oldest idle connection of anyone).
+async fn healthz_async(addr: std::net::SocketAddr, think: Duration, limit: Duration) -> bool {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let exchange = async {
+        let mut s = tokio::net::TcpStream::connect(addr).await.ok()?;
+        tokio::time::sleep(think).await;
+        s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n")
+            .await
+            .ok()?;
+        let mut text = Vec::new();
+        s.read_to_end(&mut text).await.ok()?;
+        Some(text.starts_with(b"HTTP/1.1 200"))
+    };
+    matches!(tokio::time::timeout(limit, exchange).await, Ok(Some(true)))
+}
+
+/// Connections from 127.0.0.2 to `addr`, re-opened as fast as they are closed: `connectors`
+/// tasks, each holding up to `hold` at once (the oldest dropped first), until `stop`. Returns
+/// how many were opened.
+fn flood_from_another_address(
+    addr: std::net::SocketAddr,
+    connectors: usize,
+    hold: usize,
+    stop: CancellationToken,
+) -> tokio::task::JoinHandle<u64> {
+    tokio::spawn(async move {
+        let mut tasks = Vec::new();
+        for _ in 0..connectors {
+            let stop = stop.clone();
+            tasks.push(tokio::spawn(async move {
+                let mut held = std::collections::VecDeque::new();
+                let mut opened = 0u64;
+                while !stop.is_cancelled() {
+                    let Ok(socket) = tokio::net::TcpSocket::new_v4() else {
+                        break;
+                    };
+                    if socket
+                        .bind("127.0.0.2:0".parse().expect("an address"))
+                        .is_err()
+                    {
+                        break;
+                    }
+                    match tokio::time::timeout(Duration::from_secs(1), socket.connect(addr)).await {
+                        Ok(Ok(s)) => {
+                            opened += 1;
+                            held.push_back(s);
+                            if held.len() > hold {
+                                held.pop_front();
+                            }
+                        }
+                        _ => tokio::time::sleep(Duration::from_millis(1)).await,
+                    }
+                    // drop the connections the server closed, so they are opened again
+                    if opened.is_multiple_of(64) {
+                        let mut probe = [0u8; 1];
+                        held.retain(|s| !matches!(s.try_read(&mut probe), Ok(0)));
+                        tokio::task::yield_now().await;
+                    }
+                }
+                opened
+            }));
+        }
+        let mut opened = 0;
+        for t in tasks {
+            opened += t.await.unwrap_or(0);
+        }
+        opened
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_from_one_address_does_not_cut_off_another() {
+    let (addr, stats, stop) = start(ServeOptions::default()).await;
+    let flood_stop = CancellationToken::new();
+    let flood = flood_from_another_address(addr, 8, 250, flood_stop.clone());
+    // let it fill its share and churn
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let requests = 100;
+    let mut answered = 0;
+    for _ in 0..requests {
+        let think = Duration::from_millis(100);
+        if healthz_async(addr, think, Duration::from_secs(2)).await {
+            answered += 1;
+        }
+    }
+    flood_stop.cancel();
+    let opened = flood.await.expect("the flood");
+    eprintln!(
+        "a churning flood from 127.0.0.2 ({opened} connections opened): {answered} of {requests} requests from 127.0.0.1 answered within 2 s; the server evicted {} and refused {}",
+        stats.evicted.load(Ordering::Relaxed),
+        stats.refused.load(Ordering::Relaxed),
+    );
+    assert!(opened > 2_000, "the flood opened only {opened} connections");
+    assert!(
+        answered * 100 >= requests * 99,
+        "{answered} of {requests} answered"
+    );
     stop.cancel();
 }

@@ -119,7 +119,22 @@ pub fn run(args: Args) -> Result<()> {
             None => diffusion_control::ServeOptions::default(),
         };
         let url_scheme = if serve_options.tls.is_some() { "https" } else { "http" };
-        let session = crate::session::open(&file, &who, zenoh_config).await?;
+        let Some(opened) = crate::session::open(&file, &who, zenoh_config, &shutdown).await?
+        else {
+            return Ok(());
+        };
+        let session = opened.session;
+        let mut options = options;
+        options.router_link = opened.link.map(|link| {
+            diffusion_control::RouterLinkProbe(Arc::new(move || {
+                let s = link.status();
+                diffusion_control::RouterLinkHealth {
+                    linked: s.linked,
+                    losses: s.losses,
+                    problem: link.problem(),
+                }
+            }))
+        });
         let served = async {
             let (state, _nodes) =
                 zenoh_state(&session, &file.network, scenario.clone(), scheme, options).await?;

@@ -134,7 +134,10 @@ pub fn run(args: Args) -> Result<()> {
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
-        let session = crate::session::open(&file, &who, zenoh_config).await?;
+        let Some(opened) = crate::session::open(&file, &who, zenoh_config, &shutdown).await? else {
+            return Ok(());
+        };
+        let session = opened.session;
         eprintln!(
             "diffusion dashboard: network `{}` ({} nodes); Ctrl-C stops",
             file.network,

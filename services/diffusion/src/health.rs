@@ -1,10 +1,11 @@
 //! `diffusion node --health ADDR`: a node's health endpoint, for container health checks and
 //! load balancers. It reads the node's in-process [`Progress`] (updated by the node's loop every
 //! iteration; nothing read back over zenoh, where an ACL or a forger on the telemetry key
-//! could make it say anything) and serves `GET /healthz`: 200 with the latest iteration, MSD
-//! and configuration version while the node iterates, 503 when it has not iterated for
-//! `STALE` (stuck, or waiting for its neighbours). The server bounds its connections like the
-//! control API's ([`diffusion_control::http`]).
+//! could make it say anything) and its router link, and serves `GET /healthz`: 200 with the
+//! latest iteration, MSD and configuration version while the node iterates with a router, 503
+//! when it has not iterated for `STALE` (stuck, or waiting for its neighbours) or has no
+//! router link (`problem` says since when and why; the node keeps adapting alone meanwhile).
+//! The server bounds its connections like the control API's ([`diffusion_control::http`]).
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -15,33 +16,67 @@ use axum::http::StatusCode;
 use axum::routing::get;
 use diffusion_control::{ServeOptions, ServeStats, serve_bounded};
 use diffusion_node::Progress;
+use diffusion_node::router_link::RouterLink;
 use serde::Serialize;
 use tokio_util::sync::CancellationToken;
 
 /// A node that has not iterated for this long is unhealthy.
 pub const STALE: Duration = Duration::from_secs(5);
 
+/// What the endpoint reads: the node's progress, and its router link once the session is
+/// open (a client's; never set for a peer).
+#[derive(Clone)]
+pub struct Sources {
+    pub progress: Arc<Progress>,
+    pub link: Arc<std::sync::OnceLock<Arc<RouterLink>>>,
+    /// A client of the routers (its link is set once its session opens).
+    pub client: bool,
+}
+
 /// The body of `GET /healthz`.
 #[derive(Debug, Serialize)]
 pub struct Health {
     pub id: usize,
-    /// `ok` or `stale`.
+    /// `ok`, `stale` or `no-router`.
     pub status: &'static str,
+    /// Why it is not `ok`, when it is not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
+    /// Router links lost since the node started.
+    pub router_link_losses: u64,
     pub iteration: u64,
     pub msd: Option<f64>,
     pub config_version: u64,
     pub seconds_since_last_iteration: Option<f64>,
 }
 
-async fn healthz(
-    State((progress, id)): State<(Arc<Progress>, usize)>,
-) -> (StatusCode, Json<Health>) {
-    let p = progress.get();
+async fn healthz(State((sources, id)): State<(Sources, usize)>) -> (StatusCode, Json<Health>) {
+    let p = sources.progress.get();
     let age = p.at.map(|t| t.elapsed());
-    let healthy = age.is_some_and(|a| a < STALE);
+    let iterating = age.is_some_and(|a| a < STALE);
+    let link = sources.link.get();
+    // before the session opened there is no link yet either
+    let no_router = match link {
+        Some(l) => l.problem(),
+        None if sources.client => {
+            Some("no zenoh router link yet: opening the session (retrying)".to_string())
+        }
+        None => None,
+    };
+    let healthy = iterating && no_router.is_none();
+    let (status, problem) = match (&no_router, iterating) {
+        (Some(p), _) => ("no-router", Some(p.clone())),
+        (None, false) => (
+            "stale",
+            Some(format!("no iteration for {} s or more", STALE.as_secs())),
+        ),
+        (None, true) => ("ok", None),
+    };
     let body = Health {
         id,
-        status: if healthy { "ok" } else { "stale" },
+        status,
+        problem,
+        router_link_losses: link.map_or(0, |l| l.status().losses),
         iteration: p.iteration,
         msd: p.msd,
         config_version: p.config_version,
@@ -55,16 +90,16 @@ async fn healthz(
     (status, Json(body))
 }
 
-/// Serves node `id`'s (1-based) health from `progress` on `listener` until `shutdown`.
+/// Serves node `id`'s (1-based) health from `sources` on `listener` until `shutdown`.
 pub async fn serve(
-    progress: Arc<Progress>,
+    sources: Sources,
     id: usize,
     listener: tokio::net::TcpListener,
     shutdown: CancellationToken,
 ) -> anyhow::Result<()> {
     let app = axum::Router::new()
         .route("/healthz", get(healthz))
-        .with_state((progress, id));
+        .with_state((sources, id));
     let options = ServeOptions {
         max_connections: 32,
         ..ServeOptions::default()

@@ -69,19 +69,34 @@ pub fn run(args: Args) -> Result<()> {
                 args.id
             );
         }
-        let session = crate::session::open(&file, &who, config).await?;
+        // the health endpoint answers from the start: 503 with the reason while there is no
+        // router yet (a client never gives up on the network, crate::session)
         let health_stop = shutdown.child_token();
         let mut spec = spec;
+        let progress = Arc::new(diffusion_node::Progress::default());
+        let link = Arc::new(std::sync::OnceLock::new());
         let health = health_listener.map(|listener| {
-            let progress = Arc::new(diffusion_node::Progress::default());
             spec.progress = Some(progress.clone());
             tokio::spawn(crate::health::serve(
-                progress,
+                crate::health::Sources {
+                    progress: progress.clone(),
+                    link: link.clone(),
+                    client: crate::session::is_client(&file, &who),
+                },
                 args.id,
                 listener,
                 health_stop.clone(),
             ))
         });
+        let Some(opened) = crate::session::open(&file, &who, config, &shutdown).await? else {
+            // stopped before any router answered: nothing ran, nothing to report
+            health_stop.cancel();
+            return Ok(None);
+        };
+        let session = opened.session;
+        if let Some(l) = opened.link {
+            let _ = link.set(l);
+        }
         tracing::info!(
             "node {} of network `{}` running ({:?})",
             args.id,
@@ -98,9 +113,13 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
         crate::shutdown::close(session).await;
-        report.with_context(|| format!("node {}", args.id))
+        report
+            .with_context(|| format!("node {}", args.id))
+            .map(Some)
     })?;
-    println!("{}", serde_json::to_string(&ReportLine::new(&report))?);
+    if let Some(report) = report {
+        println!("{}", serde_json::to_string(&ReportLine::new(&report))?);
+    }
     Ok(())
 }
 

@@ -1,39 +1,60 @@
-//! Opening a service's zenoh session: as its identity, and with a clear error when it cannot
-//! reach the network (zenoh's own error names no reason: a refused certificate is only a TLS
-//! warning in the router's log).
+//! Opening a service's zenoh session as its identity. A client of the routers (every service
+//! of a secured deployment but the routers) never gives up on the network: it retries until a
+//! router answers and is watched afterwards ([`diffusion_node::router_link`]), so a flood, a
+//! router restart or a network that is not there yet costs a wait, never an exit. A peer or a
+//! router opens once, and an error is the service's error.
 
-use std::time::Duration;
+use std::sync::Arc;
 
 use anyhow::{Result, anyhow};
 use diffusion_node::NetworkFile;
+use diffusion_node::router_link::{self, RouterLink};
 use diffusion_security::Identity;
+use tokio_util::sync::CancellationToken;
 
-/// How long a secured client waits for its link to the router.
-pub const ROUTER_WAIT: Duration = Duration::from_secs(10);
+/// An open session, and the router link of a client (`None` for a peer or a router).
+pub struct Opened {
+    pub session: zenoh::Session,
+    pub link: Option<Arc<RouterLink>>,
+}
 
-/// Opens `config` (from [`NetworkFile::zenoh_config_as`]) for `who`; with `[security]`, a
-/// client must have a router within [`ROUTER_WAIT`].
+/// Whether `who` is a client of the routers under `file`.
+pub(crate) fn is_client(file: &NetworkFile, who: &Identity) -> bool {
+    !who.is_router() && (file.secured() || file.zenoh.mode.as_deref() == Some("client"))
+}
+
+/// Opens `config` (from [`NetworkFile::zenoh_config_as`]) for `who` (module docs); `None`
+/// when `shutdown` fired before a client reached a router.
 pub async fn open(
     file: &NetworkFile,
     who: &Identity,
     config: zenoh::Config,
-) -> Result<zenoh::Session> {
-    let endpoints = file.zenoh.connect.join(", ");
-    let session = zenoh::open(config).await.map_err(|e| {
-        if file.secured() {
-            anyhow!(
-                "zenoh: {who} could not connect to {endpoints} over TLS ({e}); its certificate is valid, so check that the router runs, is reachable, and trusts this CA"
-            )
-        } else {
-            anyhow!("zenoh: {e}")
-        }
-    })?;
-    if file.secured()
-        && !matches!(who, Identity::Router)
-        && let Some(problem) = diffusion_node::security::await_router(&session, ROUTER_WAIT).await
-    {
-        crate::shutdown::close(session).await;
-        return Err(anyhow!("zenoh: {who}: {problem} ({endpoints})"));
+    shutdown: &CancellationToken,
+) -> Result<Option<Opened>> {
+    if !is_client(file, who) {
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        return Ok(Some(Opened {
+            session,
+            link: None,
+        }));
     }
-    Ok(session)
+    let endpoints = file.connect_for(who).join(", ");
+    let link = Arc::new(RouterLink::default());
+    let name = who.to_string();
+    let Some(session) = router_link::open_client(config, &name, &endpoints, &link, shutdown).await
+    else {
+        return Ok(None);
+    };
+    tokio::spawn(router_link::watch(
+        session.clone(),
+        name,
+        link.clone(),
+        shutdown.child_token(),
+    ));
+    Ok(Some(Opened {
+        session,
+        link: Some(link),
+    }))
 }

@@ -64,6 +64,13 @@ pub struct NetworkFile {
     pub source: SourceSection,
     #[serde(default)]
     pub zenoh: ZenohSection,
+    /// The deployment's zenoh routers by name: `[routers] a = "tls/router-a:7447"`. Each runs
+    /// as `diffusion router --name a` (identity `router-a`), links to the others, and enforces
+    /// the ACL on its own clients. Every client whose `[zenoh] connect` is empty connects to
+    /// all of them: to one, and to another when it loses that one (node `k` tries them from
+    /// the `(k-1) mod R`-th, so the nodes are spread over the routers).
+    #[serde(default)]
+    pub routers: std::collections::BTreeMap<String, String>,
     /// What a node accepts from the network (`max_abs_value`, `max_seq_jump`,
     /// `max_version_jump`; the defaults of [`InputLimits`]).
     #[serde(default)]
@@ -217,6 +224,20 @@ impl NetworkFile {
                 self.network
             ));
         }
+        for (name, endpoint) in &self.routers {
+            diffusion_security::RouterName::new(name).map_err(|_| {
+                ConfigFileError::Invalid(format!(
+                    "[routers] `{name}`: a router's name is 1 to {} lower-case letters, digits and inner `-` (it becomes router-{name})",
+                    diffusion_security::RouterName::MAX_LEN
+                ))
+            })?;
+            let proto_ok = endpoint.starts_with("tls/") || endpoint.starts_with("tcp/");
+            if !proto_ok || !endpoint.contains(':') {
+                return bad(format!(
+                    "[routers] {name} = \"{endpoint}\": expected an endpoint such as \"tls/router-{name}:7447\""
+                ));
+            }
+        }
         if let Some(mode) = &self.zenoh.mode
             && !["peer", "client", "router"].contains(&mode.as_str())
         {
@@ -341,6 +362,42 @@ impl NetworkFile {
         section.zenoh_config()
     }
 
+    /// The named routers of `[routers]` (checked when the file was read).
+    pub fn router_names(&self) -> Vec<diffusion_security::RouterName> {
+        self.routers
+            .keys()
+            .filter_map(|n| diffusion_security::RouterName::new(n).ok())
+            .collect()
+    }
+
+    /// What `who` connects to: the file's `[zenoh] connect` when it names endpoints; else, for
+    /// a client, every router of `[routers]`, starting with its own share (node `k` from the
+    /// `(k-1) mod R`-th); for router `router-<name>`, the other routers.
+    pub fn connect_for(&self, who: &diffusion_security::Identity) -> Vec<String> {
+        use diffusion_security::Identity;
+        if let Identity::Router(name) = who {
+            return self
+                .routers
+                .iter()
+                .filter(|(n, _)| n.as_str() != name.as_str())
+                .map(|(_, e)| e.clone())
+                .collect();
+        }
+        if !self.zenoh.connect.is_empty() || self.routers.is_empty() {
+            return self.zenoh.connect.clone();
+        }
+        let endpoints: Vec<String> = self.routers.values().cloned().collect();
+        let first = match who {
+            Identity::Node(k) => k.saturating_sub(1) % endpoints.len(),
+            _ => 0,
+        };
+        endpoints[first..]
+            .iter()
+            .chain(&endpoints[..first])
+            .cloned()
+            .collect()
+    }
+
     /// Whether `[security]` is set.
     pub fn secured(&self) -> bool {
         self.security.certs.is_some()
@@ -361,10 +418,20 @@ impl NetworkFile {
         &self,
         who: &diffusion_security::Identity,
     ) -> Result<zenoh::Config, ConfigFileError> {
-        let mut config = self.zenoh_config()?;
+        let mut file = self.clone();
+        if !who.is_router() {
+            file.zenoh.connect = self.connect_for(who);
+        }
+        let mut config = file.zenoh_config()?;
         if let Some(dir) = self.certs_dir() {
             let nodes = self.scenario()?.nodes();
-            crate::security::secure(&mut config, &self.zenoh, &dir, who, &self.network, nodes)?;
+            let routers = self.router_names();
+            let deployment = crate::security::Deployment {
+                network: &self.network,
+                nodes,
+                routers: &routers,
+            };
+            crate::security::secure(&mut config, &file.zenoh, &dir, who, deployment)?;
         }
         Ok(config)
     }
@@ -522,6 +589,40 @@ mod tests {
             e.contains("t.toml") && e.contains("[control]") && e.contains("port"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn routers_are_listed_by_every_client_from_its_own_share() {
+        use diffusion_security::{Identity, RouterName};
+        let text = "[routers]\na = \"tls/h1:7447\"\nb = \"tls/h2:7447\"\nc = \"tls/h3:7447\"";
+        let file = NetworkFile::from_toml(text, "t.toml", Path::new(".")).unwrap();
+        let names: Vec<&str> = vec!["a", "b", "c"];
+        let got: Vec<String> = file
+            .router_names()
+            .iter()
+            .map(|n| n.as_str().into())
+            .collect();
+        assert_eq!(got, names);
+        let (h1, h2, h3) = ("tls/h1:7447", "tls/h2:7447", "tls/h3:7447");
+        assert_eq!(file.connect_for(&Identity::Node(1)), [h1, h2, h3]);
+        assert_eq!(file.connect_for(&Identity::Node(2)), [h2, h3, h1]);
+        assert_eq!(file.connect_for(&Identity::Node(6)), [h3, h1, h2]);
+        assert_eq!(file.connect_for(&Identity::Control), [h1, h2, h3]);
+        let b = Identity::Router(RouterName::new("b").unwrap());
+        assert_eq!(file.connect_for(&b), [h1, h3]);
+        // an explicit connect wins for clients
+        let text = format!("{text}\n[zenoh]\nconnect = [\"tls/x:1\"]");
+        let file = NetworkFile::from_toml(&text, "t.toml", Path::new(".")).unwrap();
+        assert_eq!(file.connect_for(&Identity::Node(2)), ["tls/x:1"]);
+        assert_eq!(file.connect_for(&b), [h1, h3]);
+        for (bad, needle) in [
+            ("[routers]\nA = \"tls/h:1\"", "router's name"),
+            ("[routers]\na = \"h:1\"", "expected an endpoint"),
+            ("[routers]\na = \"tls/h\"", "expected an endpoint"),
+        ] {
+            let e = NetworkFile::from_toml(bad, "t.toml", Path::new(".")).unwrap_err();
+            assert!(e.to_string().contains(needle), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -46,6 +46,7 @@ pub mod loopback;
 mod progress;
 mod protocol;
 mod reporting;
+pub mod router_link;
 pub mod security;
 mod shell;
 mod source;
@@ -301,6 +302,7 @@ pub async fn run_node(
         spec.telemetry_hz,
     );
     shell.progress = spec.progress.clone();
+    shell.stopping = shutdown.clone();
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,
         Mode::FreeRunning { rate_hz } => {

@@ -14,7 +14,9 @@
 use std::path::Path;
 use std::time::{Duration, SystemTime};
 
-use diffusion_security::{Identity, Role, check_identity, tls_files, zenoh_tls_inserts};
+use diffusion_security::{
+    Identity, Role, RouterName, check_identity, tls_files, zenoh_tls_inserts,
+};
 
 use crate::config::{ConfigFileError, ZenohSection};
 
@@ -28,19 +30,27 @@ fn refuse(message: String) -> ConfigFileError {
     ConfigFileError::Security(message)
 }
 
+/// What a router's ACL covers: the network's prefix, its nodes and its routers.
+#[derive(Debug, Clone, Copy)]
+pub struct Deployment<'a> {
+    pub network: &'a str,
+    pub nodes: usize,
+    /// The named routers (`router-<name>`); empty: the one unnamed `router`.
+    pub routers: &'a [RouterName],
+}
+
 /// Makes `config` (built from `section`) the secured configuration of `who` with the
-/// certificates in `dir` (module docs); `network` and `nodes` shape the router's ACL.
+/// certificates in `dir` (module docs); `deployment` shapes the router's ACL.
 pub fn secure(
     config: &mut zenoh::Config,
     section: &ZenohSection,
     dir: &Path,
     who: &Identity,
-    network: &str,
-    nodes: usize,
+    deployment: Deployment<'_>,
 ) -> Result<(), ConfigFileError> {
     let files = tls_files(dir, who);
     check_identity(&files, who, SystemTime::now()).map_err(|e| refuse(e.to_string()))?;
-    let router = matches!(who, Identity::Router);
+    let router = who.is_router();
     let mode = if router { "router" } else { "client" };
     if let Some(m) = &section.mode
         && m != mode
@@ -65,15 +75,47 @@ pub fn secure(
         )));
     }
     insert(config, "mode", &format!("\"{mode}\""))?;
-    let role = if router { Role::Listener } else { Role::Client };
+    // a lost link (a client's to its router, a router's to another) is retried at most 2 s
+    // apart (crate::router_link)
+    for (key, value) in crate::router_link::retry_settings() {
+        insert(config, key, &value)?;
+    }
+    let role = if router { Role::Router } else { Role::Client };
     for (key, value) in zenoh_tls_inserts(&files, role) {
         insert(config, &key, &value)?;
     }
     if router {
-        let acl = diffusion_security::access_control(network, nodes).to_string();
+        // zenoh's own bounds on sessions being opened (after the TLS handshake, which the
+        // patched link bounds per source: vendor/README.md)
+        for (key, value) in [
+            ("transport/unicast/accept_timeout", "5000"),
+            ("transport/unicast/accept_pending", "100"),
+        ] {
+            insert(config, key, value)?;
+        }
+        let acl = diffusion_security::access_control(
+            deployment.network,
+            deployment.nodes,
+            deployment.routers,
+        )
+        .to_string();
         insert(config, "access_control", &acl)?;
     }
     Ok(())
+}
+
+/// How long a TLS listener of a router gives a connection to finish its handshake: a flood of
+/// stalled handshakes holds a source's slots (at most 16 each, vendor/README.md) this long.
+pub const TLS_HANDSHAKE_TIMEOUT_MS: u64 = 3000;
+
+/// `endpoint` with the listener's TLS handshake bound ([`TLS_HANDSHAKE_TIMEOUT_MS`]) unless it
+/// sets one itself (zenoh's endpoint configuration, after `#`).
+pub fn bounded_listen_endpoint(endpoint: &str) -> String {
+    if !endpoint.starts_with("tls/") || endpoint.contains("tls_handshake_timeout_ms") {
+        return endpoint.to_string();
+    }
+    let sep = if endpoint.contains('#') { ";" } else { "#" };
+    format!("{endpoint}{sep}tls_handshake_timeout_ms={TLS_HANDSHAKE_TIMEOUT_MS}")
 }
 
 /// The whole zenoh configuration of `who` on one machine or LAN without scouting: the router
@@ -82,15 +124,14 @@ pub fn secure(
 pub fn secured_config(
     dir: &Path,
     who: &Identity,
-    network: &str,
-    nodes: usize,
+    deployment: Deployment<'_>,
     listen: &[String],
     connect: &[String],
 ) -> Result<zenoh::Config, ConfigFileError> {
-    let router = matches!(who, Identity::Router);
+    let router = who.is_router();
     let section = ZenohSection {
         mode: Some(if router { "router" } else { "client" }.into()),
-        listen: listen.to_vec(),
+        listen: listen.iter().map(|e| bounded_listen_endpoint(e)).collect(),
         connect: connect.to_vec(),
         multicast_scouting: Some(false),
         config_file: None,
@@ -102,7 +143,7 @@ pub fn secured_config(
     ] {
         insert(&mut config, key, value)?;
     }
-    secure(&mut config, &section, dir, who, network, nodes)?;
+    secure(&mut config, &section, dir, who, deployment)?;
     Ok(config)
 }
 

@@ -38,6 +38,9 @@ pub(crate) struct Shell {
     pub progress: Option<Arc<crate::Progress>>,
     /// Refused input is said once per neighbour and kind per interval.
     pub warnings: Warnings,
+    /// Once cancelled (the node is stopping), neighbours leaving is not news: said at debug
+    /// level, so a clean stop of a whole network is quiet.
+    pub stopping: tokio_util::sync::CancellationToken,
 }
 
 impl Shell {
@@ -58,6 +61,7 @@ impl Shell {
             reporting: Reporting::new(telemetry_hz, std::time::Instant::now()),
             progress: None,
             warnings: Warnings::default(),
+            stopping: tokio_util::sync::CancellationToken::new(),
         }
     }
 
@@ -77,6 +81,9 @@ impl Shell {
                         .warn(slot, kind, || format!("node {id}: {notice}"));
                 }
                 None if notice.is_warning() => warn!("node {id}: {notice}"),
+                None if self.stopping.is_cancelled() && notice.is_departure() => {
+                    tracing::debug!("node {id}: {notice}")
+                }
                 None => info!("node {id}: {notice}"),
             }
         }

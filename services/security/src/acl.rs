@@ -21,7 +21,7 @@
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::identity::{self, Identity};
+use crate::identity::{self, Identity, RouterName};
 
 const INGRESS: &[&str] = &["ingress"];
 const EGRESS: &[&str] = &["egress"];
@@ -168,28 +168,58 @@ fn own_rules(prefix: &str, who: &Identity) -> Vec<Rule> {
                 ),
             ]
         }
-        Identity::Dashboard | Identity::Observer | Identity::Router => Vec::new(),
+        Identity::Dashboard | Identity::Observer | Identity::Router(_) => Vec::new(),
     }
 }
 
-/// The `access_control` value for network `network` with nodes `1..=nodes`: default deny,
-/// one subject (matched on the certificate common name) and one policy per identity except
-/// the router.
-pub fn access_control(network: &str, nodes: usize) -> Value {
+/// Every message kind zenoh's ACL knows: what one router forwards to another.
+const ALL_MESSAGES: &[&str] = &[
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+const BOTH: &[&str] = &["ingress", "egress"];
+
+/// The `access_control` value for network `network` with nodes `1..=nodes` and the routers
+/// `routers` (the one unnamed router when empty): default deny, one subject (matched on the
+/// certificate common name) and one policy per identity.
+///
+/// Routers in a mesh: zenoh checks a router-to-router link against the *neighbouring
+/// router's* certificate, never the original publisher's, so the per-node rules hold at the
+/// first router (every router enforces them on its own clients), and a link to another named
+/// router carries anything under the prefix both ways. A lone unnamed router has no subject:
+/// nothing links to it as a router.
+pub fn access_control(network: &str, nodes: usize, routers: &[RouterName]) -> Value {
     let prefix = format!("diffusion/{network}");
     let mut rules = read_rules(&prefix);
     let read_ids: Vec<String> = rules.iter().map(|r| r.id.clone()).collect();
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
-    for who in identity::all(nodes) {
-        if who == Identity::Router {
+    let all = format!("{prefix}/**");
+    let mesh = "router-mesh".to_string();
+    if !routers.is_empty() {
+        rules.push(rule(&mesh, BOTH, ALL_MESSAGES, &[&all]));
+    }
+    for who in identity::all(nodes, routers) {
+        if who == Identity::ROUTER {
             continue;
         }
         let cn = who.common_name();
-        let own = own_rules(&prefix, &who);
-        let mut ids = read_ids.clone();
-        ids.extend(own.iter().map(|r| r.id.clone()));
-        rules.extend(own);
+        let ids = if who.is_router() {
+            vec![mesh.clone()]
+        } else {
+            let own = own_rules(&prefix, &who);
+            let mut ids = read_ids.clone();
+            ids.extend(own.iter().map(|r| r.id.clone()));
+            rules.extend(own);
+            ids
+        };
         subjects.push(Subject {
             id: cn.clone(),
             cert_common_names: [cn.clone()],
@@ -214,9 +244,9 @@ pub fn access_control(network: &str, nodes: usize) -> Value {
 }
 
 /// [`access_control`] as the text of `acl.json5` (pretty JSON, which is valid JSON5).
-pub fn access_control_json5(network: &str, nodes: usize) -> String {
+pub fn access_control_json5(network: &str, nodes: usize, routers: &[RouterName]) -> String {
     // `{:#}` is serde_json's infallible pretty printer.
-    format!("{:#}\n", access_control(network, nodes))
+    format!("{:#}\n", access_control(network, nodes, routers))
 }
 
 #[cfg(test)]
@@ -291,7 +321,7 @@ mod tests {
 
     #[test]
     fn has_the_zenoh_shape() {
-        let acl = access_control("paper", 5);
+        let acl = access_control("paper", 5, &[]);
         assert_eq!(acl["enabled"], true);
         assert_eq!(acl["default_permission"], "deny");
         let rules = acl["rules"].as_array().expect("rules");
@@ -327,7 +357,7 @@ mod tests {
                 assert!(rules.iter().any(|r| &r["id"] == id), "unknown rule {id}");
             }
         }
-        let text = access_control_json5("paper", 5);
+        let text = access_control_json5("paper", 5, &[]);
         assert_eq!(
             serde_json::from_str::<Value>(&text).expect("valid JSON"),
             acl
@@ -336,7 +366,7 @@ mod tests {
 
     #[test]
     fn a_node_writes_only_its_own_keys() {
-        let acl = access_control("paper", 5);
+        let acl = access_control("paper", 5, &[]);
         let ok = |flow, msg, key: &str| allowed(&acl, "node-3", flow, msg, key);
         assert!(ok("ingress", "put", &format!("{P}/node/3/update")));
         assert!(ok("ingress", "put", &format!("{P}/node/3/telemetry")));
@@ -379,7 +409,7 @@ mod tests {
 
     #[test]
     fn control_writes_only_the_config() {
-        let acl = access_control("paper", 5);
+        let acl = access_control("paper", 5, &[]);
         let ok = |flow, msg, key: &str| allowed(&acl, "control", flow, msg, key);
         assert!(ok("ingress", "put", &format!("{P}/config")));
         assert!(ok("ingress", "declare_queryable", &format!("{P}/config")));
@@ -392,7 +422,7 @@ mod tests {
 
     #[test]
     fn readers_never_write() {
-        let acl = access_control("paper", 3);
+        let acl = access_control("paper", 3, &[]);
         for cn in ["dashboard", "observer"] {
             for r in rules_of(&acl, cn) {
                 let ingress = r["flows"]
@@ -428,8 +458,51 @@ mod tests {
 
     #[test]
     fn the_router_has_no_subject() {
-        let acl = access_control("paper", 2);
+        let acl = access_control("paper", 2, &[]);
         let subjects = acl["subjects"].as_array().expect("subjects");
         assert!(subjects.iter().all(|s| s["id"] != "router"));
+    }
+
+    #[test]
+    fn routers_of_a_mesh_forward_everything_to_each_other_and_nodes_keep_their_rules() {
+        let routers = [RouterName::new("a").unwrap(), RouterName::new("b").unwrap()];
+        let acl = access_control("paper", 3, &routers);
+        for cn in ["router-a", "router-b"] {
+            for flow in ["ingress", "egress"] {
+                for m in ALL_MESSAGES {
+                    for key in [
+                        format!("{P}/node/2/update"),
+                        format!("{P}/config"),
+                        format!("{P}/alive/1"),
+                    ] {
+                        assert!(allowed(&acl, cn, flow, m, &key), "{cn} {flow} {m} {key}");
+                    }
+                }
+            }
+            assert!(!allowed(
+                &acl,
+                cn,
+                "ingress",
+                "put",
+                "diffusion/other/node/1/update"
+            ));
+        }
+        assert!(!allowed(
+            &acl,
+            "node-3",
+            "ingress",
+            "put",
+            &format!("{P}/node/2/update")
+        ));
+        assert!(allowed(
+            &acl,
+            "node-3",
+            "ingress",
+            "put",
+            &format!("{P}/node/3/update")
+        ));
+        let subjects = acl["subjects"].as_array().expect("subjects");
+        assert!(subjects.iter().all(|s| s["id"] != "router"));
+        assert_eq!(subjects.len(), 2 + 3 + 3);
     }
 }

@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! ca.pem  ca.key (0600)  acl.json5  token (0600)
-//! router/ control/ dashboard/ observer/ node-1/ ... node-N/
+//! router/ (or router-a/ router-b/ ...) control/ dashboard/ observer/ node-1/ ... node-N/
 //!     cert.pem  key.pem (0600)  ca.pem        (control/ also holds token)
 //! ```
 //!
@@ -32,7 +32,7 @@ use crate::error::CertError;
 use crate::files::{
     ACL_FILE, Access, CA_CERT, CA_KEY, CERT_FILE, KEY_FILE, TOKEN_FILE, write_atomic,
 };
-use crate::identity::{self, Identity};
+use crate::identity::{self, Identity, RouterName};
 use crate::zenoh_tls::TlsFiles;
 
 /// The default lifetime of the certificates: 825 days, the longest most TLS clients accept.
@@ -43,6 +43,8 @@ pub const DEFAULT_VALID_DAYS: u32 = 825;
 pub struct CertOptions {
     /// The nodes are `node-1..=node-<nodes>`.
     pub nodes: usize,
+    /// The routers, `router-<name>` each; empty: the one `router`.
+    pub routers: Vec<RouterName>,
     /// The network name (key-expression prefix `diffusion/<network>`).
     pub network: String,
     /// Extra DNS names or IP addresses by which the router and control are reached (`router`,
@@ -61,6 +63,7 @@ impl CertOptions {
     pub fn new(nodes: usize, network: impl Into<String>) -> Self {
         CertOptions {
             nodes,
+            routers: Vec::new(),
             network: network.into(),
             sans: Vec::new(),
             valid_days: DEFAULT_VALID_DAYS,
@@ -100,7 +103,7 @@ pub fn generate(dir: &Path, opts: &CertOptions) -> Result<Generated, CertError> 
     check_network(&opts.network)?;
     let (not_before, not_after) = validity(opts)?;
     // Every name is checked before anything is written.
-    let plan = identity::all(opts.nodes)
+    let plan = identity::all(opts.nodes, &opts.routers)
         .into_iter()
         .map(|who| Ok((who, sans(&who, &opts.sans)?)))
         .collect::<Result<Vec<_>, CertError>>()?;
@@ -173,7 +176,7 @@ pub fn generate(dir: &Path, opts: &CertOptions) -> Result<Generated, CertError> 
 
     let acl = write(
         dir.join(ACL_FILE),
-        access_control_json5(&opts.network, opts.nodes).as_bytes(),
+        access_control_json5(&opts.network, opts.nodes, &opts.routers).as_bytes(),
         Access::Public,
     )?;
     let token_text = token()?;
@@ -282,7 +285,7 @@ fn sans(who: &Identity, extra: &[String]) -> Result<Vec<SanType>, CertError> {
         "localhost".to_owned(),
         "127.0.0.1".to_owned(),
     ];
-    if matches!(who, Identity::Router | Identity::Control) {
+    if matches!(who, Identity::Router(_) | Identity::Control) {
         names.extend(extra.iter().map(|s| s.trim().to_owned()));
     }
     let mut sans: Vec<SanType> = Vec::new();

@@ -17,32 +17,99 @@ pub enum Identity {
     Dashboard,
     /// Any other read-only observer (monitoring, recording).
     Observer,
-    /// The zenoh router: it presents the server certificate and enforces the ACL.
-    Router,
+    /// A zenoh router: it presents the server certificate and enforces the ACL on its own
+    /// clients' links. A deployment of several names each (`router-a`, `router-b`); one that
+    /// names none has the one `router`.
+    Router(RouterName),
+}
+
+/// The name of one router of a deployment: `a` in `router-a`; [`RouterName::UNNAMED`] is the
+/// one router of a deployment that names none (common name `router`). 1 to
+/// [`RouterName::MAX_LEN`] lower-case letters, digits and inner `-`, so that `router-<name>` is
+/// a host name, a directory name and an ACL subject at once. `Copy`, like the identities.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct RouterName {
+    len: u8,
+    bytes: [u8; RouterName::MAX_LEN],
+}
+
+impl RouterName {
+    /// The longest name.
+    pub const MAX_LEN: usize = 24;
+    /// The one router of a deployment that names none.
+    pub const UNNAMED: RouterName = RouterName {
+        len: 0,
+        bytes: [0; RouterName::MAX_LEN],
+    };
+
+    /// `name`, when it is a valid router name.
+    pub fn new(name: &str) -> Result<Self, ParseIdentityError> {
+        let b = name.as_bytes();
+        let valid = !b.is_empty()
+            && b.len() <= Self::MAX_LEN
+            && b.iter()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == b'-')
+            && !name.starts_with('-')
+            && !name.ends_with('-');
+        if !valid {
+            return Err(ParseIdentityError(format!("router-{name}")));
+        }
+        let mut bytes = [0; Self::MAX_LEN];
+        bytes[..b.len()].copy_from_slice(b);
+        Ok(Self {
+            len: b.len() as u8,
+            bytes,
+        })
+    }
+
+    /// The name (empty for [`RouterName::UNNAMED`]).
+    pub fn as_str(&self) -> &str {
+        // only ASCII was ever copied in
+        std::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or("")
+    }
+
+    pub fn is_unnamed(&self) -> bool {
+        self.len == 0
+    }
+}
+
+impl fmt::Debug for RouterName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "RouterName({:?})", self.as_str())
+    }
 }
 
 impl Identity {
-    /// `node-<k>`, `control`, `dashboard`, `observer` or `router`.
+    /// The one router of a deployment that names none.
+    pub const ROUTER: Identity = Identity::Router(RouterName::UNNAMED);
+
+    /// `node-<k>`, `control`, `dashboard`, `observer`, `router` or `router-<name>`.
     pub fn common_name(&self) -> String {
         match self {
             Identity::Node(k) => format!("node-{k}"),
             Identity::Control => "control".to_owned(),
             Identity::Dashboard => "dashboard".to_owned(),
             Identity::Observer => "observer".to_owned(),
-            Identity::Router => "router".to_owned(),
+            Identity::Router(name) if name.is_unnamed() => "router".to_owned(),
+            Identity::Router(name) => format!("router-{}", name.as_str()),
         }
+    }
+
+    /// Whether it is a router (of any name).
+    pub fn is_router(&self) -> bool {
+        matches!(self, Identity::Router(_))
     }
 }
 
-/// Every identity of a network of `nodes` nodes: router, control, dashboard, observer,
-/// node-1..=node-N.
-pub fn all(nodes: usize) -> Vec<Identity> {
-    let mut all = vec![
-        Identity::Router,
-        Identity::Control,
-        Identity::Dashboard,
-        Identity::Observer,
-    ];
+/// Every identity of a network of `nodes` nodes and the routers `routers` (the one unnamed
+/// `router` when empty): the routers, control, dashboard, observer, node-1..=node-N.
+pub fn all(nodes: usize, routers: &[RouterName]) -> Vec<Identity> {
+    let mut all: Vec<Identity> = if routers.is_empty() {
+        vec![Identity::ROUTER]
+    } else {
+        routers.iter().copied().map(Identity::Router).collect()
+    };
+    all.extend([Identity::Control, Identity::Dashboard, Identity::Observer]);
     all.extend((1..=nodes).map(Identity::Node));
     all
 }
@@ -56,7 +123,7 @@ impl fmt::Display for Identity {
 /// A string that names no identity.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown identity `{0}`: expected router, control, dashboard, observer or node-<k> (k >= 1)"
+    "unknown identity `{0}`: expected router, router-<name> (lower-case letters, digits, inner -; at most 24), control, dashboard, observer or node-<k> (k >= 1)"
 )]
 pub struct ParseIdentityError(pub String);
 
@@ -68,7 +135,10 @@ impl FromStr for Identity {
             "control" => Ok(Identity::Control),
             "dashboard" => Ok(Identity::Dashboard),
             "observer" => Ok(Identity::Observer),
-            "router" => Ok(Identity::Router),
+            "router" => Ok(Identity::ROUTER),
+            _ if s.starts_with("router-") => RouterName::new(&s["router-".len()..])
+                .map(Identity::Router)
+                .map_err(|_| ParseIdentityError(s.to_owned())),
             _ => s
                 .strip_prefix("node-")
                 // Only the canonical spelling: `node-03` or `node-+3` would name a certificate
@@ -88,7 +158,11 @@ mod tests {
 
     #[test]
     fn common_names_round_trip() {
-        for who in all(12) {
+        let routers = [
+            RouterName::new("a").unwrap(),
+            RouterName::new("host-2").unwrap(),
+        ];
+        for who in all(12, &[]).into_iter().chain(all(3, &routers)) {
             let cn = who.common_name();
             assert_eq!(cn, who.to_string());
             assert_eq!(cn.parse::<Identity>(), Ok(who));
@@ -98,11 +172,27 @@ mod tests {
 
     #[test]
     fn all_lists_services_then_nodes() {
-        let all = all(2);
+        let named = all(
+            1,
+            &[RouterName::new("a").unwrap(), RouterName::new("b").unwrap()],
+        );
+        let names: Vec<String> = named.iter().map(Identity::common_name).collect();
+        assert_eq!(
+            names,
+            [
+                "router-a",
+                "router-b",
+                "control",
+                "dashboard",
+                "observer",
+                "node-1"
+            ]
+        );
+        let all = all(2, &[]);
         assert_eq!(
             all,
             [
-                Identity::Router,
+                Identity::ROUTER,
                 Identity::Control,
                 Identity::Dashboard,
                 Identity::Observer,
@@ -115,8 +205,22 @@ mod tests {
     #[test]
     fn rejects_other_names() {
         for bad in [
-            "", "node-0", "node-", "node-03", "node-+3", "node--1", "node-x", "Node-1", "ctrl",
+            "",
+            "node-0",
+            "node-",
+            "node-03",
+            "node-+3",
+            "node--1",
+            "node-x",
+            "Node-1",
+            "ctrl",
             "router ",
+            "router-",
+            "router-A",
+            "router--a",
+            "router-a-",
+            "router-a.b",
+            "router-abcdefghijklmnopqrstuvwxy",
         ] {
             assert!(bad.parse::<Identity>().is_err(), "{bad:?} parsed");
         }

@@ -31,5 +31,5 @@ pub use certs::{CertOptions, DEFAULT_VALID_DAYS, Generated, generate, generate_i
 pub use check::{CertInfo, check_identity};
 pub use error::CertError;
 pub use files::{ACL_FILE, CA_CERT, CA_KEY, CERT_FILE, KEY_FILE, TOKEN_FILE};
-pub use identity::{Identity, ParseIdentityError};
+pub use identity::{Identity, ParseIdentityError, RouterName};
 pub use zenoh_tls::{Role, TlsFiles, tls_files, zenoh_tls_inserts};

@@ -44,10 +44,13 @@ pub fn tls_files(dir: &Path, who: &Identity) -> TlsFiles {
 /// Which side of the TLS links a process is on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Role {
-    /// The router: it listens and presents a server certificate.
+    /// It listens and presents a server certificate.
     Listener,
-    /// Everyone else: connects to the router and presents a client certificate.
+    /// Everyone but the routers: connects to a router and presents a client certificate.
     Client,
+    /// A router of a mesh: it listens for its clients and connects to the other routers,
+    /// presenting its certificate both ways.
+    Router,
 }
 
 /// A path as a JSON5 string (lossy for a non-UTF-8 path, which zenoh could not take anyway).
@@ -59,22 +62,31 @@ fn json_path(path: &Path) -> String {
 /// mutual TLS, for `zenoh::Config::insert_json5` in this order.
 pub fn zenoh_tls_inserts(files: &TlsFiles, role: Role) -> Vec<(String, String)> {
     const TLS: &str = "transport/link/tls";
-    let (cert_key, key_key) = match role {
-        Role::Listener => ("listen_certificate", "listen_private_key"),
-        Role::Client => ("connect_certificate", "connect_private_key"),
+    let pairs: &[(&str, &str)] = match role {
+        Role::Listener => &[("listen_certificate", "listen_private_key")],
+        Role::Client => &[("connect_certificate", "connect_private_key")],
+        Role::Router => &[
+            ("listen_certificate", "listen_private_key"),
+            ("connect_certificate", "connect_private_key"),
+        ],
     };
-    vec![
+    let mut inserts = vec![
         (
             "transport/link/protocols".to_owned(),
             r#"["tls"]"#.to_owned(),
         ),
         (format!("{TLS}/root_ca_certificate"), json_path(&files.ca)),
-        (format!("{TLS}/{cert_key}"), json_path(&files.cert)),
-        (format!("{TLS}/{key_key}"), json_path(&files.key)),
+    ];
+    for (cert_key, key_key) in pairs {
+        inserts.push((format!("{TLS}/{cert_key}"), json_path(&files.cert)));
+        inserts.push((format!("{TLS}/{key_key}"), json_path(&files.key)));
+    }
+    inserts.extend([
         (format!("{TLS}/enable_mtls"), "true".to_owned()),
         (format!("{TLS}/verify_name_on_connect"), "true".to_owned()),
         (format!("{TLS}/close_link_on_expiration"), "true".to_owned()),
-    ]
+    ]);
+    inserts
 }
 
 #[cfg(test)]
@@ -88,7 +100,7 @@ mod tests {
             cert: PathBuf::from("/certs/node-1/cert \"q\".pem"),
             key: PathBuf::from("/certs/node-1/key.pem"),
         };
-        for role in [Role::Listener, Role::Client] {
+        for role in [Role::Listener, Role::Client, Role::Router] {
             let inserts = zenoh_tls_inserts(&files, role);
             for (_, value) in &inserts {
                 serde_json::from_str::<Value>(value).expect("valid JSON");
@@ -112,6 +124,15 @@ mod tests {
                 Some(Value::Bool(true))
             );
             let (cert, key, absent) = match role {
+                Role::Router => {
+                    for k in ["listen_certificate", "connect_certificate"] {
+                        assert_eq!(
+                            get(&format!("transport/link/tls/{k}")),
+                            Some(Value::from("/certs/node-1/cert \"q\".pem"))
+                        );
+                    }
+                    continue;
+                }
                 Role::Listener => (
                     "listen_certificate",
                     "listen_private_key",

@@ -110,7 +110,7 @@ fn every_identity_gets_valid_files() {
     assert!(generated.written.iter().all(|p| p.is_file()));
     let now = SystemTime::now();
 
-    for who in identity::all(5) {
+    for who in identity::all(5, &[]) {
         let files = tls_files(&dir, &who);
         let sub = dir.join(who.common_name());
         assert_eq!(
@@ -140,12 +140,12 @@ fn every_identity_gets_valid_files() {
         }
         let extra = webpki_verify(&files, KeyUsage::server_auth(), Some("10.1.2.3"));
         let control = webpki_verify(&files, KeyUsage::server_auth(), Some("control"));
-        let served = matches!(who, Identity::Router | Identity::Control);
+        let served = matches!(who, Identity::Router(_) | Identity::Control);
         assert_eq!(extra.is_ok(), served, "{who}: {extra:?}");
         assert_eq!(control.is_ok(), served || who == Identity::Control, "{who}");
     }
     webpki_verify(
-        &tls_files(&dir, &Identity::Router),
+        &tls_files(&dir, &Identity::ROUTER),
         KeyUsage::server_auth(),
         Some("ctl.example.org"),
     )
@@ -173,7 +173,7 @@ fn every_identity_gets_valid_files() {
 
     let acl = fs::read_to_string(dir.join("acl.json5")).expect("acl");
     let acl: serde_json::Value = serde_json::from_str(&acl).expect("JSON");
-    assert_eq!(acl, access_control("paper", 5));
+    assert_eq!(acl, access_control("paper", 5, &[]));
     assert_eq!(acl["subjects"].as_array().map(Vec::len), Some(3 + 5));
     assert!(!dir.join(".ca.pem.tmp").exists());
 }
@@ -372,7 +372,7 @@ fn bad_options_are_refused() {
 
 #[test]
 fn the_inserts_point_at_the_files() {
-    let files = tls_files(Path::new("/certs"), &Identity::Router);
+    let files = tls_files(Path::new("/certs"), &Identity::ROUTER);
     let inserts = zenoh_tls_inserts(&files, Role::Listener);
     for (key, value) in &inserts {
         let value: serde_json::Value = serde_json::from_str(value).expect("JSON");

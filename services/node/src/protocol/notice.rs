@@ -80,6 +80,11 @@ impl Notice {
         }
     }
 
+    /// Whether it says a neighbour left (not news while the node itself stops).
+    pub fn is_departure(&self) -> bool {
+        matches!(self, Self::Live { live: false, .. })
+    }
+
     /// Whether the line is a warning (refusals, a failed switch) rather than information.
     pub fn is_warning(&self) -> bool {
         self.warning().is_some() || matches!(self, Self::SwitchFailed { .. })
