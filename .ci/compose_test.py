@@ -27,6 +27,8 @@ NODES = 7
 ROUTERS = ["router-a", "router-b"]
 SERVICES = ROUTERS + ["control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]
 PORT_B = os.environ["ZENOH_PORT_B"]
+# a link silent this long is dead (services/node/src/router_link.rs, LEASE)
+LEASE = 3.0
 START = time.time()
 CERTS = tempfile.mkdtemp(prefix="diffusion-compose-certs-")
 TLS = None  # the SSL context trusting the deployment's CA, once fetched
@@ -104,6 +106,29 @@ def get(path):
 
 def live():
     return [get(f"/v1/nodes/{k}").get("live") or {} for k in range(1, NODES + 1)]
+
+
+def live_inside():
+    """`live()` asked from inside the control container (its loopback): during the flood of the
+    published API port, whose connections all come from Docker's proxy, as the test's own
+    would, this is a client from another address."""
+    out = []
+    for k in range(1, NODES + 1):
+        r = subprocess.run(["docker", "exec", container("control"), "/usr/local/bin/diffusion",
+                            "probe", f"https://127.0.0.1:8080/v1/nodes/{k}", "--ca",
+                            "/certs/control/ca.pem", "--timeout-secs", "5", "--body"],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.exit(f"GET /v1/nodes/{k} from inside control during the flood: {r.stderr}")
+        node = json.loads(r.stdout).get("live") or {}
+        node["_t"] = time.time()  # when it was read, for rates
+        out.append(node)
+    return out
+
+
+def rate(a, b):
+    """Node-iterations per second between two `live_inside()` readings."""
+    return sum((y["seq"] - x["seq"]) / (y["_t"] - x["_t"]) for x, y in zip(a, b))
 
 
 def wait(what, cond, timeout):
@@ -205,8 +230,10 @@ def outage(what, action, bound, steady):
     """Runs `action` (a router lost), then samples the network until every node has been
     heard from again through the routers left: the time that took, and the worst network MSD
     over it and the 5 s after."""
-    t0 = time.time()
     action()
+    # from when the fault is in place (docker's command returned): telemetry sent before it
+    # still arrives for a moment and must not count as heard through another router
+    t0 = time.time()
     worst, back = steady, None
     while time.time() - t0 < bound + 5:
         l = try_live()
@@ -220,6 +247,10 @@ def outage(what, action, bound, steady):
         time.sleep(0.2)
     if back is None or back > bound:
         print(dc("logs", "--tail", "20", check=False))
+        l = try_live() or []
+        log("control's view: " + ", ".join(
+            f"node {k}: alive {x.get('alive')}, last seen {x.get('last_seen_secs', -1):.1f} s ago"
+            for k, x in enumerate(l, 1)))
         sys.exit(f"{what}: not every node heard from again within {bound} s ({back})")
     log(f"{what}: every node heard from again after {back:.1f} s; network MSD {steady:.2f} dB "
         f"before, worst {worst:.2f} dB (+{worst - steady:.2f} dB)")
@@ -236,11 +267,15 @@ def restarts():
 def routers_and_floods(running):
     """No single point of failure, no lockout: each router lost in turn, both lost, floods."""
     net = f"{PROJECT}_default"
+    # from a converged network, so that an excursion means something
+    wait("all 7 converged before the router outages", lambda: converged(range(1, 8), -15.0), 120)
     steady = network_msd_db(live())
     before = restarts()
     resyncs = [x.get("resyncs", 0) for x in live()]
     # router-a killed (its sockets reset): its clients link through router-b
-    outage("router-a killed", lambda: docker("kill", container("router-a")), 5.0, steady)
+    # bounds: 3 s (kill) and the lease + 2 s (disconnect), plus one telemetry period (0.5 s)
+    # for the node to be heard of through its new router
+    outage("router-a killed", lambda: docker("kill", container("router-a")), 3.5, steady)
     status, body = request("PATCH", "/v1/network", {"mu": 0.28})
     if status != 200 or body["outcome"]["applied"] != list(range(1, NODES + 1)):
         sys.exit(f"PATCH during router-a's outage: {status} {body}")
@@ -253,8 +288,9 @@ def routers_and_floods(running):
     # router-b cut off the network (no reset: its clients find out when the lease expires)
     steady = network_msd_db(live())
     outage("router-b disconnected", lambda: docker("network", "disconnect", net,
-                                                   container("router-b")), 14.0, steady)
-    docker("network", "connect", net, container("router-b"))
+                                                   container("router-b")), LEASE + 2.5, steady)
+    # a container connected by hand keeps only its container name: its service name is an alias
+    docker("network", "connect", "--alias", "router-b", net, container("router-b"))
     # both routers down for 20 s: nothing exits, everyone reports it, and cooperation
     # resumes within 5 s of one router's return
     dc("stop", "-t", "5", "router-a", "router-b")
@@ -289,10 +325,12 @@ def routers_and_floods(running):
     # and stalled TLS handshakes, re-opened as fast as they are closed. Node 4, restarted
     # meanwhile, links; the others keep their rate; the API answers requests from elsewhere.
     wait("all 7 converged before the flood", lambda: converged(range(1, 8), -10.0), 120)
-    a = live()
+    # asked the way it is asked under the flood (from inside control), so both rates are
+    # taken over the same span
+    a = live_inside()
     time.sleep(4)
-    b = live()
-    quiet = sum(y["seq"] - x["seq"] for x, y in zip(a, b)) / 4.0
+    b = live_inside()
+    quiet = rate(a, b)
     flood = subprocess.Popen(
         [sys.executable, ".ci/flood.py", "--idle", "3000", "--stalled", "200", "--seconds", "40",
          "--target", f"127.0.0.1:{PORT}", "--target", f"127.0.0.1:{PORT_B}"],
@@ -303,21 +341,21 @@ def routers_and_floods(running):
         stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(5)
-        a = live()
+        a = live_inside()
         time.sleep(4)
-        b = live()
-        flooded = sum(y["seq"] - x["seq"] for x, y in zip(a, b)) / 4.0
+        b = live_inside()
+        flooded = rate(a, b)
         log(f"under the flood the nodes iterate at {flooded:.0f} node-iterations/s "
             f"against {quiet:.0f} before ({100 * flooded / quiet:.0f} %)")
         if flooded < 0.9 * quiet:
             sys.exit("the flood cost the linked nodes more than 10 % of their rate")
         dc("stop", "-t", "10", "node4")
-        wait("node 4 gone", lambda: not live()[3].get("alive"), 30)
+        wait("node 4 gone", lambda: not live_inside()[3].get("alive"), 30)
         t0 = time.time()
         dc("start", "node4")
         wait("node 4 back during the flood", lambda: (
             lambda l: l[3].get("alive") and l[3].get("last_seen_secs", 1e9) < time.time() - t0
-            and l)(live()), 60)
+            and l)(live_inside()), 60)
         log(f"node 4 restarted during the flood: heard from {time.time() - t0:.1f} s after its start")
         ok, asked = 0, 40
         for _ in range(asked):

@@ -1,7 +1,9 @@
 //! `diffusion probe TARGET`: a health check for containers whose image holds nothing but the
 //! `diffusion` binary (no shell, no curl). `http://...` must answer 2xx; `tcp/HOST:PORT` (a
 //! zenoh endpoint) must accept a TCP connection. Exit 0 when healthy, 1 otherwise, with the
-//! reason on stderr.
+//! reason on stderr. `--body` prints what an `http(s)://` target answered, so that a JSON
+//! endpoint can be read from inside such a container (`docker exec ... diffusion probe
+//! https://127.0.0.1:8080/v1/nodes/4 --ca ... --body`).
 
 use std::net::ToSocketAddrs;
 use std::time::Duration;
@@ -19,6 +21,9 @@ pub struct Args {
     /// `ca.pem` (default: the public web CAs).
     #[arg(long, value_name = "FILE")]
     ca: Option<std::path::PathBuf>,
+    /// For an `http(s)://` target: print the response body on stdout.
+    #[arg(long)]
+    body: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -70,6 +75,13 @@ pub fn run(args: Args) -> Result<()> {
         .map_err(|e| anyhow!("{}: {e}", args.target))?;
     let status = response.status();
     if status.is_success() {
+        if args.body {
+            let text = response
+                .into_body()
+                .read_to_string()
+                .map_err(|e| anyhow!("{}: the body: {e}", args.target))?;
+            println!("{text}");
+        }
         Ok(())
     } else {
         bail!("{}: {status}", args.target)

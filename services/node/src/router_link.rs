@@ -33,18 +33,41 @@ pub const REMIND_EVERY: Duration = Duration::from_secs(10);
 /// How often [`watch`] looks at the session's routers.
 pub const WATCH_EVERY: Duration = Duration::from_millis(100);
 
-/// The zenoh setting that makes a client's own reconnection bounded like [`open_client`]'s:
-/// retries start after [`RETRY_FIRST`] and are at most [`RETRY_MAX`] apart (zenoh's
-/// `connect/retry` is one object: its keys cannot be set one by one while it is unset).
-pub fn retry_settings() -> [(&'static str, String); 1] {
-    [(
-        "connect/retry",
-        format!(
-            r#"{{"period_init_ms": {}, "period_max_ms": {}, "period_increase_factor": 2}}"#,
-            RETRY_FIRST.as_millis(),
-            RETRY_MAX.as_millis()
+/// A link that carries nothing (not even a keep-alive, sent every quarter of it) for this
+/// long is declared dead, so a router whose host goes silent (unplugged, partitioned: no
+/// reset ever comes) is left within `LEASE + RETRY_MAX` for another one. Zenoh's default is
+/// 10 s: a silent router then cut its clients off the network for 12 s, which a converged
+/// network pays for in MSD. A keep-alive every 0.75 s is 4 small messages a second per link.
+pub const LEASE: Duration = Duration::from_secs(3);
+
+/// How long one try to open a link (name lookup, TCP, TLS, zenoh's open) may take. Zenoh tries
+/// the listed routers one after the other, the lost one first, and its default of 10 s let a
+/// router that vanished (a killed container: its name no longer resolves, the lookup goes on
+/// and on; a silent host: the SYN is never answered) hold every client it had for 10 s before
+/// the next router was even tried. A handshake on a LAN takes milliseconds.
+pub const OPEN_TIMEOUT: Duration = Duration::from_millis(1500);
+
+/// The zenoh settings that make a lost link found and replaced in bounded time: a client's own
+/// reconnection bounded like [`open_client`]'s (retries start after [`RETRY_FIRST`] and are at
+/// most [`RETRY_MAX`] apart; zenoh's `connect/retry` is one object: its keys cannot be set one
+/// by one while it is unset), the links' [`LEASE`] and each try's [`OPEN_TIMEOUT`].
+pub fn retry_settings() -> [(&'static str, String); 4] {
+    [
+        (
+            "connect/retry",
+            format!(
+                r#"{{"period_init_ms": {}, "period_max_ms": {}, "period_increase_factor": 2}}"#,
+                RETRY_FIRST.as_millis(),
+                RETRY_MAX.as_millis()
+            ),
         ),
-    )]
+        ("transport/link/tx/lease", LEASE.as_millis().to_string()),
+        ("transport/link/tx/keep_alive", "4".to_string()),
+        (
+            "transport/unicast/open_timeout",
+            OPEN_TIMEOUT.as_millis().to_string(),
+        ),
+    ]
 }
 
 /// What a client knows of its router link, shared with its health endpoint and metrics.
@@ -193,9 +216,14 @@ pub async fn watch(
         match router {
             Some(zid) => {
                 let was_down = link.status();
-                if link.set(true, format!("router {zid}"))
-                    && was_down.losses + was_down.failed_opens > 0
-                {
+                let now = format!("router {zid}");
+                if was_down.linked && was_down.detail != now {
+                    // lost and replaced between two looks (a reset link fails over in
+                    // milliseconds): a loss all the same
+                    link.losses.fetch_add(1, Ordering::Relaxed);
+                    tracing::info!("{who}: now linked to {now} (was {})", was_down.detail);
+                    link.set(true, now);
+                } else if link.set(true, now) && was_down.losses + was_down.failed_opens > 0 {
                     tracing::info!(
                         "{who}: linked to router {zid} again after {:.1} s",
                         was_down.for_secs
