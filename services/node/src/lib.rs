@@ -303,6 +303,7 @@ pub async fn run_node(
     );
     shell.progress = spec.progress.clone();
     shell.stopping = shutdown.clone();
+    shell.finish_at = spec.iterations;
     match spec.mode {
         Mode::Lockstep => lockstep::run(session, &spec, shell, queues, feed, shutdown).await,
         Mode::FreeRunning { rate_hz } => {

@@ -41,6 +41,9 @@ pub(crate) struct Shell {
     /// Once cancelled (the node is stopping), neighbours leaving is not news: said at debug
     /// level, so a clean stop of a whole network is quiet.
     pub stopping: tokio_util::sync::CancellationToken,
+    /// The iterations of a bounded run: a neighbour whose telemetry reported all of them and
+    /// then leaves has finished, which is not news either (said at debug level).
+    pub finish_at: Option<u64>,
 }
 
 impl Shell {
@@ -62,6 +65,7 @@ impl Shell {
             progress: None,
             warnings: Warnings::default(),
             stopping: tokio_util::sync::CancellationToken::new(),
+            finish_at: None,
         }
     }
 
@@ -81,12 +85,25 @@ impl Shell {
                         .warn(slot, kind, || format!("node {id}: {notice}"));
                 }
                 None if notice.is_warning() => warn!("node {id}: {notice}"),
-                None if self.stopping.is_cancelled() && notice.is_departure() => {
+                None if notice.is_departure()
+                    && (self.stopping.is_cancelled() || self.finished(&notice)) =>
+                {
                     tracing::debug!("node {id}: {notice}")
                 }
                 None => info!("node {id}: {notice}"),
             }
         }
+    }
+
+    /// Whether `notice` is about a neighbour that reported the last iteration of a bounded run.
+    fn finished(&self, notice: &crate::protocol::Notice) -> bool {
+        let (Some(n), crate::protocol::Notice::Live { k, .. }) = (self.finish_at, notice) else {
+            return false;
+        };
+        self.proto
+            .slot(*k)
+            .and_then(|slot| self.links.reported.get(slot))
+            .is_some_and(|r| r.load(std::sync::atomic::Ordering::Relaxed) >= n)
     }
 
     /// Whether fault injection cuts the link between nodes `a` and `b`.

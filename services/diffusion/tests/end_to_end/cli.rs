@@ -460,6 +460,8 @@ fn run_stops_after_its_iterations() {
         "one network MSD value per iteration: {out}"
     );
     assert!(out.contains("saved to"), "{out}");
+    // neighbours that finished their rounds leaving is not news: a run that ends is quiet
+    assert!(!err.contains("is gone"), "{err}");
     assert!(
         std::fs::metadata(&rrd).unwrap().len() > 1000,
         "a recording was written"
@@ -493,6 +495,8 @@ fn run_without_a_viewer_serves_the_web_viewer() {
     assert!(err.contains("dashboard: open http://127.0.0.1:"), "{err}");
     assert!(out.contains("full: network MSD"), "{out}");
     assert!(out.contains("dashboard: "), "{out}");
+    // free-running nodes finish one after the other: the others do not announce it
+    assert!(!err.contains("is gone"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     let _ = std::fs::remove_dir_all(&empty);
 }

@@ -154,7 +154,8 @@ impl Protocol {
         self.peers.len()
     }
 
-    fn slot(&self, k: usize) -> Option<usize> {
+    /// The slot of neighbour `k` (0-based), if it is one.
+    pub fn slot(&self, k: usize) -> Option<usize> {
         self.peers.iter().position(|p| p.k == k)
     }
 
