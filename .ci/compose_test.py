@@ -226,10 +226,24 @@ def heard_since(t0):
     return all(x.get("alive") and x.get("last_seen_secs", 1e9) < gone for x in l) and l
 
 
-def outage(what, action, bound, steady):
+def worst_msd(seconds):
+    """The worst network MSD sampled every 0.2 s for `seconds` (the statistic an outage is
+    held to: a steady network's samples fluctuate by a few dB too)."""
+    worst, end = -1e9, time.time() + seconds
+    while time.time() < end:
+        l = try_live()
+        m = network_msd_db(l) if l else None
+        if m is not None:
+            worst = max(worst, m)
+        time.sleep(0.2)
+    return worst
+
+
+def outage(what, action, bound):
     """Runs `action` (a router lost), then samples the network until every node has been
     heard from again through the routers left: the time that took, and the worst network MSD
-    over it and the 5 s after."""
+    over it and the 5 s after, against the worst over the 8 s before."""
+    steady = worst_msd(8.0)
     action()
     # from when the fault is in place (docker's command returned): telemetry sent before it
     # still arrives for a moment and must not count as heard through another router
@@ -252,8 +266,8 @@ def outage(what, action, bound, steady):
             f"node {k}: alive {x.get('alive')}, last seen {x.get('last_seen_secs', -1):.1f} s ago"
             for k, x in enumerate(l, 1)))
         sys.exit(f"{what}: not every node heard from again within {bound} s ({back})")
-    log(f"{what}: every node heard from again after {back:.1f} s; network MSD {steady:.2f} dB "
-        f"before, worst {worst:.2f} dB (+{worst - steady:.2f} dB)")
+    log(f"{what}: every node heard from again after {back:.1f} s; worst network MSD "
+        f"{worst:.2f} dB against {steady:.2f} dB over 8 s before (+{worst - steady:.2f} dB)")
     if worst > steady + 3.0:
         sys.exit(f"{what}: the MSD excursion {worst - steady:.2f} dB is over 3 dB")
     return back
@@ -269,13 +283,12 @@ def routers_and_floods(running):
     net = f"{PROJECT}_default"
     # from a converged network, so that an excursion means something
     wait("all 7 converged before the router outages", lambda: converged(range(1, 8), -15.0), 120)
-    steady = network_msd_db(live())
     before = restarts()
     resyncs = [x.get("resyncs", 0) for x in live()]
     # router-a killed (its sockets reset): its clients link through router-b
     # bounds: 3 s (kill) and the lease + 2 s (disconnect), plus one telemetry period (0.5 s)
     # for the node to be heard of through its new router
-    outage("router-a killed", lambda: docker("kill", container("router-a")), 3.5, steady)
+    outage("router-a killed", lambda: docker("kill", container("router-a")), 3.5)
     status, body = request("PATCH", "/v1/network", {"mu": 0.28})
     if status != 200 or body["outcome"]["applied"] != list(range(1, NODES + 1)):
         sys.exit(f"PATCH during router-a's outage: {status} {body}")
@@ -286,9 +299,8 @@ def routers_and_floods(running):
     after = [x.get("resyncs", 0) for x in live()]
     log(f"router-a back; resyncs over its outage {[b - a for a, b in zip(resyncs, after)]}")
     # router-b cut off the network (no reset: its clients find out when the lease expires)
-    steady = network_msd_db(live())
     outage("router-b disconnected", lambda: docker("network", "disconnect", net,
-                                                   container("router-b")), LEASE + 2.5, steady)
+                                                   container("router-b")), LEASE + 2.5)
     # a container connected by hand keeps only its container name: its service name is an alias
     docker("network", "connect", "--alias", "router-b", net, container("router-b"))
     # both routers down for 20 s: nothing exits, everyone reports it, and cooperation
@@ -406,6 +418,11 @@ def main():
     log(f"dashboard web viewer at {WEB}: 200, {len(page)} bytes")
     m = wait("full converges below -12 dB", lambda: converged(range(1, 8), -12.0), 180)
     log(f"converged under full: network MSD {m:.2f} dB")
+    # secure by default: the shipped network file names no resilience, and version 0 runs it
+    v0 = get("/v1/network")
+    if v0["version"] != 0 or v0["resilience"] != {"exclude": 1, "window": 100}:
+        sys.exit(f"version 0 without the deployment's resilience: {v0}")
+    log(f"version 0 runs resilience {v0['resilience']} (the deployment default)")
 
     # strangers: no certificate (plaintext to the TLS port; TLS trusting the CA but
     # presenting no certificate) see nothing
@@ -537,17 +554,15 @@ def main():
     routers_and_floods(running)
     running = get("/v1/network")["version"]
 
-    # a compromised node: resilience on, then node 3's container replaced by one of the same
-    # image and certificate that runs the red-team attack (config/docker/red-team.toml: from
-    # its first iteration it broadcasts -w_o through the running scheme's encoder). Its
-    # neighbours leave it out, the honest nodes keep converging; an honest node 3 is taken
-    # back
-    status, body = request("PATCH", "/v1/network", {"resilience": {"exclude": 1, "window": 100}})
-    if status != 200 or body["outcome"]["applied"] != list(range(1, 8)) \
-            or body["network"]["resilience"]["exclude"] != 1:
-        sys.exit(f"PATCH resilience: {status} {body}")
-    running = body["version"]
-    log(f"resilience {body['network']['resilience']} on every container: version {running}")
+    # a compromised node, with the shipped settings (resilience on since version 0, and never
+    # patched since): node 3's container replaced by one of the same image and certificate
+    # that runs the red-team attack (config/docker/red-team.toml: from its first iteration it
+    # broadcasts -w_o through the running scheme's encoder). Its neighbours leave it out, the
+    # honest nodes keep converging; an honest node 3 is taken back
+    current = get("/v1/network")
+    if current["resilience"]["exclude"] != 1:
+        sys.exit(f"resilience is not on before the attack: {current}")
+    log(f"resilience {current['resilience']} on every container (version {running})")
     honest = [1, 2, 4, 5, 6, 7]
     watchers = [1, 2, 5]  # node 3's neighbours on the paper network
     dc("stop", "-t", "15", "node3")

@@ -75,7 +75,11 @@ pub fn run(args: Args) -> Result<()> {
     // version 0 is what the nodes of this file run before any change
     options.telemetry_hz = file.node.telemetry_hz;
     let addr = args.api.clone().unwrap_or_else(|| section.listen.clone());
-    let scenario = Arc::new(file.scenario()?);
+    let (scenario, notice) = file.deployment_scenario()?;
+    if let Some(notice) = notice {
+        eprintln!("diffusion control: {notice}");
+    }
+    let scenario = Arc::new(scenario);
     let scheme = file.scheme_index(&scenario)?;
     // a state file that cannot be used is one line before anything starts (the service
     // loads it again once its zenoh session is open)

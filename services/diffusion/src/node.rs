@@ -43,7 +43,11 @@ pub fn run(args: Args) -> Result<()> {
     if args.iterations.is_some() {
         file.iterations = args.iterations;
     }
-    let scenario = Arc::new(file.scenario()?);
+    let (scenario, notice) = file.deployment_scenario()?;
+    if let Some(notice) = notice {
+        eprintln!("diffusion node {}: {notice}", args.id);
+    }
+    let scenario = Arc::new(scenario);
     let mut spec = file.node_spec(scenario, args.id)?;
     spec.red_team = args.red_team_attack;
     let who = diffusion_security::Identity::Node(args.id);

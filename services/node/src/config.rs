@@ -12,6 +12,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use diffusion_estimator::limits::InputLimits;
+use diffusion_estimator::resilience::{Resilience, ResilienceBody};
 use diffusion_estimator::{ConfigError, Scenario};
 use serde::Deserialize;
 use thiserror::Error;
@@ -71,6 +72,14 @@ pub struct NetworkFile {
     /// the `(k-1) mod R`-th, so the nodes are spread over the routers).
     #[serde(default)]
     pub routers: std::collections::BTreeMap<String, String>,
+    /// The resilient combination of the deployment: `resilience = {exclude = F, window = W}`,
+    /// or `resilience = "off"`. Absent: [`DEPLOYMENT_RESILIENCE`] wherever every node has
+    /// more neighbours than it leaves out, and off (with a one-line notice) where one has
+    /// not. Applied to every cooperating scheme of the scenario that sets none itself
+    /// ([`deployment_scenario`](Self::deployment_scenario)); a bare scenario (`diffusion
+    /// simulate`, `diffusion run`) keeps its own schemes.
+    #[serde(default)]
+    pub resilience: Option<ResilienceSetting>,
     /// What a node accepts from the network (`max_abs_value`, `max_seq_jump`,
     /// `max_version_jump`; the defaults of [`InputLimits`]).
     #[serde(default)]
@@ -90,6 +99,24 @@ pub struct NetworkFile {
     /// The file's name, for errors.
     #[serde(skip)]
     origin: String,
+}
+
+/// A deployment's resilience unless its network file says otherwise: each node leaves its
+/// worst neighbour out, scored over its last 100 samples. A neighbour holding a valid
+/// certificate that lies then costs the honest nodes 0.7 dB instead of 19 dB (the compose
+/// test's red-team step), at almost no cost without an attack (the margin of
+/// [`Resilience::margin`](diffusion_estimator::resilience::Resilience::margin)).
+pub const DEPLOYMENT_RESILIENCE: Resilience = Resilience {
+    exclude: 1,
+    window: diffusion_estimator::resilience::DEFAULT_WINDOW,
+};
+
+/// The network file's `resilience` key: `"off"` or `{exclude = F, window = W}`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum ResilienceSetting {
+    Word(String),
+    Set(ResilienceBody),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -266,15 +293,72 @@ impl NetworkFile {
         }
     }
 
-    /// The scenario the file names.
+    /// The scenario the file names, as the deployment runs it (with its resilience:
+    /// [`deployment_scenario`](Self::deployment_scenario)).
     pub fn scenario(&self) -> Result<Scenario, ConfigFileError> {
+        self.deployment_scenario().map(|(scenario, _)| scenario)
+    }
+
+    /// The scenario the file names with the deployment's resilience applied to every
+    /// cooperating scheme that sets none of its own, and, when the default
+    /// ([`DEPLOYMENT_RESILIENCE`]) does not fit the topology, the one line that says it runs
+    /// without (for `diffusion node` and `diffusion control` to print). A setting the file
+    /// gives explicitly that does not fit is an error.
+    pub fn deployment_scenario(&self) -> Result<(Scenario, Option<String>), ConfigFileError> {
         let name = match self.scenario.as_str() {
             builtin if diffusion_estimator::scenario::BUILT_IN.contains(&builtin) => {
                 builtin.to_string()
             }
             path => self.resolve(Path::new(path)).display().to_string(),
         };
-        Ok(Scenario::load(&name)?)
+        let mut scenario = Scenario::load(&name)?;
+        let t = &scenario.topology;
+        let degrees: Vec<(usize, usize)> =
+            (0..t.len()).map(|k| (k, t.neighbours(k).len())).collect();
+        let resilience = match &self.resilience {
+            Some(ResilienceSetting::Word(w)) if w == "off" => return Ok((scenario, None)),
+            Some(ResilienceSetting::Word(w)) => {
+                return Err(ConfigFileError::Invalid(format!(
+                    "resilience = \"{w}\": give \"off\" or {{exclude = F, window = W}}"
+                )));
+            }
+            Some(ResilienceSetting::Set(body)) => {
+                let r = body.resilience();
+                if r.window > diffusion_proto::MAX_RESILIENCE_WINDOW {
+                    return Err(ConfigFileError::Invalid(format!(
+                        "resilience.window = {} is over {} samples",
+                        r.window,
+                        diffusion_proto::MAX_RESILIENCE_WINDOW
+                    )));
+                }
+                r.check(degrees.iter().copied())
+                    .map_err(|e| ConfigFileError::Invalid(format!("network file: {e}")))?;
+                r
+            }
+            None => match DEPLOYMENT_RESILIENCE.check(degrees.iter().copied()) {
+                Ok(()) => DEPLOYMENT_RESILIENCE,
+                Err(e) => {
+                    let lonely: Vec<String> = degrees
+                        .iter()
+                        .filter(|(_, d)| *d <= DEPLOYMENT_RESILIENCE.exclude)
+                        .map(|(k, _)| (k + 1).to_string())
+                        .collect();
+                    let notice = format!(
+                        "resilience off: the default (leave the worst neighbour out) needs every node to have 2 neighbours or more, and node{} {} ha{} fewer ({e}); set `resilience` in the network file to silence this",
+                        if lonely.len() == 1 { "" } else { "s" },
+                        lonely.join(", "),
+                        if lonely.len() == 1 { "s" } else { "ve" },
+                    );
+                    return Ok((scenario, Some(notice)));
+                }
+            },
+        };
+        for spec in &mut scenario.schemes {
+            if spec.kind.cooperates() && !spec.resilience.is_on() {
+                spec.resilience = resilience;
+            }
+        }
+        Ok((scenario, None))
     }
 
     /// The index of the configured scheme in `scenario`.
@@ -512,6 +596,58 @@ mod tests {
         assert_eq!(spec.index, 2);
         assert_eq!(scenario.schemes[spec.scheme].label, "single-bit-sign");
         file.zenoh_config().unwrap();
+    }
+
+    #[test]
+    fn a_deployment_runs_resilience_where_the_topology_allows_it() {
+        let plain = |s: &Scenario| s.schemes.iter().all(|s| !s.resilience.is_on());
+        // the paper network: every node has 2 neighbours or more
+        let file = NetworkFile::from_toml("", "t", Path::new(".")).unwrap();
+        let (scenario, notice) = file.deployment_scenario().unwrap();
+        assert_eq!(notice, None);
+        for s in &scenario.schemes {
+            let expected = if s.kind.cooperates() {
+                DEPLOYMENT_RESILIENCE
+            } else {
+                Resilience::default()
+            };
+            assert_eq!(s.resilience, expected, "{}", s.label);
+        }
+        // the paper's reproduction keeps its plain schemes
+        assert!(plain(&Scenario::paper_fig3()));
+        // said otherwise
+        let file = NetworkFile::from_toml("resilience = \"off\"", "t", Path::new(".")).unwrap();
+        assert!(plain(&file.scenario().unwrap()));
+        let text = "resilience = {exclude = 1, window = 50}";
+        let file = NetworkFile::from_toml(text, "t", Path::new(".")).unwrap();
+        let scenario = file.scenario().unwrap();
+        let full = scenario.schemes.iter().find(|s| s.label == "full").unwrap();
+        assert_eq!(full.resilience.window, 50);
+        for (text, needle) in [
+            ("resilience = \"on\"", "give \"off\""),
+            ("resilience = {exclude = 2}", "leaves node"),
+            ("resilience = {exclude = 1, window = 5000}", "4096"),
+        ] {
+            let file = NetworkFile::from_toml(text, "t", Path::new(".")).unwrap();
+            let message = file.scenario().unwrap_err().to_string();
+            assert!(message.contains(needle), "{text}: {message}");
+        }
+        // node 1 with one neighbour: off, said in one line that names it
+        let dir = std::env::temp_dir().join(format!("diffusion-lonely-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let paper = std::fs::read_to_string(repo().join("scenarios/paper.toml")).unwrap();
+        assert!(paper.contains("[1, 3], "));
+        std::fs::write(dir.join("lonely.toml"), paper.replace("[1, 3], ", "")).unwrap();
+        let file = NetworkFile::from_toml("scenario = \"lonely.toml\"", "t", &dir).unwrap();
+        let (scenario, notice) = file.deployment_scenario().unwrap();
+        assert!(plain(&scenario));
+        let notice = notice.expect("a notice");
+        assert!(
+            notice.contains("resilience off") && notice.contains("node 1 has fewer"),
+            "{notice}"
+        );
+        assert!(!notice.contains('\n'));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

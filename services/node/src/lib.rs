@@ -62,7 +62,10 @@ use thiserror::Error;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-pub use config::{ConfigFileError, NetworkFile, SecuritySection, ZenohSection};
+pub use config::{
+    ConfigFileError, DEPLOYMENT_RESILIENCE, NetworkFile, ResilienceSetting, SecuritySection,
+    ZenohSection,
+};
 pub use cpu::process_cpu_time;
 pub use diffusion_proto::Keys;
 pub use hooks::{Hooks, Inspection, ReplicaState};

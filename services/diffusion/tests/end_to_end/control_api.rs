@@ -208,12 +208,21 @@ apply_timeout_secs = 10.0
     wait_for(&format!("{base}/healthz"), Duration::from_secs(60), |v| {
         v["nodes_alive"] == 3
     });
+    // the network file names no resilience: a deployment runs the default from version 0
+    let (_, v0) = call("GET", &format!("{base}/v1/network"), None);
+    assert_eq!(v0["version"], 0, "{v0}");
+    assert_eq!(
+        v0["resilience"],
+        json!({"exclude": 1, "window": 100}),
+        "{v0}"
+    );
     let (status, body) = call(
         "PATCH",
         &format!("{base}/v1/network"),
         Some(json!({"scheme": {"name": "reduced-dim", "r": 2}, "mu": 0.2})),
     );
     assert_eq!(status, 200, "{body}");
+    assert_eq!(body["network"]["resilience"]["exclude"], 1, "{body}");
     assert_eq!(body["version"], 1);
     assert_eq!(body["outcome"]["applied"], json!([1, 2, 3]));
     assert_eq!(running_versions(&base, 3), vec![1; 3]);

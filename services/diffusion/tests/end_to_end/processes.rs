@@ -74,7 +74,11 @@ iterations = 300
 mode = "lockstep"
 "#,
     );
-    let scenario = Scenario::from_toml(SCENARIO, "triangle", "triangle").unwrap();
+    // the scenario as the deployment runs it: with the network file's default resilience
+    // (every node of the triangle has 2 neighbours), which the simulator runs too
+    let file = diffusion_node::NetworkFile::load(&d.join("network.toml")).unwrap();
+    let scenario = file.scenario().unwrap();
+    assert!(scenario.schemes[1].resilience.is_on());
     let mut trial = Trial::new(&scenario, scenario.seed);
     trial.run(300);
     for r in &reports {
