@@ -22,10 +22,9 @@ use crate::{WireError, pb};
 /// Largest network a configuration message describes.
 pub const MAX_CONFIG_NODES: usize = 1024;
 
-/// Largest resilience window a configuration asks for: a node keeps `W` squared errors per
-/// neighbour, so this bounds its memory (`(neighbours + 1) * W` values: 352 kB at 10
-/// neighbours).
-pub const MAX_RESILIENCE_WINDOW: usize = 4096;
+/// Largest resilience window a configuration asks for (the estimator's bound on a node's
+/// memory, [`MAX_WINDOW`](diffusion_estimator::resilience::MAX_WINDOW)).
+pub const MAX_RESILIENCE_WINDOW: usize = diffusion_estimator::resilience::MAX_WINDOW;
 
 /// Largest encoded `NetworkConfig` accepted, in bytes: the weights of every link of a
 /// complete graph of [`MAX_CONFIG_NODES`] nodes (its worst case), their `mu` and `sigma`, and

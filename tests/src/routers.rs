@@ -115,12 +115,7 @@ impl Routers {
 
     /// What a client whose share is `first` connects to: every router, from `first mod R`.
     pub(crate) fn connect_for(&self, first: usize) -> Vec<String> {
-        let all = self.endpoints();
-        if all.is_empty() {
-            return all;
-        }
-        let first = first % all.len();
-        all[first..].iter().chain(&all[..first]).cloned().collect()
+        diffusion_node::starting_from(&self.endpoints(), first)
     }
 
     pub(crate) fn len(&self) -> usize {

@@ -135,7 +135,7 @@ pub fn run(args: Args) -> Result<()> {
                 diffusion_control::RouterLinkHealth {
                     linked: s.linked,
                     losses: s.losses,
-                    problem: link.problem(),
+                    problem: s.problem(),
                 }
             }))
         });

@@ -54,9 +54,9 @@ async fn healthz(State((sources, id)): State<(Sources, usize)>) -> (StatusCode, 
     let p = sources.progress.get();
     let age = p.at.map(|t| t.elapsed());
     let iterating = age.is_some_and(|a| a < STALE);
-    let link = sources.link.get();
+    let link = sources.link.get().map(|l| l.status());
     // before the session opened there is no link yet either
-    let no_router = match link {
+    let no_router = match &link {
         Some(l) => l.problem(),
         None if sources.client => {
             Some("no zenoh router link yet: opening the session (retrying)".to_string())
@@ -76,7 +76,7 @@ async fn healthz(State((sources, id)): State<(Sources, usize)>) -> (StatusCode, 
         id,
         status,
         problem,
-        router_link_losses: link.map_or(0, |l| l.status().losses),
+        router_link_losses: link.map_or(0, |l| l.losses),
         iteration: p.iteration,
         msd: p.msd,
         config_version: p.config_version,

@@ -66,6 +66,8 @@ impl ResilienceBody {
 pub enum ResilienceError {
     #[error("resilience window must be at least 1 sample, got {0}")]
     Window(usize),
+    #[error("resilience window must be in 1..={MAX_WINDOW} samples, got {0}")]
+    WindowTooLarge(usize),
     #[error(
         "resilience exclude = {exclude} leaves node {node} no neighbour to combine with (it has {neighbours}): exclude must be below every node's neighbour count"
     )]
@@ -78,6 +80,10 @@ pub enum ResilienceError {
 
 /// The window of a resilience setting that leaves it out.
 pub const DEFAULT_WINDOW: usize = 100;
+
+/// Largest window a setting may ask for: a node keeps `W` squared errors per neighbour, so
+/// this bounds its memory (`(neighbours + 1) * W` values: 352 kB at 10 neighbours).
+pub const MAX_WINDOW: usize = 4096;
 
 impl Default for Resilience {
     /// Off (`F = 0`), with the default window.
@@ -113,6 +119,9 @@ impl Resilience {
     ) -> Result<(), ResilienceError> {
         if self.window == 0 {
             return Err(ResilienceError::Window(self.window));
+        }
+        if self.window > MAX_WINDOW {
+            return Err(ResilienceError::WindowTooLarge(self.window));
         }
         if self.exclude == 0 {
             return Ok(());

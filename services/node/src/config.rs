@@ -111,6 +111,20 @@ pub const DEPLOYMENT_RESILIENCE: Resilience = Resilience {
     window: diffusion_estimator::resilience::DEFAULT_WINDOW,
 };
 
+/// `endpoints` rotated to start from the `first mod len`-th: the order a client with share
+/// `first` tries the routers in, so that the clients spread over them.
+pub fn starting_from(endpoints: &[String], first: usize) -> Vec<String> {
+    if endpoints.is_empty() {
+        return Vec::new();
+    }
+    let first = first % endpoints.len();
+    endpoints[first..]
+        .iter()
+        .chain(&endpoints[..first])
+        .cloned()
+        .collect()
+}
+
 /// The network file's `resilience` key: `"off"` or `{exclude = F, window = W}`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
@@ -324,13 +338,6 @@ impl NetworkFile {
             }
             Some(ResilienceSetting::Set(body)) => {
                 let r = body.resilience();
-                if r.window > diffusion_proto::MAX_RESILIENCE_WINDOW {
-                    return Err(ConfigFileError::Invalid(format!(
-                        "resilience.window = {} is over {} samples",
-                        r.window,
-                        diffusion_proto::MAX_RESILIENCE_WINDOW
-                    )));
-                }
                 r.check(degrees.iter().copied())
                     .map_err(|e| ConfigFileError::Invalid(format!("network file: {e}")))?;
                 r
@@ -472,14 +479,10 @@ impl NetworkFile {
         }
         let endpoints: Vec<String> = self.routers.values().cloned().collect();
         let first = match who {
-            Identity::Node(k) => k.saturating_sub(1) % endpoints.len(),
+            Identity::Node(k) => k.saturating_sub(1),
             _ => 0,
         };
-        endpoints[first..]
-            .iter()
-            .chain(&endpoints[..first])
-            .cloned()
-            .collect()
+        starting_from(&endpoints, first)
     }
 
     /// Whether `[security]` is set.

@@ -64,7 +64,7 @@ use zenoh::Session;
 
 pub use config::{
     ConfigFileError, DEPLOYMENT_RESILIENCE, NetworkFile, ResilienceSetting, SecuritySection,
-    ZenohSection,
+    ZenohSection, starting_from,
 };
 pub use cpu::process_cpu_time;
 pub use diffusion_proto::Keys;

@@ -19,7 +19,6 @@
 //!   is down one reminder every [`REMIND_EVERY`].
 
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use tokio_util::sync::CancellationToken;
@@ -73,20 +72,9 @@ pub fn retry_settings() -> [(&'static str, String); 4] {
 /// What a client knows of its router link, shared with its health endpoint and metrics.
 #[derive(Debug)]
 pub struct RouterLink {
-    linked: AtomicBool,
-    /// Links lost since the service started.
-    losses: AtomicU64,
-    /// Failed tries to open the session.
-    failed_opens: AtomicU64,
-    state: Mutex<LinkState>,
-}
-
-#[derive(Debug)]
-struct LinkState {
-    /// When the current state (linked or not) began.
-    since: Instant,
-    /// Why there is no link (the last error), or which router it is.
-    detail: String,
+    /// The status (its `for_secs` filled in when read), and when its state (linked or not)
+    /// began.
+    state: Mutex<(LinkStatus, Instant)>,
 }
 
 /// A snapshot of a [`RouterLink`].
@@ -97,20 +85,53 @@ pub struct LinkStatus {
     pub for_secs: f64,
     /// The router's zid while linked; the reason while not.
     pub detail: String,
+    /// Links lost since the service started (a switch to another router between two looks
+    /// counts too).
     pub losses: u64,
+    /// Failed tries to open the session.
     pub failed_opens: u64,
+}
+
+impl LinkStatus {
+    /// The reason a health endpoint gives while there is no link (`None` while linked).
+    pub fn problem(&self) -> Option<String> {
+        (!self.linked).then(|| {
+            format!(
+                "no zenoh router link for {:.1} s: {} (retrying)",
+                self.for_secs, self.detail
+            )
+        })
+    }
+}
+
+/// What [`RouterLink::set`] changed.
+#[derive(Debug, Clone, PartialEq)]
+enum Change {
+    None,
+    Lost,
+    /// Linked again, after this long without.
+    Back {
+        after_secs: f64,
+    },
+    /// Linked through another router than at the last look (`from`: the one before).
+    Switched {
+        from: String,
+    },
 }
 
 impl Default for RouterLink {
     fn default() -> Self {
         Self {
-            linked: AtomicBool::new(false),
-            losses: AtomicU64::new(0),
-            failed_opens: AtomicU64::new(0),
-            state: Mutex::new(LinkState {
-                since: Instant::now(),
-                detail: "not opened yet".into(),
-            }),
+            state: Mutex::new((
+                LinkStatus {
+                    linked: false,
+                    for_secs: 0.0,
+                    detail: "not opened yet".into(),
+                    losses: 0,
+                    failed_opens: 0,
+                },
+                Instant::now(),
+            )),
         }
     }
 }
@@ -118,43 +139,55 @@ impl Default for RouterLink {
 impl RouterLink {
     /// Whether the client has a router now.
     pub fn linked(&self) -> bool {
-        self.linked.load(Ordering::Acquire)
+        self.status().linked
     }
 
     pub fn status(&self) -> LinkStatus {
-        let s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let state = self.state.lock().unwrap_or_else(|e| e.into_inner());
         LinkStatus {
-            linked: self.linked(),
-            for_secs: s.since.elapsed().as_secs_f64(),
-            detail: s.detail.clone(),
-            losses: self.losses.load(Ordering::Relaxed),
-            failed_opens: self.failed_opens.load(Ordering::Relaxed),
+            for_secs: state.1.elapsed().as_secs_f64(),
+            ..state.0.clone()
         }
     }
 
     /// The reason a health endpoint gives while there is no link (`None` while linked).
     pub fn problem(&self) -> Option<String> {
-        let s = self.status();
-        (!s.linked).then(|| {
-            format!(
-                "no zenoh router link for {:.1} s: {} (retrying)",
-                s.for_secs, s.detail
-            )
-        })
+        self.status().problem()
     }
 
-    /// Records a change; `true` when it is one (linked became unlinked or back).
-    fn set(&self, linked: bool, detail: String) -> bool {
-        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        let was = self.linked.swap(linked, Ordering::AcqRel);
-        if was != linked {
-            s.since = Instant::now();
-            if was {
-                self.losses.fetch_add(1, Ordering::Relaxed);
-            }
+    fn failed_open(&self, detail: String) {
+        self.state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .0
+            .failed_opens += 1;
+        self.set(false, detail);
+    }
+
+    /// Records what the client sees now: linked (`detail` names the router) or not (`detail`
+    /// says why). A link lost, or replaced by another router's, counts as a loss.
+    fn set(&self, linked: bool, detail: String) -> Change {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let (s, since) = &mut *state;
+        let change = match (s.linked, linked) {
+            (true, false) => Change::Lost,
+            (false, true) => Change::Back {
+                after_secs: since.elapsed().as_secs_f64(),
+            },
+            (true, true) if s.detail != detail => Change::Switched {
+                from: s.detail.clone(),
+            },
+            _ => Change::None,
+        };
+        if matches!(change, Change::Lost | Change::Switched { .. }) {
+            s.losses += 1;
         }
+        if s.linked != linked {
+            *since = Instant::now();
+        }
+        s.linked = linked;
         s.detail = detail;
-        was != linked
+        change
     }
 }
 
@@ -183,8 +216,7 @@ pub async fn open_client(
                 return Some(session);
             }
             Err(e) => {
-                link.failed_opens.fetch_add(1, Ordering::Relaxed);
-                link.set(false, format!("cannot reach {endpoints}: {e}"));
+                link.failed_open(format!("cannot reach {endpoints}: {e}"));
                 if reminded.is_none_or(|t| t.elapsed() >= REMIND_EVERY) {
                     tracing::warn!(
                         "{who}: no zenoh router reachable at {endpoints} ({e}); retrying every {:.1} s at most, not exiting",
@@ -213,38 +245,36 @@ pub async fn watch(
     let mut reminded = Instant::now();
     loop {
         let router = session.info().routers_zid().await.next();
-        match router {
-            Some(zid) => {
-                let was_down = link.status();
-                let now = format!("router {zid}");
-                if was_down.linked && was_down.detail != now {
-                    // lost and replaced between two looks (a reset link fails over in
-                    // milliseconds): a loss all the same
-                    link.losses.fetch_add(1, Ordering::Relaxed);
-                    tracing::info!("{who}: now linked to {now} (was {})", was_down.detail);
-                    link.set(true, now);
-                } else if link.set(true, now) && was_down.losses + was_down.failed_opens > 0 {
-                    tracing::info!(
-                        "{who}: linked to router {zid} again after {:.1} s",
-                        was_down.for_secs
-                    );
+        let (linked, detail) = match router {
+            Some(zid) => (true, format!("router {zid}")),
+            None => (false, "the router link was lost".to_string()),
+        };
+        match link.set(linked, detail.clone()) {
+            Change::Lost => {
+                tracing::warn!(
+                    "{who}: lost its zenoh router link; zenoh tries every listed router (at most {:.1} s apart)",
+                    RETRY_MAX.as_secs_f64()
+                );
+                reminded = Instant::now();
+            }
+            Change::Back { after_secs } => {
+                let s = link.status();
+                if s.losses + s.failed_opens > 0 {
+                    tracing::info!("{who}: linked to {detail} again after {after_secs:.1} s");
                 }
             }
-            None => {
-                if link.set(false, "the router link was lost".into()) {
-                    tracing::warn!(
-                        "{who}: lost its zenoh router link; zenoh tries every listed router (at most {:.1} s apart)",
-                        RETRY_MAX.as_secs_f64()
-                    );
-                    reminded = Instant::now();
-                } else if reminded.elapsed() >= REMIND_EVERY {
-                    tracing::warn!(
-                        "{who}: still no zenoh router link after {:.0} s; retrying",
-                        link.status().for_secs
-                    );
-                    reminded = Instant::now();
-                }
+            // lost and replaced between two looks (a reset link fails over in milliseconds)
+            Change::Switched { from } => {
+                tracing::info!("{who}: now linked to {detail} (was {from})");
             }
+            Change::None if !linked && reminded.elapsed() >= REMIND_EVERY => {
+                tracing::warn!(
+                    "{who}: still no zenoh router link after {:.0} s; retrying",
+                    link.status().for_secs
+                );
+                reminded = Instant::now();
+            }
+            Change::None => {}
         }
         tokio::select! {
             _ = shutdown.cancelled() => return,
@@ -262,19 +292,37 @@ mod tests {
         let link = RouterLink::default();
         assert!(!link.linked());
         assert!(link.problem().is_some_and(|p| p.contains("not opened yet")));
-        assert!(link.set(true, "router a".into()));
+        assert!(matches!(
+            link.set(true, "router a".into()),
+            Change::Back { .. }
+        ));
         assert_eq!(link.problem(), None);
-        assert!(!link.set(true, "router a".into()), "no change");
-        assert!(link.set(false, "lost".into()));
-        assert!(!link.set(false, "lost".into()), "no change");
+        assert_eq!(link.set(true, "router a".into()), Change::None, "no change");
+        assert_eq!(link.set(false, "lost".into()), Change::Lost);
+        assert_eq!(link.set(false, "lost".into()), Change::None, "no change");
         let s = link.status();
         assert_eq!((s.linked, s.losses), (false, 1));
         assert!(
             link.problem()
                 .is_some_and(|p| p.contains("lost") && p.contains("retrying"))
         );
-        assert!(link.set(true, "router b".into()));
+        assert!(matches!(
+            link.set(true, "router b".into()),
+            Change::Back { .. }
+        ));
         assert_eq!(link.status().losses, 1);
+        // another router between two looks: a loss too, and still linked
+        assert_eq!(
+            link.set(true, "router c".into()),
+            Change::Switched {
+                from: "router b".into()
+            }
+        );
+        let s = link.status();
+        assert_eq!((s.linked, s.losses, s.problem()), (true, 2, None));
+        link.failed_open("refused".into());
+        let s = link.status();
+        assert_eq!((s.linked, s.losses, s.failed_opens), (false, 3, 1));
     }
 
     #[test]
