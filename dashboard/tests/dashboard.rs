@@ -150,6 +150,7 @@ fn config(version: u64, kind: SchemeKind) -> WireConfig {
         weights: diffusion_proto::LinkWeights::of(s.weights.matrix(), &s.topology),
         telemetry_hz: None,
         resilience: Default::default(),
+        revoked: Vec::new(),
     }
 }
 
@@ -515,6 +516,71 @@ fn a_restarted_node_is_an_event_and_the_network_goes_on() {
         + msd_of(6, 1))
         / 7.0;
     assert!((at61 - 10.0 * mean.log10()).abs() < 1e-9);
+}
+
+/// A version that revokes node 3 is logged on `events/nodes`; node 3's telemetry stops
+/// counting in the network MSD until a later version takes it back.
+#[test]
+fn a_revocation_is_logged_and_the_revoked_node_stops_counting() {
+    let (mut logger, storage) = memory_logger(&Policy::default());
+    for t in 1..=20 {
+        for k in 1..=7 {
+            logger.telemetry(&telemetry(k, t), wall(t));
+        }
+    }
+    let mut revoking = config(1, SchemeKind::Full);
+    revoking.revoked = vec!["node-3".into(), "sensor-2".into()];
+    assert!(logger.config(&revoking, wall(20)));
+    for t in 21..=30 {
+        for k in 1..=7 {
+            let outcome = logger.telemetry(&telemetry(k, t), wall(t));
+            if k == 3 {
+                assert_eq!(outcome, Outcome::Refused(Refusal::Revoked));
+            }
+        }
+    }
+    // an older version arriving late changes nothing
+    assert!(logger.config(&config(0, SchemeKind::Full), wall(30)));
+    assert_eq!(
+        logger.telemetry(&telemetry(3, 31), wall(31)),
+        Outcome::Refused(Refusal::Revoked)
+    );
+    let back = config(2, SchemeKind::Full);
+    assert!(logger.config(&back, wall(31)));
+    assert_eq!(
+        logger.telemetry(&telemetry(3, 31), wall(31)),
+        Outcome::Logged
+    );
+    logger.finish(wall(32));
+    let r = recorded(storage.take());
+    let events: Vec<&String> = r.texts[entities::EVENTS_NODES]
+        .iter()
+        .map(|e| &e.1)
+        .collect();
+    for want in [
+        "node-3 revoked (configuration version 1)",
+        "sensor-2 revoked (configuration version 1)",
+        "node 3 left: its identity was revoked",
+        "node-3 is no longer revoked (configuration version 2)",
+    ] {
+        assert!(
+            events.iter().any(|e| e.starts_with(want)),
+            "{want}: {events:?}"
+        );
+    }
+    // at 30 the network MSD is the six others'
+    let at30 = r
+        .series(entities::NETWORK_MSD_DB)
+        .iter()
+        .find(|p| p.iteration == Some(30))
+        .expect("iteration 30")
+        .values[0];
+    let six = [1, 2, 4, 5, 6, 7]
+        .iter()
+        .map(|&k| msd_of(k, 30))
+        .sum::<f64>()
+        / 6.0;
+    assert!((at30 - 10.0 * six.log10()).abs() < 1e-9, "{at30} vs {six}");
 }
 
 /// `nodes/<k>/excluded` tells which neighbours a node's resilient combination leaves out,

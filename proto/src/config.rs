@@ -11,6 +11,7 @@
 
 use diffusion_estimator::node::NodeParams;
 use diffusion_estimator::resilience::Resilience;
+use diffusion_estimator::revocation;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::topology::Topology;
 use diffusion_estimator::weights::CombinationWeights;
@@ -26,11 +27,36 @@ pub const MAX_CONFIG_NODES: usize = 1024;
 /// memory, [`MAX_WINDOW`](diffusion_estimator::resilience::MAX_WINDOW)).
 pub const MAX_RESILIENCE_WINDOW: usize = diffusion_estimator::resilience::MAX_WINDOW;
 
+/// Most identities a configuration revokes: every node and as many other identities.
+pub const MAX_REVOKED: usize = 2 * MAX_CONFIG_NODES;
+
+/// Longest identity name a revoked set carries.
+const MAX_IDENTITY_NAME: usize = 64;
+
+/// Whether `name` has the form of an identity's common name (`node-3`, `sensor-2`,
+/// `dashboard`): 1 to 64 characters of `a-z`, `0-9` and `-`, starting with a letter. Which
+/// identities a deployment has is checked by the control service.
+pub fn is_identity_name(name: &str) -> bool {
+    (1..=MAX_IDENTITY_NAME).contains(&name.len())
+        && name.starts_with(|c: char| c.is_ascii_lowercase())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+}
+
+/// The node (0-based) an identity name is, when it is `node-<k>` with `k` in `1..=nodes`.
+fn node_of(name: &str, nodes: usize) -> Option<usize> {
+    let k: usize = name.strip_prefix("node-")?.parse().ok()?;
+    (1..=nodes).contains(&k).then(|| k - 1)
+}
+
 /// Largest encoded `NetworkConfig` accepted, in bytes: the weights of every link of a
 /// complete graph of [`MAX_CONFIG_NODES`] nodes (its worst case), their `mu` and `sigma`, and
 /// room for the framing.
-pub const MAX_CONFIG_BYTES: usize =
-    (MAX_CONFIG_NODES * MAX_CONFIG_NODES + 2 * MAX_CONFIG_NODES) * 8 + 4096;
+pub const MAX_CONFIG_BYTES: usize = (MAX_CONFIG_NODES * MAX_CONFIG_NODES + 2 * MAX_CONFIG_NODES)
+    * 8
+    + MAX_REVOKED * (MAX_IDENTITY_NAME + 2)
+    + 4096;
 
 /// The combination weights as the wire carries them: on the graph's links only.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,6 +149,9 @@ pub struct WireConfig {
     /// The resilient combination (off by default; `F` is checked against the graph in
     /// [`params`](Self::params)).
     pub resilience: Resilience,
+    /// The revoked identities, sorted, without repeats (checked against the graph in
+    /// [`params`](Self::params): no honest node left without a neighbour).
+    pub revoked: Vec<String>,
 }
 
 fn shape(what: &'static str, expected: usize, got: usize) -> Result<(), WireError> {
@@ -251,6 +280,29 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
                 Resilience { exclude, window }
             }
         };
+        if msg.revoked.len() > MAX_REVOKED {
+            return Err(WireError::Revoked(format!(
+                "{} identities, more than the limit of {MAX_REVOKED}",
+                msg.revoked.len()
+            )));
+        }
+        let mut revoked = msg.revoked;
+        if let Some(bad) = revoked.iter().find(|r| !is_identity_name(r)) {
+            return Err(WireError::Revoked(format!(
+                "`{}` is not an identity name",
+                bad.escape_debug().take(80).collect::<String>()
+            )));
+        }
+        if let Some(bad) = revoked
+            .iter()
+            .find(|r| r.starts_with("node-") && node_of(r, nodes).is_none())
+        {
+            return Err(WireError::Revoked(format!(
+                "`{bad}` is not a node of a network of {nodes}"
+            )));
+        }
+        revoked.sort_unstable();
+        revoked.dedup();
         Ok(Self {
             version: msg.version,
             nodes,
@@ -265,6 +317,7 @@ impl TryFrom<pb::NetworkConfig> for WireConfig {
             },
             telemetry_hz,
             resilience,
+            revoked,
         })
     }
 }
@@ -286,6 +339,7 @@ impl From<&WireConfig> for pb::NetworkConfig {
                 exclude: u32::try_from(c.resilience.exclude).unwrap_or(u32::MAX),
                 window: u32::try_from(c.resilience.window).unwrap_or(u32::MAX),
             }),
+            revoked: c.revoked.clone(),
         }
     }
 }
@@ -309,12 +363,24 @@ impl WireConfig {
             .try_into()
     }
 
+    /// The revoked nodes (0-based, increasing): the `node-<k>` names of [`Self::revoked`].
+    pub fn revoked_nodes(&self) -> Vec<usize> {
+        self.revoked
+            .iter()
+            .filter_map(|r| node_of(r, self.nodes))
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect()
+    }
+
     /// What a node of graph `topology` runs under this version: the weights are checked
     /// against the graph (stochastic rows, non-negative, no weight on a missing link), `mu`,
     /// `sigma` and `projection_std` positive, the resilience's `F` below every node's
     /// neighbour count.
     pub fn params(&self, topology: &Topology) -> Result<NodeParams, WireError> {
         shape("nodes", topology.len(), self.nodes)?;
+        revocation::check(topology, &self.revoked_nodes())
+            .map_err(|e| WireError::Revoked(e.to_string()))?;
         self.resilience
             .check((0..topology.len()).map(|k| (k, topology.neighbours(k).len())))
             .map_err(|e| WireError::Resilience(e.to_string()))?;
@@ -353,6 +419,7 @@ mod tests {
             weights: LinkWeights::of(m, &s.topology),
             telemetry_hz: Some(5.0),
             resilience: Resilience::default(),
+            revoked: Vec::new(),
         }
     }
 
@@ -456,6 +523,43 @@ mod tests {
         assert!(matches!(c.params(&s.topology), Err(WireError::Config(_))));
     }
 
+    /// The revoked set travels sorted and without repeats; names that are not identities, a
+    /// node the network does not have, too many names, and a set that leaves an honest node
+    /// alone are typed errors.
+    #[test]
+    fn revoked_sets_are_checked() {
+        let s = Scenario::paper_fig3();
+        let with = |names: &[&str]| {
+            let mut c = paper(2, SchemeKind::Full);
+            c.revoked = names.iter().map(|n| n.to_string()).collect();
+            WireConfig::decode(&c.encode_to_vec())
+        };
+        let c = with(&["sensor-2", "node-3", "node-3"]).unwrap();
+        assert_eq!(c.revoked, ["node-3", "sensor-2"]);
+        assert_eq!(c.revoked_nodes(), [2]);
+        assert!(c.params(&s.topology).is_ok());
+        for bad in ["", "Node-3", "node 3", "-x", "node-3\n", &"a".repeat(65)] {
+            assert!(
+                matches!(with(&[bad]), Err(WireError::Revoked(_))),
+                "{bad:?} was taken"
+            );
+        }
+        assert!(matches!(with(&["node-8"]), Err(WireError::Revoked(_))));
+        assert!(matches!(with(&["node-0"]), Err(WireError::Revoked(_))));
+        let mut msg = pb::NetworkConfig::from(&paper(1, SchemeKind::Full));
+        msg.revoked = vec!["observer".into(); MAX_REVOKED + 1];
+        assert!(matches!(
+            WireConfig::decode(&msg.encode_to_vec()),
+            Err(WireError::Revoked(_))
+        ));
+        // well-formed, but nodes 2 and 3 are all of node 1's neighbours
+        let c = with(&["node-2", "node-3"]).unwrap();
+        match c.params(&s.topology) {
+            Err(WireError::Revoked(e)) => assert!(e.contains("node 1"), "{e}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
     /// The links of a non-symmetric matrix travel both ways; a symmetric one once: the paper
     /// network's 7 + 10 values (of 49), and the matrix comes back exactly.
     #[test]
@@ -501,6 +605,8 @@ mod tests {
                 exclude: n - 1,
                 window: MAX_RESILIENCE_WINDOW,
             },
+            // the longest names there are, as many as there may be
+            revoked: (0..MAX_REVOKED).map(|k| format!("s{k:0>63}")).collect(),
         };
         let bytes = c.encode_to_vec();
         assert!(bytes.len() > crate::MAX_MESSAGE_BYTES);

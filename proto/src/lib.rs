@@ -22,8 +22,8 @@ use prost::Message;
 use thiserror::Error;
 
 pub use config::{
-    LinkWeights, MAX_CONFIG_BYTES, MAX_CONFIG_NODES, MAX_RESILIENCE_WINDOW, WireConfig,
-    scheme_kind, scheme_to_proto,
+    LinkWeights, MAX_CONFIG_BYTES, MAX_CONFIG_NODES, MAX_RESILIENCE_WINDOW, MAX_REVOKED,
+    WireConfig, is_identity_name, scheme_kind, scheme_to_proto,
 };
 
 /// The generated protobuf types.
@@ -78,6 +78,8 @@ pub enum WireError {
     TelemetryRate(String),
     #[error("resilience refused: {0}")]
     Resilience(String),
+    #[error("revoked set refused: {0}")]
+    Revoked(String),
 }
 
 /// A checked update: node `sender` (1-based) encoded `payload` at its iteration `seq` under
@@ -595,6 +597,7 @@ mod tests {
                 exclude: 1,
                 window: 100,
             }),
+            revoked: vec!["node-2".into()],
         };
         assert_eq!(pb::NetworkConfig::decode(&*c.encode_to_vec()), Ok(c));
         let a = pb::ConfigAck {

@@ -3,6 +3,7 @@
 //! loopback port and links to the others over mutual TLS; every client lists every router,
 //! starting from its own share, so the nodes are spread over them. A router can be killed
 //! and started again on the same endpoint, which is how the failover tests take one away.
+//! Each enforces the network's revoked set, as `diffusion router` does.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -10,6 +11,7 @@ use std::time::Duration;
 use diffusion_node::loopback;
 use diffusion_node::security::Deployment;
 use diffusion_security::RouterName;
+use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
 use crate::sessions::close;
@@ -22,6 +24,8 @@ struct RouterSlot {
     who: Identity,
     endpoint: String,
     session: Option<Session>,
+    /// Stops its revocation enforcer ([`diffusion_node::revocation::enforce`]).
+    enforcer: Option<CancellationToken>,
 }
 
 /// The routers of a secured harness.
@@ -60,6 +64,8 @@ impl Routers {
         nodes: usize,
         count: usize,
     ) -> Result<Self, HarnessError> {
+        // a revocation of an earlier network of this process does not carry over
+        diffusion_node::revocation::set_in_process(Vec::new());
         let names = router_names(count);
         let mut routers = Self {
             dir: dir.to_path_buf(),
@@ -80,13 +86,28 @@ impl Routers {
                 routers.config(&who, &[endpoint.to_string()], &connect)
             })
             .await?;
+            let enforcer = Some(routers.enforce(&session, &who));
             routers.slots.push(RouterSlot {
                 who,
                 endpoint,
                 session: Some(session),
+                enforcer,
             });
         }
         Ok(routers)
+    }
+
+    /// Starts enforcing revocation on router `who`'s session, as `diffusion router` does.
+    fn enforce(&self, session: &Session, who: &Identity) -> CancellationToken {
+        let cancel = CancellationToken::new();
+        tokio::spawn(diffusion_node::revocation::enforce(
+            session.clone(),
+            diffusion_node::Keys::new(&self.network),
+            None,
+            who.to_string(),
+            cancel.clone(),
+        ));
+        cancel
     }
 
     /// The ACL's scope, and what every client's configuration names.
@@ -149,6 +170,9 @@ impl Routers {
     /// Stops router `i` (its session closed, bounded by `timeout`): its clients lose their link.
     pub(crate) async fn kill(&mut self, i: usize, timeout: Duration) -> Result<(), HarnessError> {
         self.check(i)?;
+        if let Some(cancel) = self.slots[i].enforcer.take() {
+            cancel.cancel();
+        }
         if let Some(session) = self.slots[i].session.take() {
             close(session, timeout).await;
         }
@@ -173,6 +197,7 @@ impl Routers {
         for _ in 0..REOPEN_ATTEMPTS {
             match zenoh::open(self.config(&who, std::slice::from_ref(&endpoint), &others)?).await {
                 Ok(session) => {
+                    self.slots[i].enforcer = Some(self.enforce(&session, &who));
                     self.slots[i].session = Some(session);
                     return Ok(());
                 }
@@ -190,6 +215,9 @@ impl Routers {
     /// Closes every router (bounded by `timeout` each).
     pub(crate) async fn close_all(&mut self, timeout: Duration) {
         for slot in &mut self.slots {
+            if let Some(cancel) = slot.enforcer.take() {
+                cancel.cancel();
+            }
             if let Some(session) = slot.session.take() {
                 close(session, timeout).await;
             }

@@ -1,5 +1,8 @@
 //! The event logs: `events/config` once per configuration version, and node departures on
-//! `events/nodes` (first reports, restarts and version switches are logged with the telemetry).
+//! `events/nodes` (first reports, restarts and version switches are logged with the telemetry),
+//! revocations among them.
+
+use std::collections::BTreeSet;
 
 use diffusion_proto::WireConfig;
 use rerun::{TextLog, TextLogLevel};
@@ -46,7 +49,48 @@ impl Logger {
             &TextLog::new(text).with_level(level),
         );
         self.check(r);
+        // the revoked set of the newest version: who was revoked or taken back since
+        if self.versions.last() == Some(&c.version) {
+            self.revoked_changed(c, wall);
+        }
         true
+    }
+
+    /// Logs the identities that configuration `c` revokes or takes back, against the last
+    /// version logged, on `events/nodes`; a revoked node's telemetry is no longer counted.
+    fn revoked_changed(&mut self, c: &WireConfig, wall: f64) {
+        let now: BTreeSet<String> = c.revoked.iter().cloned().collect();
+        let added: Vec<String> = now.difference(&self.revoked).cloned().collect();
+        let back: Vec<String> = self.revoked.difference(&now).cloned().collect();
+        self.revoked = now;
+        for name in &back {
+            let r = self.rec.log(
+                entities::EVENTS_NODES,
+                &TextLog::new(format!(
+                    "{name} is no longer revoked (configuration version {})",
+                    c.version
+                ))
+                .with_level(TextLogLevel::INFO),
+            );
+            self.check(r);
+        }
+        for name in &added {
+            let r = self.rec.log(
+                entities::EVENTS_NODES,
+                &TextLog::new(format!(
+                    "{name} revoked (configuration version {}): the nodes drop what it sends, the routers refuse its certificate",
+                    c.version
+                ))
+                .with_level(TextLogLevel::WARN),
+            );
+            self.check(r);
+            let node = name
+                .strip_prefix("node-")
+                .and_then(|k| k.parse::<usize>().ok());
+            if let Some(k) = node {
+                self.node_left(k, "its identity was revoked", wall);
+            }
+        }
     }
 
     /// Node `k` left (`reason`: e.g. "its liveliness token went away"): it no longer counts

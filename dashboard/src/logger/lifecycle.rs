@@ -40,6 +40,7 @@ impl Logger {
             network: NetworkMsd::new(n, policy.max_lag),
             network_path: EntityPath::from(entities::NETWORK_MSD_DB),
             versions: BTreeSet::new(),
+            revoked: BTreeSet::new(),
             node_ids,
             positions,
             topology_logged: (0, f64::NEG_INFINITY),

@@ -74,6 +74,8 @@ pub enum Refusal {
     /// An MSD trace that does not check ([`diffusion_proto::telemetry::msd_series`]): too
     /// long, not ending at the report's iteration, or beyond the dB range.
     Trace,
+    /// The node's identity is revoked (the newest configuration's `revoked`).
+    Revoked,
 }
 
 /// What the logger did so far.
@@ -125,6 +127,8 @@ pub struct Logger {
     network: NetworkMsd,
     network_path: EntityPath,
     versions: BTreeSet<u64>,
+    /// The revoked identities of the newest configuration version logged.
+    revoked: BTreeSet<String>,
     node_ids: Vec<String>,
     positions: Vec<[f32; 2]>,
     /// `(iteration, wall secs)` of the last topology colours; whether they changed since.

@@ -26,6 +26,9 @@ impl Logger {
         if k == 0 || k > self.nodes.len() {
             return Outcome::Refused(Refusal::Sender);
         }
+        if self.revoked.contains(&format!("node-{k}")) {
+            return Outcome::Refused(Refusal::Revoked);
+        }
         if t.seq == 0 {
             return Outcome::Refused(Refusal::SeqZero);
         }

@@ -257,7 +257,7 @@ pub async fn get_analysis(State(state): State<ControlState>) -> Response {
 )]
 pub async fn healthz(State(state): State<ControlState>) -> (StatusCode, axum::Json<HealthView>) {
     let current = state.current();
-    let live = state.nodes().live();
+    let live = trusted_live(&state, &current);
     let no_router = state
         .options()
         .router_link
@@ -293,6 +293,21 @@ pub async fn healthz(State(state): State<ControlState>) -> (StatusCode, axum::Js
     (code, axum::Json(view))
 }
 
+/// The live state of the nodes the current version does not revoke: what a revoked identity
+/// reports is neither a problem of the network nor one of its figures.
+fn trusted_live(
+    state: &ControlState,
+    current: &crate::config::Versioned<crate::validate::ValidConfig>,
+) -> Vec<crate::nodes::NodeLive> {
+    let revoked = &current.config.config().revoked;
+    state
+        .nodes()
+        .live()
+        .into_iter()
+        .filter(|l| !revoked.contains(&format!("node-{}", l.id)))
+        .collect()
+}
+
 /// Prometheus metrics: per-node MSD, bits, drops, resyncs, config version.
 #[utoipa::path(
     get,
@@ -307,7 +322,7 @@ pub async fn get_metrics(State(state): State<ControlState>) -> Response {
     let text = metrics::render(
         current.version,
         current.config.nodes(),
-        &state.nodes().live(),
+        &trusted_live(&state, &current),
         link.as_ref(),
     );
     ([(header::CONTENT_TYPE, metrics::CONTENT_TYPE)], text).into_response()

@@ -2,8 +2,8 @@
 //!
 //! A [`NetworkConfig`] is everything about a running network that may change at runtime: the
 //! exchange scheme (and its compression level: `r`, `bits`, `coords` or `batch`), every
-//! node's step sizes `mu_k` and `sigma_k`, the projection std and the combination rule or
-//! matrix. What may *not* change at runtime (the graph, the data model, `m`) stays in the
+//! node's step sizes `mu_k` and `sigma_k`, the projection std, the combination rule or
+//! matrix, the resilience and the revoked identities. What may *not* change at runtime (the graph, the data model, `m`) stays in the
 //! [`Scenario`] the network was started from. A config is only ever distributed as a
 //! [`Versioned`] of a [`ValidConfig`](crate::ValidConfig): parsing here checks shapes,
 //! [`crate::validate`] checks meaning.
@@ -14,6 +14,7 @@
 //! per-node value is either one number for every node or an array of `N`. Request types carry
 //! `deny_unknown_fields`, so a typo is an error rather than a silent no-op.
 
+use std::collections::BTreeSet;
 use std::fmt;
 use std::marker::PhantomData;
 
@@ -58,6 +59,9 @@ pub struct NetworkConfig {
     pub telemetry_hz: f64,
     /// The resilient combination (off: `exclude = 0`).
     pub resilience: Resilience,
+    /// The revoked identities (`node-<k>`, `sensor-<k>`, `dashboard`, `observer`), sorted:
+    /// the nodes drop what a revoked identity sends, the routers refuse its certificate.
+    pub revoked: BTreeSet<String>,
 }
 
 impl NetworkConfig {
@@ -79,6 +83,7 @@ impl NetworkConfig {
             combination: Combination::infer(&scenario.weights, &scenario.topology),
             telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
             resilience: spec.resilience,
+            revoked: BTreeSet::new(),
         })
     }
 
@@ -123,6 +128,9 @@ impl NetworkConfig {
         }
         if let Some(r) = &patch.resilience {
             next.resilience = r.resilience();
+        }
+        if let Some(revoked) = &patch.revoked {
+            next.revoked = revoked.iter().cloned().collect();
         }
         Ok(next)
     }
@@ -189,6 +197,12 @@ pub struct NetworkPatch {
     /// defaults to 100).
     #[serde(default, deserialize_with = "optional_object")]
     pub resilience: Option<ResilienceBody>,
+    /// The revoked identities, the whole set (`["node-3"]`; `[]` takes every one back): each
+    /// node drops what a revoked identity sends, and the routers refuse and close its links.
+    /// Refused when it would leave a node that is not revoked with no neighbour that is not.
+    #[serde(default)]
+    #[schema(example = json!(["node-3"]))]
+    pub revoked: Option<Vec<String>>,
 }
 
 impl NetworkPatch {

@@ -148,6 +148,7 @@ impl From<Invalid> for ApiError {
             Invalid::Stability(StabilityError::Unstable { .. }) => "mean_unstable",
             Invalid::Stability(StabilityError::MeanSquareUnstable { .. }) => "mean_square_unstable",
             Invalid::Stability(StabilityError::Undecided { .. }) => "stability_undecided",
+            Invalid::Revoked(_) => "invalid_revoked",
         };
         Self::unprocessable(code, e.to_string())
     }

@@ -48,9 +48,27 @@ pub struct ApplyOutcome {
     pub pending: Vec<usize>,
     /// Nodes that were down, so not waited for.
     pub not_live: Vec<usize>,
+    /// Nodes this version revokes, not waited for (absent when none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub revoked: Vec<usize>,
 }
 
 impl ApplyOutcome {
+    /// Moves the nodes `revoked` names (`node-<k>`) out of the other lists into
+    /// [`revoked`](Self::revoked): a revoked node is not waited for, whatever it answers.
+    pub fn set_revoked<'a>(&mut self, revoked: impl IntoIterator<Item = &'a String>) {
+        let ids: Vec<usize> = revoked
+            .into_iter()
+            .filter_map(|r| r.strip_prefix("node-")?.parse().ok())
+            .collect();
+        for list in [&mut self.applied, &mut self.pending, &mut self.not_live] {
+            list.retain(|id| !ids.contains(id));
+        }
+        self.revoked = ids;
+        self.revoked.sort_unstable();
+        self.revoked.dedup();
+    }
+
     /// Every live node applied the version.
     pub fn is_complete(&self) -> bool {
         self.pending.is_empty()

@@ -321,6 +321,7 @@ impl ControlState {
                 list.sort_unstable();
                 list.dedup();
             }
+            outcome.set_revoked(&version.config.config().revoked);
             if !outcome.is_complete() {
                 tracing::warn!(
                     version = version.version,

@@ -22,6 +22,7 @@
 //! parse, is for another network or fails validation is an error naming the file, and
 //! nothing in it is overwritten.
 
+use std::collections::BTreeSet;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -86,6 +87,9 @@ struct OnDisk {
     /// Absent in files written before the resilient combination (then off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     resilience: Option<ResilienceBody>,
+    /// Absent in files written before revocation, or when nothing is revoked.
+    #[serde(default, skip_serializing_if = "BTreeSet::is_empty")]
+    revoked: BTreeSet<String>,
 }
 
 /// Where the control service keeps its configuration, and for which network.
@@ -157,6 +161,7 @@ impl StateFile {
             resilience: disk
                 .resilience
                 .map_or_else(Default::default, |r| r.resilience()),
+            revoked: disk.revoked,
         };
         let config = validate::validate(config, scenario)
             .map_err(|e| corrupt(format!("version {}: {e}", disk.version)))?;
@@ -184,6 +189,7 @@ impl StateFile {
                 .resilience
                 .is_on()
                 .then(|| ResilienceBody::of(c.resilience)),
+            revoked: c.revoked.clone(),
         };
         let mut text = serde_json::to_string_pretty(&disk).map_err(|e| StateFileError::Write {
             path: self.path.clone(),

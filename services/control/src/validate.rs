@@ -5,7 +5,8 @@
 //! `r` and `coords` in `1..=m`, `bits` in `2..=16`, `batch` in `1..=1024`), the combination
 //! matrix stochastic, non-negative and inside the graph (the estimator's own
 //! [`CombinationWeights`] checks), and finally stability in the mean and in the mean square
-//! by the estimator's [`stability::check`], the same function every node runs on a
+//! by the estimator's [`stability::check`] (and the revoked set by [`revocation::check`]),
+//! the same functions every node runs on a
 //! configuration it receives over zenoh (so a setting refused here is refused there too). The
 //! analysis is kept with the config, so `GET /v1/analysis` costs nothing.
 
@@ -16,6 +17,7 @@ use diffusion_estimator::analysis::{SchemeAnalysis, THEORY_FLOPS, with_theory};
 use diffusion_estimator::mean_square::Budget;
 use diffusion_estimator::network::SchemeSpec;
 use diffusion_estimator::resilience::Resilience;
+use diffusion_estimator::revocation;
 use diffusion_estimator::scheme::SchemeKind;
 use diffusion_estimator::stability::{self, StabilityError};
 use diffusion_estimator::weights::CombinationWeights;
@@ -31,6 +33,8 @@ pub enum Invalid {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Stability(#[from] StabilityError),
+    #[error("revoked: {0}")]
+    Revoked(String),
 }
 
 /// A configuration that passed [`validate`]: its checked weights and its analysis, on the
@@ -156,6 +160,7 @@ pub fn validate_within(
     }
     check_telemetry_hz(config.telemetry_hz)?;
     check_resilience(config.resilience, scenario)?;
+    check_revoked(&config.revoked, scenario)?;
     let weights = CombinationWeights::new(&config.combination.rule(), &scenario.topology)?;
     finish(config, weights, scenario, cancel)
 }
@@ -178,6 +183,48 @@ fn check_resilience(r: Resilience, scenario: &Scenario) -> Result<(), ConfigErro
             label: "the network".into(),
             reason: e.to_string(),
         })
+}
+
+/// A revoked set of this deployment's identities that leaves every node it does not revoke
+/// a neighbour it does not revoke ([`revocation::check`], which every node runs too). The
+/// control service cannot revoke itself, nor a router (the routers enforce the revocation).
+fn check_revoked(
+    revoked: &std::collections::BTreeSet<String>,
+    scenario: &Scenario,
+) -> Result<(), Invalid> {
+    let n = scenario.nodes();
+    let max = diffusion_proto::MAX_REVOKED;
+    if revoked.len() > max {
+        return Err(Invalid::Revoked(format!(
+            "{} identities, more than the limit of {max}",
+            revoked.len()
+        )));
+    }
+    let numbered = |name: &str, prefix: &str| -> Option<usize> {
+        let k: usize = name.strip_prefix(prefix)?.parse().ok()?;
+        (1..=n).contains(&k).then_some(k)
+    };
+    let mut nodes = Vec::new();
+    for name in revoked {
+        let shown: String = name.escape_debug().take(80).collect();
+        if let Some(k) = numbered(name, "node-") {
+            nodes.push(k - 1);
+        } else if numbered(name, "sensor-").is_some() || name == "dashboard" || name == "observer" {
+        } else if name == "control" {
+            return Err(Invalid::Revoked(
+                "`control` cannot revoke itself: issue the control service a new certificate instead".into(),
+            ));
+        } else if name == "router" || name.starts_with("router-") {
+            return Err(Invalid::Revoked(format!(
+                "`{shown}`: a router cannot be revoked here (the routers enforce revocation): stop it and issue it a new certificate"
+            )));
+        } else {
+            return Err(Invalid::Revoked(format!(
+                "`{shown}` is not an identity of this network: node-1..node-{n}, sensor-1..sensor-{n}, dashboard or observer"
+            )));
+        }
+    }
+    revocation::check(&scenario.topology, &nodes).map_err(|e| Invalid::Revoked(e.to_string()))
 }
 
 /// A telemetry rate within [`TELEMETRY_HZ_RANGE`](diffusion_proto::telemetry::TELEMETRY_HZ_RANGE).

@@ -33,6 +33,8 @@ pub struct NetworkView {
     pub telemetry_hz: f64,
     /// The resilient combination (`exclude` 0: off).
     pub resilience: ResilienceBody,
+    /// The revoked identities, sorted (empty: none).
+    pub revoked: Vec<String>,
 }
 
 impl NetworkView {
@@ -51,6 +53,7 @@ impl NetworkView {
             weights: Combination::links_of(c.weights(), &c.base().topology),
             telemetry_hz: c.telemetry_hz(),
             resilience: ResilienceBody::of(c.config().resilience),
+            revoked: c.config().revoked.iter().cloned().collect(),
         }
     }
 }
@@ -76,6 +79,9 @@ pub struct NodeView {
     pub self_weight: f64,
     /// Every graph neighbour with the weight node k gives it (possibly 0), by id.
     pub neighbours: Vec<NeighbourWeight>,
+    /// Its identity `node-<k>` is revoked: the other nodes drop what it sends, the routers
+    /// refuse its certificate, and its telemetry is not shown (`live` is absent).
+    pub revoked: bool,
     /// The node's live state, when it has been heard of.
     pub live: Option<NodeLive>,
 }
@@ -85,6 +91,7 @@ impl NodeView {
         let c = &v.config;
         let w = c.weights().matrix();
         let topology = &c.base().topology;
+        let revoked = c.config().revoked.contains(&format!("node-{}", index + 1));
         Self {
             id: index + 1,
             version: v.version,
@@ -100,7 +107,8 @@ impl NodeView {
                     weight: w[(index, k)],
                 })
                 .collect(),
-            live,
+            revoked,
+            live: if revoked { None } else { live },
         }
     }
 }

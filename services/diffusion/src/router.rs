@@ -13,6 +13,10 @@
 //! other router of the file over mutual TLS (retrying for as long as one is away), and
 //! enforces the per-node rules on the links of its own clients. No router is a single point
 //! of failure: a client that loses its router links to another.
+//!
+//! A secured router enforces revocation: it follows the network's configuration versions and
+//! refuses the revoked identities' certificates, on new links and on those they hold
+//! ([`diffusion_node::revocation`]).
 
 use std::path::PathBuf;
 
@@ -140,7 +144,24 @@ pub fn run(args: Args) -> Result<()> {
             listen.join(", "),
             session.zid()
         );
+        // a secured router enforces the revoked set of the network's configuration, live
+        let enforcing = match &file {
+            Some(f) if secured => {
+                let topology = f.scenario().ok().map(|s| s.topology);
+                Some(tokio::spawn(diffusion_node::revocation::enforce(
+                    session.clone(),
+                    diffusion_node::Keys::new(&f.network),
+                    topology,
+                    who.to_string(),
+                    shutdown.clone(),
+                )))
+            }
+            _ => None,
+        };
         shutdown.cancelled().await;
+        if let Some(task) = enforcing {
+            let _ = task.await;
+        }
         crate::shutdown::close(session).await;
         Ok(())
     })

@@ -55,6 +55,7 @@ pub mod node;
 pub mod per_node;
 pub mod projection;
 pub mod resilience;
+pub mod revocation;
 pub mod rng;
 pub mod scenario;
 pub mod scheme;

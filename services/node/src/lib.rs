@@ -46,6 +46,7 @@ pub mod loopback;
 mod progress;
 mod protocol;
 mod reporting;
+pub mod revocation;
 pub mod router_link;
 pub mod security;
 mod shell;
@@ -198,6 +199,8 @@ pub struct NodeReport {
     /// Updates refused for naming another sender than their key's, or for carrying more
     /// values than the dimension allows.
     pub forged: u64,
+    /// Update messages of revoked neighbours, dropped unread.
+    pub revoked: u64,
     /// Observations refused or lost (wrong dimension, not finite, queue full).
     pub bad_samples: u64,
     /// Update messages published, keyframes included, in bytes.

@@ -331,7 +331,10 @@ impl Shell {
             updates_received: c.updates_received,
             updates_dropped: c.updates_dropped
                 + self.links.updates_overflow.load(Ordering::Relaxed),
-            updates_rejected: c.updates_rejected + counts.malformed + counts.forged,
+            updates_rejected: c.updates_rejected
+                + counts.malformed
+                + counts.forged
+                + counts.revoked,
             resyncs: c.resyncs,
             updates_sent: c.updates_sent,
             first_seq: 0,
@@ -357,6 +360,7 @@ impl Shell {
             compromised: core.is_compromised(),
             malformed: counts.malformed,
             forged: counts.forged,
+            revoked: counts.revoked,
             bad_samples: counts.bad_samples + self.links.samples_overflow.load(Ordering::Relaxed),
             encoded_bytes_sent: counts.encoded_bytes_sent,
             sent: self.links.sent(),

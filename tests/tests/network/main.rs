@@ -19,6 +19,7 @@ mod lockstep_rejoin;
 mod loss;
 mod malformed;
 mod partition;
+mod revocation;
 mod secured;
 mod steady_state;
 mod wire_budget;

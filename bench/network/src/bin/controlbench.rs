@@ -123,6 +123,7 @@ fn refusal(e: &Invalid) -> String {
         }
         Invalid::Stability(StabilityError::Unstable { .. }) => "refused: mean unstable".into(),
         Invalid::Config(e) => format!("refused: {e}"),
+        Invalid::Revoked(e) => format!("refused: {e}"),
     }
 }
 

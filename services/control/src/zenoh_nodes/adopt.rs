@@ -98,6 +98,7 @@ fn decode_running(
         // a node that runs the file's rate got no rate from a control service
         telemetry_hz: wire.telemetry_hz.unwrap_or(file_telemetry_hz),
         resilience: params.resilience(),
+        revoked: wire.revoked.iter().cloned().collect(),
     };
     let valid = crate::validate::validate(config, scenario).map_err(|e| e.to_string())?;
     Ok(Versioned {

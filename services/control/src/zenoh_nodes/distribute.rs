@@ -24,11 +24,22 @@ impl ZenohNodes {
         let deadline = start + timeout;
         let version = config.version;
         let bytes = ZBytes::from(to_proto(&config).encode_to_vec());
+        // a node this version revokes is never waited for (whatever holds its certificate)
+        let revoked: Vec<bool> = (1..=self.shared.lock().len())
+            .map(|k| {
+                config
+                    .config
+                    .config()
+                    .revoked
+                    .contains(&format!("node-{k}"))
+            })
+            .collect();
         // Current first: a node that (re)joins from now on fetches this version.
         self.shared.set_current(config, bytes.clone());
         // Subscribed before the first look, so no change after it is missed.
         let mut changed = self.shared.changed.subscribe();
-        let mut waited = vec![false; self.shared.lock().len()];
+        let mut waited = vec![false; revoked.len()];
+
         let mut next_publish = start;
         let mut publications = 0u32;
         let complete = loop {
@@ -43,8 +54,8 @@ impl ZenohNodes {
             let complete = {
                 let nodes = self.shared.lock();
                 let mut complete = true;
-                for (w, seen) in waited.iter_mut().zip(nodes.iter()) {
-                    *w |= seen.alive();
+                for ((w, seen), revoked) in waited.iter_mut().zip(nodes.iter()).zip(&revoked) {
+                    *w |= seen.alive() && !revoked;
                     complete &= !*w || seen.has_applied(version);
                 }
                 complete

@@ -26,5 +26,6 @@ pub fn to_proto(config: &Versioned<ValidConfig>) -> pb::NetworkConfig {
             exclude: u32::try_from(c.config().resilience.exclude).unwrap_or(u32::MAX),
             window: u32::try_from(c.config().resilience.window).unwrap_or(u32::MAX),
         }),
+        revoked: c.config().revoked.iter().cloned().collect(),
     }
 }

@@ -817,3 +817,97 @@ async fn resilience_switches_at_runtime_and_bad_settings_are_refused() {
     assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
     assert!(!state.current().config.config().resilience.is_on());
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn revocation_is_versioned_validated_and_shown() {
+    let (app, nodes, state) = app(FakeNodes::new(7).never_ack(3), Some(TOKEN));
+    let start = Call::get("/v1/network").send(&app).await.json();
+    assert_eq!(start["revoked"], json!([]));
+
+    // node 3 never acknowledges (it is the compromised one): revoked, it is not waited for
+    let reply = Call::patch("/v1/network", r#"{"revoked": ["node-3", "sensor-2"]}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    let body = reply.json();
+    assert_eq!(body["version"], 1);
+    assert_eq!(body["outcome"]["revoked"], json!([3]), "{body}");
+    assert_eq!(body["outcome"]["pending"], json!([]), "{body}");
+    assert_eq!(body["network"]["revoked"], json!(["node-3", "sensor-2"]));
+    let node3 = Call::get("/v1/nodes/3").send(&app).await.json();
+    assert_eq!(node3["revoked"], true, "{node3}");
+    assert!(
+        node3["live"].is_null(),
+        "a revoked node's telemetry is not shown: {node3}"
+    );
+    let node1 = Call::get("/v1/nodes/1").send(&app).await.json();
+    assert_eq!(node1["revoked"], false);
+    // the nodes get it
+    let sent = nodes
+        .distributed()
+        .last()
+        .cloned()
+        .expect("version 1 went out");
+    let wire =
+        diffusion_proto::WireConfig::try_from(diffusion_control::zenoh_nodes::to_proto(&sent))
+            .unwrap();
+    assert_eq!(wire.revoked, ["node-3", "sensor-2"]);
+    assert_eq!(wire.revoked_nodes(), [2]);
+
+    for (body, code, want) in [
+        // nodes 2 and 3 are all of node 1's neighbours
+        (
+            r#"{"revoked": ["node-2", "node-3"]}"#,
+            "invalid_revoked",
+            "leaves node 1 with no neighbour to cooperate with (its neighbours are [2, 3])",
+        ),
+        (
+            r#"{"revoked": ["node-8"]}"#,
+            "invalid_revoked",
+            "`node-8` is not an identity of this network",
+        ),
+        (
+            r#"{"revoked": ["control"]}"#,
+            "invalid_revoked",
+            "cannot revoke itself",
+        ),
+        (
+            r#"{"revoked": ["router-a"]}"#,
+            "invalid_revoked",
+            "a router cannot be revoked here",
+        ),
+        (
+            r#"{"revoked": ["Node-3\n"]}"#,
+            "invalid_revoked",
+            "is not an identity of this network",
+        ),
+        (r#"{"revoked": "node-3"}"#, "", "invalid type"),
+    ] {
+        let reply = Call::patch("/v1/network", body).send(&app).await;
+        assert!(
+            reply.status.is_client_error(),
+            "{body}: {} {}",
+            reply.status,
+            reply.text
+        );
+        assert!(reply.text.contains(want), "{body}: {}", reply.text);
+        assert!(reply.text.contains(code), "{body}: {}", reply.text);
+    }
+    assert_eq!(state.current().version, 1, "a refused set changes nothing");
+
+    // the whole set each time: another change keeps it, [] takes every one back
+    let reply = Call::patch("/v1/network", r#"{"mu": 0.2}"#)
+        .send(&app)
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
+    assert_eq!(
+        reply.json()["network"]["revoked"],
+        json!(["node-3", "sensor-2"])
+    );
+    let reply = Call::patch("/v1/network", r#"{"revoked": []}"#)
+        .send(&app)
+        .await;
+    // node 3 is waited for again, and never acknowledges
+    assert_eq!(reply.status, StatusCode::GATEWAY_TIMEOUT, "{}", reply.text);
+    assert_eq!(state.current().config.config().revoked.len(), 0);
+}

@@ -139,3 +139,29 @@ fn a_corrupt_state_file_is_a_start_error_naming_it() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_set_survives_a_restart() {
+    let dir = temp("revoked");
+    let path = dir.join("control.json");
+    let (app, _) = start(&path).expect("starts");
+    let r = Call::patch("/v1/network", r#"{"revoked": ["node-3"]}"#)
+        .send(&app)
+        .await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    let before = views(&app).await;
+    drop(app);
+    let text = std::fs::read_to_string(&path).expect("state file");
+    assert!(text.contains("\"revoked\""), "{text}");
+
+    let (app, nodes) = start(&path).expect("restarts on its state file");
+    assert_eq!(views(&app).await, before, "GET differs after a restart");
+    let r = Call::patch("/v1/network", r#"{"mu": 0.2}"#)
+        .send(&app)
+        .await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    let handed = nodes.distributed();
+    let last = handed.last().expect("version 2 went out");
+    assert!(last.config.config().revoked.contains("node-3"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

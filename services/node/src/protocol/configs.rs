@@ -28,9 +28,14 @@ impl Protocol {
     /// Takes a `NetworkConfig` message. A version not newer than the one wanted is a no-op; a
     /// refused one is counted and noticed, and nothing changes.
     pub fn on_config(&mut self, bytes: &[u8]) {
-        let decoded = WireConfig::decode(bytes)
-            .and_then(|c| Ok((c.params(&self.scenario.topology)?, c.telemetry_hz)));
-        let (params, telemetry_hz) = match decoded {
+        let decoded = WireConfig::decode(bytes).and_then(|c| {
+            Ok((
+                c.params(&self.scenario.topology)?,
+                c.telemetry_hz,
+                c.revoked_nodes(),
+            ))
+        });
+        let (params, telemetry_hz, revoked) = match decoded {
             Ok(p) => p,
             Err(e) => {
                 self.refuse_config(None, e.to_string());
@@ -62,6 +67,7 @@ impl Protocol {
             .push_back((version, bytes.to_vec(), telemetry_hz));
         if version > self.wanted_version {
             self.wanted_version = version;
+            self.wanted_revoked = revoked;
         }
         self.retry_held();
     }
@@ -108,10 +114,47 @@ impl Protocol {
             seq,
             kind: self.core.kind(),
         });
+        let revoked = std::mem::take(&mut self.wanted_revoked);
+        self.set_revoked(version, revoked);
         Some(Switch {
             version,
             seq,
             running,
         })
+    }
+
+    /// Runs under the revoked set of configuration `version` (0-based nodes, increasing): a
+    /// neighbour revoked now stops counting at once and what is held of it is dropped; one
+    /// taken back is reset like a restarted neighbour, and counts again once it sends.
+    fn set_revoked(&mut self, version: u64, revoked: Vec<usize>) {
+        let me = self.core.index();
+        if revoked.binary_search(&me).is_ok() && self.revoked.binary_search(&me).is_err() {
+            self.notices.push(Notice::SelfRevoked { version });
+        }
+        for slot in 0..self.peers.len() {
+            let k = self.peers[slot].k;
+            let now = revoked.binary_search(&k).is_ok();
+            if now == self.is_revoked(k) {
+                continue;
+            }
+            self.notices.push(Notice::Revoked {
+                k,
+                version,
+                revoked: now,
+            });
+            let peer = &mut self.peers[slot];
+            peer.pending.clear();
+            peer.early.clear();
+            if now {
+                if self.core.is_live(k) {
+                    self.core.set_live(k, false);
+                    self.notices.push(Notice::Live { k, live: false });
+                }
+            } else {
+                self.core.rejoin(k);
+                peer.joining = true;
+            }
+        }
+        self.revoked = revoked;
     }
 }

@@ -2,6 +2,7 @@
 //! key's node, no more values than the dimension allows), applied in sequence order with its
 //! keyframe, or held while the neighbour's replica waits for a resync (a keyframe, or the
 //! resync's answer, releases what is held) or for a configuration version not received yet.
+//! A revoked neighbour's updates and state are dropped unread.
 
 use std::time::Duration;
 
@@ -19,6 +20,11 @@ impl Protocol {
     /// forgery), or when it carries more values than any scheme of this dimension sends.
     pub fn check_update(&mut self, slot: usize, bytes: &[u8]) -> Option<WireUpdate> {
         let from = self.peers.get(slot)?.k;
+        if self.is_revoked(from) {
+            // unread: a revoked identity gets no say, not even a log line per message
+            self.counts.revoked += 1;
+            return None;
+        }
         let update = match WireUpdate::decode(bytes) {
             Ok(u) => u,
             Err(error) => {
@@ -125,6 +131,9 @@ impl Protocol {
     /// replica is behind it, then the updates held after it.
     pub fn resynced(&mut self, k: usize, seq: u64, version: u64, replica: &[f64]) {
         let Some(slot) = self.slot(k) else { return };
+        if self.is_revoked(k) {
+            return;
+        }
         let newer = self.core.applied(k).is_some_and(|a| seq > a);
         if (self.core.is_behind(k) || newer)
             && self

@@ -75,6 +75,9 @@ pub(crate) struct Counts {
     pub encoded_bytes_sent: u64,
     /// Lockstep rounds that ended without a live neighbour's update or state.
     pub rounds_timed_out: u64,
+    /// Update messages of a revoked neighbour, dropped unread (counted as rejected in
+    /// telemetry).
+    pub revoked: u64,
 }
 
 /// Our update `seq`, ready for the shell: the snapshot it records for resync queries and,
@@ -105,6 +108,10 @@ pub(crate) struct Protocol {
     /// `(version, NetworkConfig bytes, telemetry rate)` of the versions received and not yet
     /// run (bounded: [`configs::RECEIVED_CONFIGS`]).
     received_configs: VecDeque<(u64, Vec<u8>, Option<f64>)>,
+    /// The revoked nodes (0-based, increasing) of the wanted version, and of the version
+    /// running ([`revoked`](Self::is_revoked)).
+    wanted_revoked: Vec<usize>,
+    revoked: Vec<usize>,
     pub counts: Counts,
     /// What the shell should log, oldest first ([`Self::take_notices`]).
     notices: Vec<Notice>,
@@ -138,6 +145,8 @@ impl Protocol {
             scenario,
             keyframe_every,
             received_configs: VecDeque::with_capacity(configs::RECEIVED_CONFIGS),
+            wanted_revoked: Vec::new(),
+            revoked: Vec::new(),
             counts: Counts::default(),
             notices: Vec::new(),
         }
@@ -205,8 +214,17 @@ impl Protocol {
         }
     }
 
-    /// The slots of the neighbours whose replica is behind (a resync is due).
+    /// The slots of the neighbours whose replica is behind (a resync is due); never a revoked
+    /// one.
     pub fn behind(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..self.peers.len()).filter(|&s| self.core.is_behind(self.peers[s].k))
+        (0..self.peers.len()).filter(|&s| {
+            let k = self.peers[s].k;
+            self.core.is_behind(k) && !self.is_revoked(k)
+        })
+    }
+
+    /// Whether node `k` (0-based) is revoked by the configuration running.
+    pub fn is_revoked(&self, k: usize) -> bool {
+        self.revoked.binary_search(&k).is_ok()
     }
 }

@@ -62,6 +62,14 @@ pub(crate) enum Notice {
     Restarted { k: usize },
     /// Neighbour `k` counts (again) in the combination, or no longer.
     Live { k: usize, live: bool },
+    /// Configuration `version` revokes neighbour `k` (or, `revoked: false`, takes it back).
+    Revoked {
+        k: usize,
+        version: u64,
+        revoked: bool,
+    },
+    /// Configuration `version` revokes this node itself: its neighbours drop what it sends.
+    SelfRevoked { version: u64 },
 }
 
 impl Notice {
@@ -87,7 +95,13 @@ impl Notice {
 
     /// Whether the line is a warning (refusals, a failed switch) rather than information.
     pub fn is_warning(&self) -> bool {
-        self.warning().is_some() || matches!(self, Self::SwitchFailed { .. })
+        self.warning().is_some()
+            || matches!(
+                self,
+                Self::SwitchFailed { .. }
+                    | Self::SelfRevoked { .. }
+                    | Self::Revoked { revoked: true, .. }
+            )
     }
 }
 
@@ -143,6 +157,28 @@ impl fmt::Display for Notice {
             Self::Live { k, live: false } => {
                 write!(f, "neighbour {} is gone: weights renormalized", k + 1)
             }
+            Self::Revoked {
+                k,
+                version,
+                revoked: true,
+            } => write!(
+                f,
+                "neighbour {} revoked by configuration {version}: its updates, state and telemetry are dropped",
+                k + 1
+            ),
+            Self::Revoked {
+                k,
+                version,
+                revoked: false,
+            } => write!(
+                f,
+                "neighbour {} no longer revoked (configuration {version}): taken back once it sends",
+                k + 1
+            ),
+            Self::SelfRevoked { version } => write!(
+                f,
+                "this node's identity is revoked by configuration {version}: its neighbours drop what it sends"
+            ),
         }
     }
 }

@@ -80,7 +80,8 @@ impl Protocol {
             {
                 peer.joining = false;
             }
-            let live = s.alive && fresh && !peer.joining;
+            let revoked = self.revoked.binary_search(&k).is_ok();
+            let live = s.alive && fresh && !peer.joining && !revoked;
             if live != self.core.is_live(k) {
                 self.notices.push(Notice::Live { k, live });
                 self.core.set_live(k, live);

@@ -83,6 +83,7 @@ fn config(version: u64, kind: SchemeKind, mu: f64) -> Vec<u8> {
         weights: LinkWeights::of(s.weights.matrix(), &s.topology),
         telemetry_hz: Some(5.0),
         resilience: Resilience::default(),
+        revoked: Vec::new(),
     }
     .encode_to_vec()
 }
@@ -248,6 +249,76 @@ fn a_configuration_is_checked_added_then_switched_to_at_the_boundary() {
     p.on_config(&bytes);
     assert!(p.take_notices().is_empty());
     assert_eq!(p.counts.bad_configs, 2);
+}
+
+/// `config` with a revoked set.
+fn config_revoking(version: u64, revoked: &[&str]) -> Vec<u8> {
+    let mut c = WireConfig::decode(&config(version, SchemeKind::Full, 0.05)).unwrap();
+    c.revoked = revoked.iter().map(|r| r.to_string()).collect();
+    c.encode_to_vec()
+}
+
+#[test]
+fn a_revoked_neighbour_is_dropped_at_the_switch_and_taken_back_when_unrevoked() {
+    let mut p = protocol(FULL, 0);
+    // node 2's neighbours are 1, 3 and 4: revoke node 3 (index 2)
+    let slot = p.slot(2).unwrap();
+    let mut sender = Sender::new(FULL, 2);
+    p.refresh_presence(Duration::ZERO, None, present);
+    let (u1, _) = sender.next();
+    let u1 = p.check_update(slot, &u1.encode_to_vec()).unwrap();
+    p.deliver(slot, u1);
+    assert!(p.core.is_live(2));
+    p.take_notices();
+
+    // a set that leaves node 1 alone (its neighbours are 2 and 3) is refused like any bad
+    // configuration, and changes nothing
+    p.on_config(&config_revoking(1, &["node-2", "node-3"]));
+    assert_eq!(p.counts.bad_configs, 1);
+    assert!(p.switch_if_due().is_none());
+
+    p.on_config(&config_revoking(1, &["node-3"]));
+    // received, not yet run: node 3 still counts
+    assert!(p.core.is_live(2) && !p.is_revoked(2));
+    p.switch_if_due().expect("version 1 is due");
+    assert!(p.is_revoked(2) && !p.core.is_live(2));
+    let notices = p.take_notices();
+    assert!(notices.contains(&Notice::Revoked {
+        k: 2,
+        version: 1,
+        revoked: true
+    }));
+    // what it sends is dropped unread, its state too, and presence does not bring it back
+    let (u2, s2) = sender.next();
+    assert!(p.check_update(slot, &u2.encode_to_vec()).is_none());
+    assert_eq!(p.counts.revoked, 1);
+    p.resynced(2, 2, 0, &s2);
+    assert_eq!(p.core.applied(2), Some(1));
+    p.refresh_presence(Duration::from_secs(1), None, present);
+    assert!(!p.core.is_live(2));
+    assert!(p.behind().all(|s| s != slot));
+
+    // version 2 takes it back: reset like a restarted neighbour, counted once it sends
+    p.on_config(&config_revoking(2, &[]));
+    p.switch_if_due().expect("version 2 is due");
+    assert!(!p.is_revoked(2));
+    assert!(p.take_notices().contains(&Notice::Revoked {
+        k: 2,
+        version: 2,
+        revoked: false
+    }));
+    let (u3, s3) = sender.next();
+    let u3 = p.check_update(slot, &u3.encode_to_vec()).unwrap();
+    p.deliver(slot, u3);
+    p.refresh_presence(Duration::from_secs(2), None, present);
+    if p.core.is_behind(2) {
+        // its seq went on while it was out: a resync is due, and brings it back
+        assert!(p.behind().any(|s| s == slot));
+        assert!(!p.core.is_live(2));
+        p.resynced(2, 3, 0, &s3);
+        p.refresh_presence(Duration::from_secs(3), None, present);
+    }
+    assert!(p.core.is_live(2));
 }
 
 #[test]
