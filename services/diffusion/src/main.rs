@@ -24,7 +24,7 @@ enum Command {
     Run(run::Args),
     /// The live rerun dashboard of a deployment: every node's telemetry, until Ctrl-C/SIGTERM.
     Dashboard(dashboard::Args),
-    // node, control, router, certs, probe (also in diffusion-service)
+    // node, control, router, certs, probe, feed (also in diffusion-service)
     #[command(flatten)]
     Service(ServiceCommand),
 }

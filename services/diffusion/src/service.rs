@@ -1,7 +1,7 @@
 //! The subcommands a deployment's containers run, shared by both binaries: `diffusion` has them
 //! beside its own (flattened into its command list), `diffusion-service` has only these.
 
-use crate::{certs, control, node, probe, router};
+use crate::{certs, control, feed, node, probe, router};
 
 #[derive(Debug, clap::Subcommand)]
 pub enum ServiceCommand {
@@ -16,6 +16,8 @@ pub enum ServiceCommand {
     /// Health check of a service (`http://...` answers 2xx, or `tcp/HOST:PORT` accepts), for
     /// images without a shell.
     Probe(probe::Args),
+    /// A sensor: replays CSV observations into node K's samples key as sensor-K.
+    Feed(feed::Args),
 }
 
 impl ServiceCommand {
@@ -26,6 +28,7 @@ impl ServiceCommand {
             Self::Router(args) => router::run(args),
             Self::Certs(args) => certs::run(args),
             Self::Probe(args) => probe::run(args),
+            Self::Feed(args) => feed::run(args),
         }
     }
 }

@@ -186,6 +186,10 @@ pub struct SourceSection {
     pub path: Option<PathBuf>,
     /// `w_o` of external data, when known (for the MSD in telemetry).
     pub target: Option<Vec<f64>>,
+    /// The nodes (1-based) that take this source; the others run the synthetic one. Absent:
+    /// every node. So one network file serves a deployment where only some nodes have a
+    /// sensor (`kind = "samples"`, `nodes = [2]`: node 2 takes `diffusion feed`'s samples).
+    pub nodes: Option<Vec<usize>>,
 }
 
 /// `[security]`: where the deployment's certificates are.
@@ -258,6 +262,16 @@ impl NetworkFile {
         self.limits.check()?;
         if self.source.kind == SourceKind::Csv && self.source.path.is_none() {
             return bad("source.kind = \"csv\" needs source.path".into());
+        }
+        if let Some(nodes) = &self.source.nodes {
+            if nodes.is_empty() {
+                return bad(
+                    "source.nodes = [] names no node: remove the key for every node".into(),
+                );
+            }
+            if let Some(k) = nodes.iter().find(|&&k| k == 0) {
+                return bad(format!("source.nodes: node ids are 1-based, got {k}"));
+            }
         }
         if self.network.is_empty() || self.network.contains(['/', '*', '$', '?', '#']) {
             return bad(format!(
@@ -395,6 +409,34 @@ impl NetworkFile {
         }
     }
 
+    /// The nodes (1-based) of a network of `nodes` that take the file's `[source]`: its
+    /// `nodes`, or all of them. An id beyond `nodes` is an error.
+    pub fn source_nodes(&self, nodes: usize) -> Result<Vec<usize>, ConfigFileError> {
+        match &self.source.nodes {
+            None => Ok((1..=nodes).collect()),
+            Some(list) => {
+                if let Some(k) = list.iter().find(|&&k| k == 0 || k > nodes) {
+                    return Err(ConfigFileError::Invalid(format!(
+                        "source.nodes: node {k} is not in the network (ids are 1..={nodes})"
+                    )));
+                }
+                let mut list = list.clone();
+                list.sort_unstable();
+                list.dedup();
+                Ok(list)
+            }
+        }
+    }
+
+    /// The nodes (1-based) that take samples from a sensor (`[source] kind = "samples"`): the
+    /// ones whose `sensor-<k>` identity the deployment needs.
+    pub fn sensor_nodes(&self, nodes: usize) -> Result<Vec<usize>, ConfigFileError> {
+        match self.source.kind {
+            SourceKind::Samples => self.source_nodes(nodes),
+            SourceKind::Synthetic | SourceKind::Csv => Ok(Vec::new()),
+        }
+    }
+
     /// The spec of node `id` (1-based).
     pub fn node_spec(
         &self,
@@ -427,14 +469,17 @@ impl NetworkFile {
                 rate_hz: (n.rate_hz > 0.0).then_some(n.rate_hz),
             },
         };
+        let takes_source = self.source_nodes(nodes)?.contains(&id);
         spec.source = match self.source.kind {
+            _ if !takes_source => SourceSpec::Synthetic,
             SourceKind::Synthetic => SourceSpec::Synthetic,
             SourceKind::Samples => SourceSpec::Samples,
             SourceKind::Csv => {
                 SourceSpec::Csv(self.resolve(self.source.path.as_deref().unwrap_or(Path::new(""))))
             }
         };
-        spec.target = self.source.target.clone();
+        // the synthetic source knows its w_o; the target is external data's
+        spec.target = self.source.target.clone().filter(|_| takes_source);
         spec.keyframe_every = n.keyframe_every;
         spec.telemetry_hz = diffusion_proto::telemetry::check_telemetry_hz(n.telemetry_hz)
             .map_err(|e| ConfigFileError::Invalid(format!("node.telemetry_hz: {e}")))?;
@@ -651,6 +696,54 @@ mod tests {
         );
         assert!(!notice.contains('\n'));
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_source_can_name_its_nodes_and_the_others_stay_synthetic() {
+        let text = "[source]\nkind = \"samples\"\nnodes = [2, 5]\ntarget = [1, 2, 3, 4, 5, 6]";
+        let file = NetworkFile::from_toml(text, "t", Path::new(".")).unwrap();
+        let scenario = Arc::new(file.scenario().unwrap());
+        assert_eq!(file.source_nodes(7).unwrap(), [2, 5]);
+        assert_eq!(file.sensor_nodes(7).unwrap(), [2, 5]);
+        for k in 1..=7 {
+            let spec = file.node_spec(scenario.clone(), k).unwrap();
+            let fed = k == 2 || k == 5;
+            let expected = if fed {
+                SourceSpec::Samples
+            } else {
+                SourceSpec::Synthetic
+            };
+            assert_eq!(spec.source, expected, "node {k}");
+            assert_eq!(spec.target.is_some(), fed, "node {k}");
+        }
+        // without `nodes`: every node; a CSV source needs no sensor
+        let all =
+            NetworkFile::from_toml("[source]\nkind = \"samples\"", "t", Path::new(".")).unwrap();
+        assert_eq!(all.sensor_nodes(3).unwrap(), [1, 2, 3]);
+        let csv = "[source]\nkind = \"csv\"\npath = \"d-{k}.csv\"\nnodes = [1]";
+        let csv = NetworkFile::from_toml(csv, "t", Path::new(".")).unwrap();
+        assert_eq!(csv.sensor_nodes(7).unwrap(), Vec::<usize>::new());
+        assert_eq!(
+            csv.node_spec(scenario.clone(), 2).unwrap().source,
+            SourceSpec::Synthetic
+        );
+        // ids outside the network
+        for (text, needle) in [
+            ("[source]\nnodes = []", "names no node"),
+            ("[source]\nnodes = [0]", "1-based"),
+        ] {
+            let message = NetworkFile::from_toml(text, "t", Path::new("."))
+                .unwrap_err()
+                .to_string();
+            assert!(message.contains(needle), "{text}: {message}");
+        }
+        let beyond = NetworkFile::from_toml("[source]\nnodes = [8]", "t", Path::new(".")).unwrap();
+        let message = beyond.node_spec(scenario, 1).unwrap_err().to_string();
+        assert!(
+            message.contains("node 8 is not in the network"),
+            "{message}"
+        );
+        assert!(beyond.source_nodes(7).is_err());
     }
 
     #[test]

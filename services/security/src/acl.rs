@@ -16,7 +16,13 @@
 //!
 //! With `P = diffusion/<network>`: node *k* writes only under `P/node/k/**`, owns only the token
 //! `P/alive/k` and serves only `P/node/k/{state,config}`; `control` writes and serves only
-//! `P/config`; `dashboard` and `observer` only read. Everyone reads everything under `P`.
+//! `P/config`; `dashboard` and `observer` only read. Everyone reads everything under `P`, except
+//! the sensors: `sensor-<k>` may put on `P/node/k/samples` and do nothing else (no reading, no
+//! queries, no queryable, no liveliness), so a stolen sensor certificate can feed node *k*
+//! wrong observations (which its input checks and the resilient combination bound) but can
+//! neither speak for a node nor learn anything. Every `sensor-1..=sensor-N` has its subject,
+//! whether or not its certificate was ever issued: a sensor added later needs no new ACL, and a
+//! subject without a certificate admits nobody.
 
 use serde::Serialize;
 use serde_json::Value;
@@ -168,6 +174,19 @@ fn own_rules(prefix: &str, who: &Identity) -> Vec<Rule> {
                 ),
             ]
         }
+        Identity::Sensor(k) => {
+            let samples = format!("{prefix}/node/{k}/samples");
+            vec![
+                rule(&format!("{cn}-put-samples"), INGRESS, &["put"], &[&samples]),
+                rule(
+                    // a declared publisher only sends once it hears of node k's subscriber
+                    &format!("{cn}-hear-samples-subscriber"),
+                    EGRESS,
+                    &["declare_subscriber"],
+                    &[&samples],
+                ),
+            ]
+        }
         Identity::Dashboard | Identity::Observer | Identity::Router(_) => Vec::new(),
     }
 }
@@ -188,7 +207,8 @@ const BOTH: &[&str] = &["ingress", "egress"];
 
 /// The `access_control` value for network `network` with nodes `1..=nodes` and the routers
 /// `routers` (the one unnamed router when empty): default deny, one subject (matched on the
-/// certificate common name) and one policy per identity.
+/// certificate common name) and one policy per identity, the sensors `sensor-1..=sensor-N`
+/// included.
 ///
 /// Routers in a mesh: zenoh checks a router-to-router link against the *neighbouring
 /// router's* certificate, never the original publisher's, so the per-node rules hold at the
@@ -206,13 +226,20 @@ pub fn access_control(network: &str, nodes: usize, routers: &[RouterName]) -> Va
     if !routers.is_empty() {
         rules.push(rule(&mesh, BOTH, ALL_MESSAGES, &[&all]));
     }
-    for who in identity::all(nodes, routers) {
+    let sensors = (1..=nodes).map(Identity::Sensor);
+    for who in identity::all(nodes, routers).into_iter().chain(sensors) {
         if who == Identity::ROUTER {
             continue;
         }
         let cn = who.common_name();
         let ids = if who.is_router() {
             vec![mesh.clone()]
+        } else if matches!(who, Identity::Sensor(_)) {
+            // its own rules only: a sensor reads nothing
+            let own = own_rules(&prefix, &who);
+            let ids = own.iter().map(|r| r.id.clone()).collect();
+            rules.extend(own);
+            ids
         } else {
             let own = own_rules(&prefix, &who);
             let mut ids = read_ids.clone();
@@ -346,8 +373,8 @@ mod tests {
         let subjects = acl["subjects"].as_array().expect("subjects");
         assert_eq!(
             subjects.len(),
-            3 + 5,
-            "one subject per identity but the router"
+            3 + 5 + 5,
+            "one subject per identity but the router, the 5 sensors included"
         );
         assert!(subjects.contains(&json!({"id": "node-3", "cert_common_names": ["node-3"]})));
         let policies = acl["policies"].as_array().expect("policies");
@@ -503,6 +530,91 @@ mod tests {
         ));
         let subjects = acl["subjects"].as_array().expect("subjects");
         assert!(subjects.iter().all(|s| s["id"] != "router"));
-        assert_eq!(subjects.len(), 2 + 3 + 3);
+        assert_eq!(subjects.len(), 2 + 3 + 3 + 3);
+    }
+
+    /// Every message kind on both flows: what a sensor may do is exactly its two rules.
+    fn sensor_may(acl: &Value, cn: &str, key: &str) -> Vec<(&'static str, &'static str)> {
+        let mut may = Vec::new();
+        for flow in ["ingress", "egress"] {
+            for m in ALL_MESSAGES {
+                if allowed(acl, cn, flow, m, key) {
+                    may.push((flow, *m));
+                }
+            }
+        }
+        may
+    }
+
+    #[test]
+    fn a_sensor_puts_its_nodes_samples_and_does_nothing_else() {
+        let acl = access_control("paper", 5, &[]);
+        let samples = format!("{P}/node/2/samples");
+        assert_eq!(
+            sensor_may(&acl, "sensor-2", &samples),
+            [("ingress", "put"), ("egress", "declare_subscriber")]
+        );
+        for key in [
+            format!("{P}/node/2/update"),
+            format!("{P}/node/2/state"),
+            format!("{P}/node/2/config"),
+            format!("{P}/node/2/telemetry"),
+            format!("{P}/node/2/**"),
+            format!("{P}/node/3/samples"),
+            format!("{P}/node/*/samples"),
+            format!("{P}/config"),
+            format!("{P}/alive/2"),
+            format!("{P}/**"),
+            "diffusion/other/node/2/samples".to_string(),
+        ] {
+            assert_eq!(sensor_may(&acl, "sensor-2", &key), [], "{key}");
+        }
+        // no get, no queryable, no subscription, no liveliness even on its own key
+        for m in [
+            "query",
+            "declare_queryable",
+            "reply",
+            "delete",
+            "liveliness_token",
+        ] {
+            assert!(!allowed(&acl, "sensor-2", "ingress", m, &samples), "{m}");
+        }
+        assert!(!allowed(&acl, "sensor-2", "egress", "put", &samples));
+        assert!(!allowed(
+            &acl,
+            "sensor-2",
+            "ingress",
+            "declare_subscriber",
+            &samples
+        ));
+        // every node of the network has its sensor, and no other
+        let subjects = acl["subjects"].as_array().expect("subjects");
+        for k in 1..=5 {
+            let cn = format!("sensor-{k}");
+            assert!(subjects.contains(&json!({"id": cn, "cert_common_names": [cn]})));
+            let own = format!("{P}/node/{k}/samples");
+            assert!(allowed(&acl, &cn, "ingress", "put", &own), "{cn}");
+        }
+        assert!(subjects.iter().all(|s| s["id"] != "sensor-6"));
+        assert!(subjects.iter().all(|s| s["id"] != "sensor-0"));
+    }
+
+    #[test]
+    fn a_node_hears_its_own_samples_and_the_others_cannot_write_them() {
+        let acl = access_control("paper", 5, &[]);
+        let samples = format!("{P}/node/2/samples");
+        // node 2 subscribes to its samples key and the router forwards it the sensor's puts
+        assert!(allowed(
+            &acl,
+            "node-2",
+            "ingress",
+            "declare_subscriber",
+            &samples
+        ));
+        assert!(allowed(&acl, "node-2", "egress", "put", &samples));
+        // node 3 and the read-only identities cannot feed node 2
+        for cn in ["node-3", "control", "dashboard", "observer", "sensor-3"] {
+            assert!(!allowed(&acl, cn, "ingress", "put", &samples), "{cn}");
+        }
     }
 }

@@ -14,6 +14,11 @@
 //! leaf is good for both TLS server and client authentication: with mutual TLS every process
 //! presents its certificate, and nodes may also listen. `ca.pem` at the top is written last,
 //! so its presence means the directory is complete; [`generate`] refuses to overwrite it.
+//!
+//! The CA outlives the identities ([`DEFAULT_CA_VALID_DAYS`], or the identities' lifetime if
+//! longer), so that they can be renewed under the same CA ([`crate::rotation`]) instead of the
+//! whole deployment being replaced when they expire. Sensors (`sensor-<k>`) are generated only
+//! when asked for ([`CertOptions::sensors`]).
 
 use std::fs;
 use std::net::IpAddr;
@@ -22,7 +27,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use rcgen::{
     BasicConstraints, CertificateParams, CertifiedIssuer, DistinguishedName, DnType,
-    ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose, SanType, string::Ia5String,
+    ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose, SanType, SigningKey,
+    string::Ia5String,
 };
 use ring::rand::{SecureRandom, SystemRandom};
 use time::OffsetDateTime;
@@ -37,6 +43,10 @@ use crate::zenoh_tls::TlsFiles;
 
 /// The default lifetime of the certificates: 825 days, the longest most TLS clients accept.
 pub const DEFAULT_VALID_DAYS: u32 = 825;
+
+/// The default lifetime of a CA: 10 years, so that its identities can be renewed several
+/// times under it.
+pub const DEFAULT_CA_VALID_DAYS: u32 = 3650;
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -54,8 +64,12 @@ pub struct CertOptions {
     /// Lifetime from now, in days (the certificates start an hour ago, for clock skew).
     pub valid_days: u32,
     /// An explicit `(not_before, not_after)` instead of `now - 1h .. now + valid_days` (tests
-    /// make expired or not-yet-valid certificates with it).
+    /// make expired or not-yet-valid certificates with it); [`generate`] gives it to the CA
+    /// too.
     pub validity: Option<(SystemTime, SystemTime)>,
+    /// The sensors to generate, `sensor-<k>` for each `k` (1-based, at most `nodes`); empty:
+    /// none (they are issued on demand).
+    pub sensors: Vec<usize>,
 }
 
 impl CertOptions {
@@ -68,6 +82,45 @@ impl CertOptions {
             sans: Vec::new(),
             valid_days: DEFAULT_VALID_DAYS,
             validity: None,
+            sensors: Vec::new(),
+        }
+    }
+
+    /// Every identity [`generate`] writes: [`identity::all`], then the sensors asked for, in
+    /// order (each once); an error names a sensor the network does not have.
+    pub fn identities(&self) -> Result<Vec<Identity>, CertError> {
+        let mut all = identity::all(self.nodes, &self.routers);
+        let mut sensors = self.sensors.clone();
+        sensors.sort_unstable();
+        sensors.dedup();
+        for k in sensors {
+            let who = Identity::Sensor(k);
+            if !who.belongs_to(self.nodes, &self.routers) {
+                return Err(self.not_in_network(&who));
+            }
+            all.push(who);
+        }
+        Ok(all)
+    }
+
+    /// The error for `who`, which the network does not have.
+    pub(crate) fn not_in_network(&self, who: &Identity) -> CertError {
+        let routers = if self.routers.is_empty() {
+            "router".to_owned()
+        } else {
+            self.routers
+                .iter()
+                .map(|r| format!("router-{}", r.as_str()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let n = self.nodes;
+        CertError::NotInNetwork {
+            identity: who.common_name(),
+            network: self.network.clone(),
+            has: format!(
+                "{routers}, control, dashboard, observer, node-1..=node-{n}, sensor-1..=sensor-{n}"
+            ),
         }
     }
 }
@@ -85,7 +138,7 @@ pub struct Generated {
     pub acl: PathBuf,
     /// `dir/token` (0600), also copied to `dir/control/token`.
     pub token: PathBuf,
-    /// Every identity's files, in [`identity::all`] order.
+    /// Every identity's files, in [`CertOptions::identities`] order.
     pub identities: Vec<(Identity, TlsFiles)>,
     /// Every file written, in the order written (`ca.pem` last).
     pub written: Vec<PathBuf>,
@@ -102,30 +155,16 @@ pub fn generate(dir: &Path, opts: &CertOptions) -> Result<Generated, CertError> 
     }
     check_network(&opts.network)?;
     let (not_before, not_after) = validity(opts)?;
+    let (ca_from, ca_until) = ca_validity(opts)?;
     // Every name is checked before anything is written.
-    let plan = identity::all(opts.nodes, &opts.routers)
+    let plan = opts
+        .identities()?
         .into_iter()
         .map(|who| Ok((who, sans(&who, &opts.sans)?)))
         .collect::<Result<Vec<_>, CertError>>()?;
     create_dir(dir)?;
 
-    let ca_key = key_pair("CA key")?;
-    let mut ca_params = CertificateParams::default();
-    ca_params.distinguished_name = name(&format!("diffusion-net CA {}", opts.network));
-    // Path length 0: the CA signs the identities' certificates and nothing that could sign.
-    ca_params.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
-    ca_params.key_usages = vec![
-        KeyUsagePurpose::KeyCertSign,
-        KeyUsagePurpose::CrlSign,
-        KeyUsagePurpose::DigitalSignature,
-    ];
-    ca_params.not_before = not_before;
-    ca_params.not_after = not_after;
-    let ca =
-        CertifiedIssuer::self_signed(ca_params, ca_key).map_err(|source| CertError::Generate {
-            what: "CA certificate".to_owned(),
-            source,
-        })?;
+    let ca = new_ca(&opts.network, ca_from, ca_until)?;
     let ca_pem = ca.pem();
 
     let mut written = Vec::new();
@@ -137,38 +176,12 @@ pub fn generate(dir: &Path, opts: &CertOptions) -> Result<Generated, CertError> 
 
     let mut identities = Vec::new();
     for (who, subject_alt_names) in plan {
-        let cn = who.common_name();
-        let key = key_pair(&format!("key of {cn}"))?;
-        let mut params = CertificateParams::default();
-        params.distinguished_name = name(&cn);
-        params.subject_alt_names = subject_alt_names;
-        params.is_ca = IsCa::NoCa;
-        params.key_usages = vec![
-            KeyUsagePurpose::DigitalSignature,
-            KeyUsagePurpose::KeyEncipherment,
-        ];
-        params.extended_key_usages = vec![
-            ExtendedKeyUsagePurpose::ServerAuth,
-            ExtendedKeyUsagePurpose::ClientAuth,
-        ];
-        params.use_authority_key_identifier_extension = true;
-        params.not_before = not_before;
-        params.not_after = not_after;
-        let cert = params
-            .signed_by(&key, &ca)
-            .map_err(|source| CertError::Generate {
-                what: format!("certificate of {cn}"),
-                source,
-            })?;
-        let sub = dir.join(&cn);
+        let (key, cert) = sign_leaf(&who, subject_alt_names, not_before, not_after, &ca)?;
+        let sub = dir.join(who.common_name());
         create_dir(&sub)?;
         let files = TlsFiles {
-            key: write(
-                sub.join(KEY_FILE),
-                key.serialize_pem().as_bytes(),
-                Access::Secret,
-            )?,
-            cert: write(sub.join(CERT_FILE), cert.pem().as_bytes(), Access::Public)?,
+            key: write(sub.join(KEY_FILE), key.as_bytes(), Access::Secret)?,
+            cert: write(sub.join(CERT_FILE), cert.as_bytes(), Access::Public)?,
             ca: write(sub.join(CA_CERT), ca_pem.as_bytes(), Access::Public)?,
         };
         identities.push((who, files));
@@ -213,7 +226,7 @@ pub fn generate_if_empty(dir: &Path, opts: &CertOptions) -> Result<Option<Genera
     generate(dir, opts).map(Some)
 }
 
-fn check_network(network: &str) -> Result<(), CertError> {
+pub(crate) fn check_network(network: &str) -> Result<(), CertError> {
     let bad = |c: char| matches!(c, '/' | '*' | '$' | '?' | '#') || c.is_whitespace();
     if network.is_empty() || network.chars().any(bad) {
         return Err(CertError::InvalidNetwork(network.to_owned()));
@@ -221,8 +234,87 @@ fn check_network(network: &str) -> Result<(), CertError> {
     Ok(())
 }
 
+/// A new CA for `network`, valid `not_before..not_after`: path length 0 (it signs the
+/// identities' certificates and nothing that could sign).
+pub(crate) fn new_ca(
+    network: &str,
+    not_before: OffsetDateTime,
+    not_after: OffsetDateTime,
+) -> Result<CertifiedIssuer<'static, KeyPair>, CertError> {
+    let ca_key = key_pair("CA key")?;
+    let mut ca_params = CertificateParams::default();
+    ca_params.distinguished_name = name(&format!("diffusion-net CA {network}"));
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
+    ca_params.key_usages = vec![
+        KeyUsagePurpose::KeyCertSign,
+        KeyUsagePurpose::CrlSign,
+        KeyUsagePurpose::DigitalSignature,
+    ];
+    ca_params.not_before = not_before;
+    ca_params.not_after = not_after;
+    CertifiedIssuer::self_signed(ca_params, ca_key).map_err(|source| CertError::Generate {
+        what: "CA certificate".to_owned(),
+        source,
+    })
+}
+
+/// A new key for `who` and its certificate (PEM both), signed by `issuer`: client and server
+/// authentication, the common name and `subject_alt_names`.
+pub(crate) fn sign_leaf(
+    who: &Identity,
+    subject_alt_names: Vec<SanType>,
+    not_before: OffsetDateTime,
+    not_after: OffsetDateTime,
+    issuer: &Issuer<'_, impl SigningKey>,
+) -> Result<(String, String), CertError> {
+    let cn = who.common_name();
+    let key = key_pair(&format!("key of {cn}"))?;
+    let mut params = CertificateParams::default();
+    params.distinguished_name = name(&cn);
+    params.subject_alt_names = subject_alt_names;
+    params.is_ca = IsCa::NoCa;
+    params.key_usages = vec![
+        KeyUsagePurpose::DigitalSignature,
+        KeyUsagePurpose::KeyEncipherment,
+    ];
+    params.extended_key_usages = vec![
+        ExtendedKeyUsagePurpose::ServerAuth,
+        ExtendedKeyUsagePurpose::ClientAuth,
+    ];
+    params.use_authority_key_identifier_extension = true;
+    params.not_before = not_before;
+    params.not_after = not_after;
+    let cert = params
+        .signed_by(&key, issuer)
+        .map_err(|source| CertError::Generate {
+            what: format!("certificate of {cn}"),
+            source,
+        })?;
+    Ok((key.serialize_pem(), cert.pem()))
+}
+
+/// The CA's `(not_before, not_after)` for `opts`: an explicit validity as it is, otherwise
+/// from an hour ago for the longer of [`DEFAULT_CA_VALID_DAYS`] and the identities' lifetime.
+pub(crate) fn ca_validity(
+    opts: &CertOptions,
+) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
+    if opts.validity.is_some() {
+        return validity(opts);
+    }
+    let mut ca = opts.clone();
+    ca.valid_days = opts.valid_days.max(DEFAULT_CA_VALID_DAYS);
+    validity(&ca)
+}
+
+/// `now - 1h .. now + days`.
+pub(crate) fn days_from_now(days: u32) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
+    let mut opts = CertOptions::new(0, "");
+    opts.valid_days = days;
+    validity(&opts)
+}
+
 /// `(not_before, not_after)` for `opts`.
-fn validity(opts: &CertOptions) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
+pub(crate) fn validity(opts: &CertOptions) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
     let invalid = |why: String| CertError::InvalidValidity(why);
     let (from, until) = match opts.validity {
         Some((from, until)) => (to_offset(from)?, to_offset(until)?),
@@ -248,7 +340,7 @@ fn validity(opts: &CertOptions) -> Result<(OffsetDateTime, OffsetDateTime), Cert
     Ok((from, until))
 }
 
-fn to_offset(t: SystemTime) -> Result<OffsetDateTime, CertError> {
+pub(crate) fn to_offset(t: SystemTime) -> Result<OffsetDateTime, CertError> {
     let secs = match t.duration_since(UNIX_EPOCH) {
         Ok(d) => i64::try_from(d.as_secs()).ok(),
         Err(e) => i64::try_from(e.duration().as_secs()).ok().map(|s| -s),
@@ -279,7 +371,7 @@ fn name(cn: &str) -> DistinguishedName {
 
 /// The subject alternative names of `who`: its common name, `localhost`, `127.0.0.1`, and for
 /// the router and control the extra names.
-fn sans(who: &Identity, extra: &[String]) -> Result<Vec<SanType>, CertError> {
+pub(crate) fn sans(who: &Identity, extra: &[String]) -> Result<Vec<SanType>, CertError> {
     let mut names = vec![
         who.common_name(),
         "localhost".to_owned(),
@@ -317,7 +409,7 @@ fn sans(who: &Identity, extra: &[String]) -> Result<Vec<SanType>, CertError> {
 }
 
 /// 32 random bytes, hex.
-fn token() -> Result<String, CertError> {
+pub(crate) fn token() -> Result<String, CertError> {
     let mut bytes = [0u8; 32];
     SystemRandom::new()
         .fill(&mut bytes)
@@ -325,7 +417,7 @@ fn token() -> Result<String, CertError> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
-fn create_dir(path: &Path) -> Result<(), CertError> {
+pub(crate) fn create_dir(path: &Path) -> Result<(), CertError> {
     fs::create_dir_all(path).map_err(|source| CertError::CreateDir {
         path: path.to_path_buf(),
         source,

@@ -106,7 +106,7 @@ pub fn check_identity(
     })
 }
 
-fn read(path: &Path, what: &'static str) -> Result<Vec<u8>, CertError> {
+pub(crate) fn read(path: &Path, what: &'static str) -> Result<Vec<u8>, CertError> {
     fs::read(path).map_err(|source| CertError::Read {
         what,
         path: path.to_path_buf(),
@@ -115,7 +115,7 @@ fn read(path: &Path, what: &'static str) -> Result<Vec<u8>, CertError> {
 }
 
 /// The first PEM block of `path`.
-fn read_pem(path: &Path, what: &'static str) -> Result<Pem, CertError> {
+pub(crate) fn read_pem(path: &Path, what: &'static str) -> Result<Pem, CertError> {
     let bytes = read(path, what)?;
     let (_, pem) =
         x509_parser::pem::parse_x509_pem(&bytes).map_err(|e| CertError::BadCertificate {
@@ -131,14 +131,18 @@ fn read_pem(path: &Path, what: &'static str) -> Result<Pem, CertError> {
     Ok(pem)
 }
 
-fn parse<'a>(pem: &'a Pem, path: &Path) -> Result<X509Certificate<'a>, CertError> {
+pub(crate) fn parse<'a>(pem: &'a Pem, path: &Path) -> Result<X509Certificate<'a>, CertError> {
     pem.parse_x509().map_err(|e| CertError::BadCertificate {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })
 }
 
-fn check_validity(cert: &X509Certificate<'_>, path: &Path, now: i64) -> Result<(), CertError> {
+pub(crate) fn check_validity(
+    cert: &X509Certificate<'_>,
+    path: &Path,
+    now: i64,
+) -> Result<(), CertError> {
     let validity = cert.validity();
     if now > validity.not_after.timestamp() {
         return Err(CertError::Expired {
@@ -156,7 +160,7 @@ fn check_validity(cert: &X509Certificate<'_>, path: &Path, now: i64) -> Result<(
 }
 
 /// `2026-01-31 12:00:00 UTC`.
-fn utc(t: &ASN1Time) -> String {
+pub(crate) fn utc(t: &ASN1Time) -> String {
     let t = t.to_datetime();
     format!(
         "{:04}-{:02}-{:02} {:02}:{:02}:{:02} UTC",
@@ -169,8 +173,25 @@ fn utc(t: &ASN1Time) -> String {
     )
 }
 
+/// `t` as `2026-01-31 12:00:00 UTC`, for messages.
+pub fn format_utc(t: SystemTime) -> String {
+    let secs = unix_secs(t);
+    match time::OffsetDateTime::from_unix_timestamp(secs) {
+        Ok(t) => format!(
+            "{:04}-{:02}-{:02} {:02}:{:02}:{:02} UTC",
+            t.year(),
+            u8::from(t.month()),
+            t.day(),
+            t.hour(),
+            t.minute(),
+            t.second()
+        ),
+        Err(_) => format!("{secs} s after the Unix epoch"),
+    }
+}
+
 /// Seconds since the Unix epoch (negative before it; saturating far away).
-fn unix_secs(t: SystemTime) -> i64 {
+pub(crate) fn unix_secs(t: SystemTime) -> i64 {
     match t.duration_since(UNIX_EPOCH) {
         Ok(d) => i64::try_from(d.as_secs()).unwrap_or(i64::MAX),
         Err(e) => i64::try_from(e.duration().as_secs()).map_or(i64::MIN, |s| -s),
@@ -178,7 +199,7 @@ fn unix_secs(t: SystemTime) -> i64 {
 }
 
 /// The time `secs` after the Unix epoch (negative: before).
-fn system_time(secs: i64) -> SystemTime {
+pub(crate) fn system_time(secs: i64) -> SystemTime {
     let d = Duration::from_secs(secs.unsigned_abs());
     if secs >= 0 {
         UNIX_EPOCH + d

@@ -78,4 +78,20 @@ pub enum CertError {
     },
     #[error("private key {} does not match the certificate {}", key.display(), cert.display())]
     KeyMismatch { key: PathBuf, cert: PathBuf },
+    #[error("`{identity}` is not an identity of network `{network}`: it has {has}")]
+    NotInNetwork {
+        identity: String,
+        network: String,
+        has: String,
+    },
+    #[error(
+        "{} already holds a certificate for {identity}: refusing to replace it (renew it with `diffusion certs renew`, or issue again with --force)",
+        dir.display()
+    )]
+    AlreadyIssued { dir: PathBuf, identity: String },
+    #[error(
+        "{} holds no identity: expected <identity>/cert.pem under it, or a cert.pem in it",
+        dir.display()
+    )]
+    NoIdentities { dir: PathBuf },
 }

@@ -4,6 +4,9 @@
 //! once complete (and synced), so a crash leaves either the old file, the new one, or a
 //! stray `.*.tmp` — never a truncated key that looks valid. Secrets are created 0600 from the
 //! start rather than chmod-ed afterwards, so they are never readable by others even briefly.
+//! Files that belong together (a renewed key and its certificate) are all written first and
+//! renamed one after the other ([`write_atomic_all`]): a service that starts in between sees
+//! a pair that does not match and says so (exit 2), never a half-written file.
 
 use std::fs;
 use std::io::Write;
@@ -35,6 +38,41 @@ pub(crate) enum Access {
 
 /// Writes `contents` to `path` through a temporary file and a rename.
 pub(crate) fn write_atomic(path: &Path, contents: &[u8], access: Access) -> Result<(), CertError> {
+    write_atomic_all(&[(path, contents, access)])
+}
+
+/// Writes every `(path, contents, access)` to its temporary file, then renames them into
+/// place in order (module docs). Nothing is renamed unless every file was written.
+pub(crate) fn write_atomic_all(files: &[(&Path, &[u8], Access)]) -> Result<(), CertError> {
+    let mut staged = Vec::with_capacity(files.len());
+    for &(path, contents, access) in files {
+        match stage(path, contents, access) {
+            Ok(tmp) => staged.push((tmp, path)),
+            Err(e) => {
+                for (tmp, _) in &staged {
+                    let _ = fs::remove_file(tmp);
+                }
+                return Err(e);
+            }
+        }
+    }
+    let mut result = Ok(());
+    for (tmp, path) in &staged {
+        if result.is_ok() {
+            result = fs::rename(tmp, path).map_err(|source| CertError::Write {
+                path: path.to_path_buf(),
+                source,
+            });
+        }
+        if result.is_err() {
+            let _ = fs::remove_file(tmp);
+        }
+    }
+    result
+}
+
+/// `contents` in a synced temporary file beside `path` (created with `access`): its path.
+fn stage(path: &Path, contents: &[u8], access: Access) -> Result<std::path::PathBuf, CertError> {
     let write_err = |source| CertError::Write {
         path: path.to_path_buf(),
         source,
@@ -65,10 +103,9 @@ pub(crate) fn write_atomic(path: &Path, contents: &[u8], access: Access) -> Resu
         file.write_all(contents)?;
         file.sync_all()
     });
-    let result = result.and_then(|()| fs::rename(&tmp, path));
     if let Err(e) = result {
         let _ = fs::remove_file(&tmp);
         return Err(write_err(e));
     }
-    Ok(())
+    Ok(tmp)
 }

@@ -2,6 +2,11 @@
 //!
 //! The common name is what the router's ACL matches on, so it is the single spelling used
 //! everywhere: directory names, certificate CNs, ACL subjects, command-line arguments.
+//!
+//! Sensors (`sensor-<k>`, an external data source of node `k`) are identities of every network
+//! the ACL knows, but [`all`] leaves them out: most deployments have none, and a certificate
+//! nobody runs is one more key to keep. They are issued on demand ([`Identity::belongs_to`]
+//! says which a network allows).
 
 use std::fmt;
 use std::str::FromStr;
@@ -21,6 +26,9 @@ pub enum Identity {
     /// clients' links. A deployment of several names each (`router-a`, `router-b`); one that
     /// names none has the one `router`.
     Router(RouterName),
+    /// An external data source of node `k` (1-based): it may only put observations on
+    /// `node/<k>/samples` (`diffusion feed`).
+    Sensor(usize),
 }
 
 /// The name of one router of a deployment: `a` in `router-a`; [`RouterName::UNNAMED`] is the
@@ -83,10 +91,12 @@ impl Identity {
     /// The one router of a deployment that names none.
     pub const ROUTER: Identity = Identity::Router(RouterName::UNNAMED);
 
-    /// `node-<k>`, `control`, `dashboard`, `observer`, `router` or `router-<name>`.
+    /// `node-<k>`, `control`, `dashboard`, `observer`, `router`, `router-<name>` or
+    /// `sensor-<k>`.
     pub fn common_name(&self) -> String {
         match self {
             Identity::Node(k) => format!("node-{k}"),
+            Identity::Sensor(k) => format!("sensor-{k}"),
             Identity::Control => "control".to_owned(),
             Identity::Dashboard => "dashboard".to_owned(),
             Identity::Observer => "observer".to_owned(),
@@ -98,6 +108,17 @@ impl Identity {
     /// Whether it is a router (of any name).
     pub fn is_router(&self) -> bool {
         matches!(self, Identity::Router(_))
+    }
+
+    /// Whether a network of `nodes` nodes and the routers `routers` (the one unnamed `router`
+    /// when empty) has this identity: [`all`] and the sensors `sensor-1..=sensor-N`.
+    pub fn belongs_to(&self, nodes: usize, routers: &[RouterName]) -> bool {
+        match self {
+            Identity::Node(k) | Identity::Sensor(k) => (1..=nodes).contains(k),
+            Identity::Control | Identity::Dashboard | Identity::Observer => true,
+            Identity::Router(name) if routers.is_empty() => name.is_unnamed(),
+            Identity::Router(name) => routers.contains(name),
+        }
     }
 }
 
@@ -123,7 +144,7 @@ impl fmt::Display for Identity {
 /// A string that names no identity.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown identity `{0}`: expected router, router-<name> (lower-case letters, digits, inner -; at most 24), control, dashboard, observer or node-<k> (k >= 1)"
+    "unknown identity `{0}`: expected router, router-<name> (lower-case letters, digits, inner -; at most 24), control, dashboard, observer, node-<k> or sensor-<k> (k >= 1)"
 )]
 pub struct ParseIdentityError(pub String);
 
@@ -139,15 +160,19 @@ impl FromStr for Identity {
             _ if s.starts_with("router-") => RouterName::new(&s["router-".len()..])
                 .map(Identity::Router)
                 .map_err(|_| ParseIdentityError(s.to_owned())),
-            _ => s
-                .strip_prefix("node-")
+            _ => {
+                let (k, make): (_, fn(usize) -> Identity) = match s.strip_prefix("node-") {
+                    Some(k) => (Some(k), Identity::Node),
+                    None => (s.strip_prefix("sensor-"), Identity::Sensor),
+                };
                 // Only the canonical spelling: `node-03` or `node-+3` would name a certificate
                 // whose CN is not the one the ACL expects.
-                .filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
-                .filter(|k| !k.starts_with('0'))
-                .and_then(|k| k.parse::<usize>().ok())
-                .map(Identity::Node)
-                .ok_or_else(|| ParseIdentityError(s.to_owned())),
+                k.filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+                    .filter(|k| !k.starts_with('0'))
+                    .and_then(|k| k.parse::<usize>().ok())
+                    .map(make)
+                    .ok_or_else(|| ParseIdentityError(s.to_owned()))
+            }
         }
     }
 }
@@ -162,12 +187,51 @@ mod tests {
             RouterName::new("a").unwrap(),
             RouterName::new("host-2").unwrap(),
         ];
-        for who in all(12, &[]).into_iter().chain(all(3, &routers)) {
+        let sensors = [Identity::Sensor(1), Identity::Sensor(12)];
+        for who in all(12, &[])
+            .into_iter()
+            .chain(all(3, &routers))
+            .chain(sensors)
+        {
             let cn = who.common_name();
             assert_eq!(cn, who.to_string());
             assert_eq!(cn.parse::<Identity>(), Ok(who));
         }
         assert_eq!("node-12".parse(), Ok(Identity::Node(12)));
+        assert_eq!("sensor-7".parse(), Ok(Identity::Sensor(7)));
+        assert_eq!(Identity::Sensor(7).common_name(), "sensor-7");
+    }
+
+    #[test]
+    fn all_leaves_sensors_out_and_belongs_to_knows_them() {
+        assert!(
+            all(5, &[])
+                .iter()
+                .all(|who| !matches!(who, Identity::Sensor(_)))
+        );
+        let (a, b) = (RouterName::new("a").unwrap(), RouterName::new("b").unwrap());
+        for who in all(5, &[]).into_iter().chain(all(5, &[a, b])) {
+            let routers: &[RouterName] = if who == Identity::ROUTER {
+                &[]
+            } else {
+                &[a, b]
+            };
+            assert!(who.belongs_to(5, routers), "{who}");
+        }
+        for k in 1..=5 {
+            assert!(Identity::Sensor(k).belongs_to(5, &[]));
+            assert!(Identity::Node(k).belongs_to(5, &[a]));
+        }
+        for (who, routers) in [
+            (Identity::Sensor(6), &[][..]),
+            (Identity::Node(6), &[][..]),
+            (Identity::Sensor(0), &[][..]),
+            (Identity::ROUTER, &[a, b][..]),
+            (Identity::Router(a), &[][..]),
+            (Identity::Router(RouterName::new("c").unwrap()), &[a, b][..]),
+        ] {
+            assert!(!who.belongs_to(5, routers), "{who} in {routers:?}");
+        }
     }
 
     #[test]
@@ -213,6 +277,12 @@ mod tests {
             "node--1",
             "node-x",
             "Node-1",
+            "sensor-0",
+            "sensor-",
+            "sensor-07",
+            "sensor--1",
+            "sensor",
+            "sensors-1",
             "ctrl",
             "router ",
             "router-",

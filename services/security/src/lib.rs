@@ -14,7 +14,9 @@
 //!   them (this crate does not depend on zenoh: the caller applies them);
 //! - [`check`]: the checks a process runs on its own files before opening a session, so a
 //!   wrong, expired or mismatched certificate is one clear line instead of a TLS handshake
-//!   failure on the router's side.
+//!   failure on the router's side;
+//! - [`rotation`]: a CA of its own (kept off the deployment's hosts), identities issued one at
+//!   a time into the same layout, and renewal of those that expire soon.
 
 #![forbid(unsafe_code)]
 
@@ -24,12 +26,16 @@ pub mod check;
 pub mod error;
 mod files;
 pub mod identity;
+pub mod rotation;
 pub mod zenoh_tls;
 
 pub use acl::{access_control, access_control_json5};
-pub use certs::{CertOptions, DEFAULT_VALID_DAYS, Generated, generate, generate_if_empty};
-pub use check::{CertInfo, check_identity};
+pub use certs::{
+    CertOptions, DEFAULT_CA_VALID_DAYS, DEFAULT_VALID_DAYS, Generated, generate, generate_if_empty,
+};
+pub use check::{CertInfo, check_identity, format_utc};
 pub use error::CertError;
 pub use files::{ACL_FILE, CA_CERT, CA_KEY, CERT_FILE, KEY_FILE, TOKEN_FILE};
 pub use identity::{Identity, ParseIdentityError, RouterName};
+pub use rotation::{Ca, CaFiles, Issued, RenewOptions, Renewal, init_ca, issue, renew, scan};
 pub use zenoh_tls::{Role, TlsFiles, tls_files, zenoh_tls_inserts};

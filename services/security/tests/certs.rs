@@ -174,7 +174,7 @@ fn every_identity_gets_valid_files() {
     let acl = fs::read_to_string(dir.join("acl.json5")).expect("acl");
     let acl: serde_json::Value = serde_json::from_str(&acl).expect("JSON");
     assert_eq!(acl, access_control("paper", 5, &[]));
-    assert_eq!(acl["subjects"].as_array().map(Vec::len), Some(3 + 5));
+    assert_eq!(acl["subjects"].as_array().map(Vec::len), Some(3 + 5 + 5));
     assert!(!dir.join(".ca.pem.tmp").exists());
 }
 

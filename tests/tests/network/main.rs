@@ -21,5 +21,6 @@ mod malformed;
 mod partition;
 mod revocation;
 mod secured;
+mod sensor;
 mod steady_state;
 mod wire_budget;

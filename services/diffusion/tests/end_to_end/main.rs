@@ -13,8 +13,10 @@
 
 mod common;
 
+mod certs_rotation;
 mod cli;
 mod control_api;
+mod feed;
 mod outside_client;
 mod processes;
 mod secured_processes;
