@@ -16,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 import urllib.error
 import urllib.request
 
@@ -26,6 +27,9 @@ WEB = f"http://127.0.0.1:{os.environ['WEB_PORT']}/"
 PROJECT = os.environ["COMPOSE_PROJECT_NAME"]
 NODES = 7
 ROUTERS = ["router-a", "router-b"]
+# the nodes' rate (config/docker/network.toml), for counts of iterations as seconds
+with open("config/docker/network.toml", "rb") as f:
+    RATE_HZ = tomllib.load(f)["node"]["rate_hz"]
 SERVICES = ROUTERS + ["control", "dashboard"] + [f"node{k}" for k in range(1, NODES + 1)]
 PORT_B = os.environ["ZENOH_PORT_B"]
 # a link silent this long is dead (services/node/src/router_link.rs, LEASE)
@@ -577,12 +581,24 @@ def main():
     if moved < 300 or m is None or m > -10:
         sys.exit(f"without node 4: the others advanced {moved} iterations in 5 s, MSD {m}")
     log(f"node 4 stopped: the others advanced >= {moved} iterations in 5 s, MSD {m:.2f} dB")
+    # how long its neighbours (resilience on) leave it out once it is back: their exclusions
+    # over its first 15 s, in seconds at the nodes' rate (no one lies here)
+    watch4 = [2, 5, 6]
+    e0 = {k: live()[k - 1].get("exclusions", 0) for k in watch4}
+    t4 = time.time()
     dc("start", "node4")
     n4 = wait(f"node 4 back on version {running}, resynced, converged", lambda: (
         lambda l: l.get("alive") and l.get("config_version") == running and l.get("resyncs", 0) >= 1
         and l.get("msd") is not None and db(l["msd"]) < -10 and l)(live()[3]), 120)
     log(f"node 4 restarted: version {n4['config_version']}, {n4['resyncs']} resyncs, "
         f"MSD {db(n4['msd']):.2f} dB at its iteration {n4['seq']}")
+    time.sleep(max(0.0, t4 + 15 - time.time()))
+    e1 = {k: live()[k - 1].get("exclusions", 0) for k in watch4}
+    left_out = {k: round((e1[k] - e0[k]) / RATE_HZ, 2) for k in watch4}
+    log(f"node 4's neighbours {watch4} left it out for {left_out} s of its first 15 s "
+        f"(it starts from their estimates)")
+    if max(left_out.values()) > 5.0:
+        sys.exit("a restarted honest node was left out for more than 5 s")
 
     # a partition: node 5 cut off the network, then reconnected
     net = f"{PROJECT}_default"

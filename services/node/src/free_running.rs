@@ -3,7 +3,8 @@
 //! neighbours, whatever their pace. Between iterations it applies the updates that arrive.
 //! A gap in a stateful neighbour's updates starts one asynchronous resync (its latest
 //! snapshot) while the updates that keep coming are held and replayed after it; a keyframe
-//! repairs the replica without a query.
+//! repairs the replica without a query. A node restarted into a running network takes its
+//! first estimate from its neighbours' snapshots ([`crate::protocol`]'s `warm`).
 //!
 //! **Unpaced** (`rate_hz = 0`, the synthetic and CSV sources): a node runs as fast as it can,
 //! but never more than [`AHEAD`](crate::protocol::presence::AHEAD) iterations ahead of a live neighbour's
@@ -23,10 +24,14 @@ use tokio::time::{Interval, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-use crate::links::{Queues, fetch_state};
+use crate::links::{Queues, fetch_state, latest_snapshots};
 use crate::shell::Shell;
 use crate::source::Observation;
 use crate::{Feed, NodeError, NodeReport, NodeSpec};
+
+/// How long a starting node waits for its neighbours' latest snapshots (a neighbour that did
+/// not see it leave does not answer, and the query ends when every one has said so).
+const WARM_QUERY: Duration = Duration::from_secs(1);
 
 /// How often a node held back by a neighbour looks at the neighbours' presence again.
 const HELD_RECHECK: Duration = Duration::from_millis(50);
@@ -62,6 +67,27 @@ pub(crate) async fn run(
         );
     }
     shell.start_config(session, &mut queues.configs).await?;
+    // a restart into a running network starts from the neighbours' estimates, not zero
+    // (protocol::warm); at a network's first start nobody answers
+    let live: Vec<usize> = (0..shell.links.neighbours.len())
+        .filter(|&s| shell.links.alive(s))
+        .map(|s| shell.links.neighbours[s])
+        .collect();
+    let snapshots = latest_snapshots(
+        session,
+        &shell.links.keys,
+        shell.links.id,
+        &live,
+        WARM_QUERY,
+    )
+    .await;
+    let used = shell.proto.warm_start(&snapshots);
+    if used > 0 {
+        tracing::info!(
+            "node {}: restarted into a running network: starts from the estimates of {used} neighbours",
+            shell.links.id
+        );
+    }
     let mut ticker: Option<Interval> = rate_hz.filter(|hz| *hz > 0.0).map(|hz| {
         let mut i = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
         i.set_missed_tick_behavior(MissedTickBehavior::Delay);

@@ -23,4 +23,5 @@ mod revocation;
 mod secured;
 mod sensor;
 mod steady_state;
+mod warm_start;
 mod wire_budget;

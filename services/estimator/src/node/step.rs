@@ -6,7 +6,8 @@
 //! depends only on the node itself (its data, its attacker in red-team runs, its encoder).
 
 use super::NodeCore;
-use crate::scheme::{Payload, adapt};
+use super::replica::{Target, carried_replica, decoder_at};
+use crate::scheme::{Encoder, Payload, SchemeKind, adapt};
 
 impl NodeCore {
     /// Iteration `t + 1` on the synthetic source: adapts to its next observation and returns
@@ -84,6 +85,36 @@ impl NodeCore {
         }
         self.t = round;
         self.started_at = round;
+        true
+    }
+
+    /// A node that restarts into a running network starts from `estimate` (what its
+    /// neighbours hold) instead of zero: its estimate, and what its neighbours will hold of it
+    /// (its encoder's reference and its own replica, carried as a scheme switch carries them),
+    /// so that its first update's keyframe hands them a warm replica and the resilient
+    /// combination has nothing to leave out while it would otherwise re-converge. Only before
+    /// its first iteration, with `m` finite values within the input limits (`false`, and
+    /// nothing changes, otherwise).
+    pub fn warm_start(&mut self, estimate: &[f64]) -> bool {
+        let max = self.limits.max_abs_value;
+        if self.t != self.started_at
+            || estimate.len() != self.m
+            || estimate.iter().any(|x| !x.is_finite() || x.abs() > max)
+        {
+            return false;
+        }
+        self.w.copy_from_slice(estimate);
+        self.phi.copy_from_slice(estimate);
+        let kind = self.current.kind;
+        let start = carried_replica(SchemeKind::Full, estimate, false, kind, self.m);
+        let target = Target {
+            kind,
+            sigma: self.current.sigma,
+            projection_std: self.current.projection_std,
+        };
+        self.own_replica = decoder_at(target, self.m, &start);
+        self.encoder = Encoder::new(kind, self.m, self.current.sigma);
+        self.encoder.set_replica(&start);
         true
     }
 

@@ -128,3 +128,33 @@ fn lockstep_nodes_equal_the_simulator_under_attack_and_resilience() {
     }
     assert!(excluded > 0, "the resilient combination left someone out");
 }
+
+/// A restarted node starts from its neighbours' estimate: its own estimate and what its
+/// neighbours will hold of it (its snapshot) start there, only before its first iteration,
+/// and only from `m` finite values.
+#[test]
+fn a_warm_start_starts_the_estimate_and_the_replica_there() {
+    let s = Scenario::paper_fig3();
+    let m = s.dimension();
+    // single-bit-sign: a stateful replica
+    let mut node = NodeCore::new(&s, 3, 0, 7);
+    assert!(node.stateful());
+    assert!(!node.warm_start(&vec![0.5; m + 1]));
+    assert!(!node.warm_start(&[f64::NAN; 6][..m.min(6)]));
+    assert!(!node.warm_start(&vec![1e9; m]));
+    let start: Vec<f64> = (0..m).map(|j| 0.1 * j as f64 - 0.2).collect();
+    assert!(node.warm_start(&start));
+    assert_eq!(node.estimate(), &start[..]);
+    assert_eq!(&node.snapshot().1[..m], &start[..]);
+    node.adapt_and_encode();
+    node.combine();
+    // one step from there, not from zero: the replica moved by one sign step (sigma 0.01)
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let moved: Vec<f64> = node.snapshot().1[..m]
+        .iter()
+        .zip(&start)
+        .map(|(a, b)| a - b)
+        .collect();
+    assert!(norm(&moved) < 0.1 * norm(&start), "{moved:?}");
+    assert!(!node.warm_start(&start), "only before the first iteration");
+}

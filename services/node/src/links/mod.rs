@@ -32,7 +32,7 @@ mod queries;
 mod serve;
 
 use history::{Recorded, SNAPSHOT_HISTORY, record};
-pub(crate) use queries::{fetch_config, fetch_state, latest_rounds};
+pub(crate) use queries::{fetch_config, fetch_state, latest_rounds, latest_snapshots};
 
 /// Messages buffered between zenoh's callbacks and the node loop (updates, samples).
 pub(crate) const QUEUE: usize = 1024;

@@ -84,17 +84,30 @@ pub(crate) async fn latest_rounds(
     ks: &[usize],
     timeout: Duration,
 ) -> Vec<u64> {
+    latest_snapshots(session, keys, me, ks, timeout)
+        .await
+        .into_iter()
+        .map(|s| s.seq)
+        .collect()
+}
+
+/// [`latest_rounds`]'s answers whole: the latest snapshots of the neighbours `ks` (0-based)
+/// that saw node `me` (1-based) leave, each naming the neighbour asked (a free-running node
+/// that restarts takes its first estimate from them).
+pub(crate) async fn latest_snapshots(
+    session: &Session,
+    keys: &Keys,
+    me: usize,
+    ks: &[usize],
+    timeout: Duration,
+) -> Vec<Snapshot> {
     let mut queries = tokio::task::JoinSet::new();
     for &k in ks {
         let (session, key) = (
             session.clone(),
             format!("{}?rejoin={me}", keys.state(k + 1)),
         );
-        queries.spawn(async move {
-            query_snapshot(&session, &key, k, None, timeout)
-                .await
-                .map(|s| s.seq)
-        });
+        queries.spawn(async move { query_snapshot(&session, &key, k, None, timeout).await });
     }
     queries.join_all().await.into_iter().flatten().collect()
 }

@@ -14,6 +14,7 @@
 //! - [`presence`]: liveliness, restarts and freshness of the neighbours; back-pressure;
 //! - [`configs`]: configuration versions from the control service and the switch to them;
 //! - [`round`]: what one lockstep round waits for;
+//! - [`warm`]: a restarted node's first estimate, from its neighbours' snapshots;
 //! - here: the state, the keyframe cadence of our own updates, the counters.
 
 mod configs;
@@ -23,6 +24,7 @@ mod presence;
 mod round;
 #[cfg(test)]
 mod tests;
+mod warm;
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -112,6 +114,8 @@ pub(crate) struct Protocol {
     /// running ([`revoked`](Self::is_revoked)).
     wanted_revoked: Vec<usize>,
     revoked: Vec<usize>,
+    /// The next update published carries a keyframe whatever the cadence (after a warm start).
+    keyframe_next: bool,
     pub counts: Counts,
     /// What the shell should log, oldest first ([`Self::take_notices`]).
     notices: Vec<Notice>,
@@ -147,6 +151,7 @@ impl Protocol {
             received_configs: VecDeque::with_capacity(configs::RECEIVED_CONFIGS),
             wanted_revoked: Vec::new(),
             revoked: Vec::new(),
+            keyframe_next: false,
             counts: Counts::default(),
             notices: Vec::new(),
         }
@@ -195,8 +200,9 @@ impl Protocol {
         // the core counted this update among those sent
         let published = self.core.counters().updates_sent;
         let every = self.keyframe_every;
-        let keyframe = (every > 0 && self.core.stateful() && published.is_multiple_of(every))
-            .then(|| replica.clone());
+        let due = std::mem::take(&mut self.keyframe_next)
+            || (every > 0 && published.is_multiple_of(every));
+        let keyframe = (due && self.core.stateful()).then(|| replica.clone());
         let bytes = WireUpdate {
             sender: self.id as u32,
             seq,
