@@ -324,6 +324,7 @@ pub async fn get_metrics(State(state): State<ControlState>) -> Response {
         current.config.nodes(),
         &trusted_live(&state, &current),
         link.as_ref(),
+        state.options().own_certificate.as_ref(),
     );
     ([(header::CONTENT_TYPE, metrics::CONTENT_TYPE)], text).into_response()
 }

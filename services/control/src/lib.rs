@@ -80,8 +80,8 @@ pub use error::ApiError;
 pub use http::{ServeOptions, ServeStats, serve_bounded};
 pub use nodes::{ApplyFuture, ApplyOutcome, NodeLive, Nodes};
 pub use options::{
-    ApiOptions, ControlSection, DEFAULT_LISTEN, RouterLinkHealth, RouterLinkProbe, TOKEN_ENV,
-    token_from_env,
+    ApiOptions, CertificateExpiry, ControlSection, DEFAULT_LISTEN, RouterLinkHealth,
+    RouterLinkProbe, TOKEN_ENV, token_from_env,
 };
 pub use state::{Change, ControlState, Expect, StartError};
 pub use state_file::{StateFile, StateFileError};

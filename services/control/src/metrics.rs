@@ -4,9 +4,18 @@
 //! already live in [`NodeLive`], so each scrape renders them directly (nodes sorted by id).
 
 use std::fmt::Write;
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use crate::nodes::NodeLive;
-use crate::options::RouterLinkHealth;
+use crate::options::{CertificateExpiry, RouterLinkHealth};
+
+/// Seconds since the Unix epoch (negative before it).
+fn unix_secs(t: SystemTime) -> i64 {
+    match t.duration_since(UNIX_EPOCH) {
+        Ok(d) => i64::try_from(d.as_secs()).unwrap_or(i64::MAX),
+        Err(e) => -i64::try_from(e.duration().as_secs()).unwrap_or(i64::MAX),
+    }
+}
 
 /// The content type of the exposition format.
 pub const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
@@ -18,10 +27,34 @@ pub fn render(
     nodes: usize,
     live: &[NodeLive],
     link: Option<&RouterLinkHealth>,
+    own: Option<&CertificateExpiry>,
 ) -> String {
     let mut live: Vec<&NodeLive> = live.iter().collect();
     live.sort_by_key(|n| n.id);
     let mut out = String::new();
+    let now = unix_secs(SystemTime::now());
+    let expiries: Vec<(String, i64)> = own
+        .map(|c| (c.identity.clone(), unix_secs(c.not_after)))
+        .into_iter()
+        .chain(live.iter().filter_map(|n| {
+            let at = i64::try_from(n.certificate_expires_unix?).ok()?;
+            Some((format!("node-{}", n.id), at))
+        }))
+        .collect();
+    if !expiries.is_empty() {
+        family(
+            &mut out,
+            "diffusion_identity_expiry_seconds",
+            "gauge",
+            "Seconds until the identity's certificate expires (negative: expired), this service's and each node's as it reports it; renew within 30 days of 0.",
+        );
+        for (identity, at) in &expiries {
+            out.push_str(&format!(
+                "diffusion_identity_expiry_seconds{{identity=\"{identity}\"}} {}\n",
+                at.saturating_sub(now)
+            ));
+        }
+    }
     if let Some(link) = link {
         family(
             &mut out,
@@ -199,7 +232,7 @@ mod tests {
         a.msd = Some(f64::NAN);
         a.payload_bits_sent = 384;
         let b = NodeLive::new(1);
-        let text = render(3, 2, &[a, b], None);
+        let text = render(3, 2, &[a, b], None, None);
         assert!(
             !text.contains("router"),
             "a peer has no router link to report"
@@ -226,7 +259,7 @@ mod tests {
             losses: 2,
             problem: Some("no zenoh router link".into()),
         };
-        let text = render(1, 0, &[], Some(&lost));
+        let text = render(1, 0, &[], Some(&lost), None);
         assert!(
             text.contains("diffusion_control_router_linked 0\n"),
             "{text}"

@@ -116,6 +116,10 @@ pub struct NodeLive {
     /// when all is well (and then absent from the JSON).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub problems: Vec<String>,
+    /// When its certificate expires, in seconds since the Unix epoch, as it reports it
+    /// (absent on a plaintext network).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub certificate_expires_unix: Option<u64>,
 }
 
 impl NodeLive {
@@ -140,6 +144,7 @@ impl NodeLive {
             config_version: 0,
             last_seen_secs: 0.0,
             problems: Vec::new(),
+            certificate_expires_unix: None,
         }
     }
 }

@@ -33,6 +33,17 @@ pub struct ApiOptions {
     /// request): `/healthz` answers 503 with the reason while there is none, `/metrics`
     /// counts the losses.
     pub router_link: Option<RouterLinkProbe>,
+    /// The service's own certificate (secured deployments): `/metrics` gives its seconds to
+    /// expiry beside the nodes'.
+    pub own_certificate: Option<CertificateExpiry>,
+}
+
+/// An identity's certificate and when it expires.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CertificateExpiry {
+    /// Its common name (`control`, `node-3`).
+    pub identity: String,
+    pub not_after: std::time::SystemTime,
 }
 
 /// What a client of the routers knows of its link right now.
@@ -80,6 +91,7 @@ impl Default for ApiOptions {
             state_file: None,
             telemetry_hz: diffusion_proto::telemetry::DEFAULT_TELEMETRY_HZ,
             router_link: None,
+            own_certificate: None,
         }
     }
 }

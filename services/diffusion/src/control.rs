@@ -90,10 +90,16 @@ pub fn run(args: Args) -> Result<()> {
     }
     let who = diffusion_security::Identity::Control;
     let zenoh_config = file.zenoh_config_as(&who)?;
+    let expires = file.certificate_expiry(&who);
+    options.own_certificate = expires.map(|not_after| diffusion_control::CertificateExpiry {
+        identity: who.to_string(),
+        not_after,
+    });
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
+        crate::shutdown::watch_expiry(who, expires, &shutdown);
         let listener = tokio::net::TcpListener::bind(&addr)
             .await
             .map_err(|e| anyhow!("cannot listen on {addr}: {e} (pass --api ADDR)"))?;

@@ -130,10 +130,12 @@ pub fn run(args: Args) -> Result<()> {
     let scenario = Arc::new(file.scenario()?);
     let who = diffusion_security::Identity::Dashboard;
     let zenoh_config = file.zenoh_config_as(&who)?;
+    let expires = file.certificate_expiry(&who);
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
+        crate::shutdown::watch_expiry(who, expires, &shutdown);
         let Some(opened) = crate::session::open(&file, &who, zenoh_config, &shutdown).await? else {
             return Ok(());
         };

@@ -52,10 +52,12 @@ pub fn run(args: Args) -> Result<()> {
     spec.red_team = args.red_team_attack;
     let who = diffusion_security::Identity::Node(args.id);
     let config = file.zenoh_config_as(&who)?;
+    spec.certificate_expires = file.certificate_expiry(&who);
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     let report = rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
+        crate::shutdown::watch_expiry(who, spec.certificate_expires, &shutdown);
         let health_listener = match &args.health {
             Some(addr) => Some(
                 tokio::net::TcpListener::bind(addr)

@@ -122,10 +122,12 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::to_string(&connect)?,
         )?;
     }
+    let expires = file.as_ref().and_then(|f| f.certificate_expiry(&who));
     crate::shutdown::init_logging();
     let rt = crate::shutdown::runtime()?;
     rt.block_on(async move {
         let shutdown = crate::shutdown::on_signal();
+        crate::shutdown::watch_expiry(who, expires, &shutdown);
         let session = zenoh::open(config)
             .await
             .map_err(|e| anyhow!("cannot start the zenoh router on {listen:?}: {e}"))?;

@@ -57,3 +57,19 @@ pub fn init_logging() {
 pub async fn close(session: zenoh::Session) {
     let _ = tokio::time::timeout(std::time::Duration::from_secs(3), session.close()).await;
 }
+
+/// With a certificate: warns at start, then once a day until `shutdown`, while it expires
+/// within 30 days ([`diffusion_node::security::watch_expiry`]).
+pub fn watch_expiry(
+    who: diffusion_security::Identity,
+    expires: Option<std::time::SystemTime>,
+    shutdown: &CancellationToken,
+) {
+    if let Some(not_after) = expires {
+        tokio::spawn(diffusion_node::security::watch_expiry(
+            who,
+            not_after,
+            shutdown.clone(),
+        ));
+    }
+}

@@ -540,6 +540,15 @@ impl NetworkFile {
         self.security.certs.as_deref().map(|p| self.resolve(p))
     }
 
+    /// With `[security]`: when `who`'s certificate expires (what its telemetry, `/metrics`
+    /// and its 30-day warning tell).
+    pub fn certificate_expiry(
+        &self,
+        who: &diffusion_security::Identity,
+    ) -> Option<std::time::SystemTime> {
+        crate::security::certificate_expiry(&self.certs_dir()?, who)
+    }
+
     /// The zenoh configuration of the service `who` runs as: [`zenoh_config`](Self::zenoh_config)
     /// and, with `[security]`, its identity's mutual TLS ([`crate::security::secure`]): the
     /// certificate is checked first (one clear line when it is missing, expired, for another

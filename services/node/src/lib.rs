@@ -147,6 +147,9 @@ pub struct NodeSpec {
     /// Red-team runs only: run the scenario's `[attack]` if it names this node (off by
     /// default: a node is honest unless told otherwise).
     pub red_team: bool,
+    /// When the node's certificate expires (secured deployments), told in its telemetry so
+    /// that the control service shows it (none by default).
+    pub certificate_expires: Option<std::time::SystemTime>,
 }
 
 impl NodeSpec {
@@ -180,6 +183,7 @@ impl NodeSpec {
             hooks: None,
             progress: None,
             red_team: false,
+            certificate_expires: None,
         }
     }
 }
@@ -308,6 +312,10 @@ pub async fn run_node(
         spec.telemetry_hz,
     );
     shell.progress = spec.progress.clone();
+    shell.certificate_expires_unix = spec
+        .certificate_expires
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_secs());
     shell.stopping = shutdown.clone();
     shell.finish_at = spec.iterations;
     match spec.mode {

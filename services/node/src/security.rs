@@ -164,3 +164,65 @@ pub async fn await_router(session: &zenoh::Session, within: Duration) -> Option<
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
+
+/// How long before its certificate expires a service starts warning (and `/metrics` readers
+/// should renew).
+pub const EXPIRY_WARNING: Duration = Duration::from_secs(30 * 24 * 3600);
+
+/// When `who`'s certificate in `dir` expires (`None` when its files do not check: the
+/// service refuses to start then anyway).
+pub fn certificate_expiry(dir: &Path, who: &Identity) -> Option<SystemTime> {
+    check_identity(&tls_files(dir, who), who, SystemTime::now())
+        .ok()
+        .map(|info| info.not_after)
+}
+
+/// The warning for `who`'s certificate expiring at `not_after`, when that is within
+/// [`EXPIRY_WARNING`] of `now`.
+pub fn expiry_warning(who: &Identity, not_after: SystemTime, now: SystemTime) -> Option<String> {
+    let left = not_after.duration_since(now).unwrap_or(Duration::ZERO);
+    (left <= EXPIRY_WARNING).then(|| {
+        format!(
+            "the certificate of {who} expires in {} days ({}): renew it (diffusion certs renew) and restart this service",
+            left.as_secs() / 86_400,
+            diffusion_security::format_utc(not_after)
+        )
+    })
+}
+
+/// Warns (at start, then once a day until `cancel`) while `who`'s certificate expires within
+/// [`EXPIRY_WARNING`]: a service that runs for months without a restart still says so.
+pub async fn watch_expiry(
+    who: Identity,
+    not_after: SystemTime,
+    cancel: tokio_util::sync::CancellationToken,
+) {
+    loop {
+        if let Some(warning) = expiry_warning(&who, not_after, SystemTime::now()) {
+            tracing::warn!("{warning}");
+        }
+        tokio::select! {
+            _ = cancel.cancelled() => return,
+            _ = tokio::time::sleep(Duration::from_secs(24 * 3600)) => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod expiry_tests {
+    use super::*;
+
+    #[test]
+    fn a_warning_comes_30_days_before_expiry() {
+        let now = SystemTime::UNIX_EPOCH + Duration::from_secs(1_800_000_000);
+        let day = Duration::from_secs(86_400);
+        assert_eq!(
+            expiry_warning(&Identity::Node(3), now + 31 * day, now),
+            None
+        );
+        let w = expiry_warning(&Identity::Node(3), now + 12 * day, now).expect("within 30 days");
+        assert!(w.contains("node-3") && w.contains("12 days"), "{w}");
+        let w = expiry_warning(&Identity::Control, now - day, now).expect("expired");
+        assert!(w.contains("0 days"), "{w}");
+    }
+}

@@ -36,6 +36,8 @@ pub(crate) struct Shell {
     reporting: Reporting,
     /// Told the node's progress every iteration.
     pub progress: Option<Arc<crate::Progress>>,
+    /// Its certificate's expiry in Unix seconds, for its telemetry (0: none).
+    pub certificate_expires_unix: u64,
     /// Refused input is said once per neighbour and kind per interval.
     pub warnings: Warnings,
     /// Once cancelled (the node is stopping), neighbours leaving is not news: said at debug
@@ -63,6 +65,7 @@ impl Shell {
             file_telemetry_hz: telemetry_hz,
             reporting: Reporting::new(telemetry_hz, std::time::Instant::now()),
             progress: None,
+            certificate_expires_unix: 0,
             warnings: Warnings::default(),
             stopping: tokio_util::sync::CancellationToken::new(),
             finish_at: None,
@@ -344,6 +347,7 @@ impl Shell {
             reply_bytes_sent: sent.replies,
             excluded: core.excluded().map(|k| k as u32 + 1).collect(),
             exclusions: c.exclusions,
+            certificate_expires_unix: self.certificate_expires_unix,
         }
     }
 

@@ -56,6 +56,8 @@ impl Nodes for ZenohNodes {
                     live.resyncs = t.resyncs;
                     live.updates_sent = t.updates_sent;
                     live.exclusions = t.exclusions;
+                    live.certificate_expires_unix =
+                        (t.certificate_expires_unix > 0).then_some(t.certificate_expires_unix);
                     for &k in t.excluded.iter().take(n) {
                         let k = k as usize;
                         if (1..=n).contains(&k) && topology.are_linked(i, k - 1) {

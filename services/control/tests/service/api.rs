@@ -503,6 +503,68 @@ async fn metrics_are_prometheus_text() {
     }
 }
 
+/// Every identity's seconds to expiry: the service's own certificate and each node's as its
+/// telemetry tells it; nothing of the kind on a plaintext network.
+#[tokio::test(flavor = "multi_thread")]
+async fn metrics_give_every_identitys_seconds_to_expiry() {
+    let (app, _, _) = app(FakeNodes::new(7), None);
+    let text = Call::get("/metrics").send(&app).await.text;
+    assert!(
+        !text.contains("diffusion_identity_expiry_seconds"),
+        "{text}"
+    );
+
+    let nodes = Arc::new(FakeNodes::new(7));
+    let now = std::time::SystemTime::now();
+    let day = Duration::from_secs(86_400);
+    let options = ApiOptions {
+        own_certificate: Some(diffusion_control::CertificateExpiry {
+            identity: "control".into(),
+            not_after: now + 40 * day,
+        }),
+        ..ApiOptions::default()
+    };
+    let state = ControlState::from_scenario(
+        Arc::new(Scenario::paper_fig3()),
+        1,
+        Arc::clone(&nodes) as Arc<dyn Nodes>,
+        options,
+    )
+    .expect("starts");
+    let unix = |t: std::time::SystemTime| {
+        t.duration_since(std::time::UNIX_EPOCH)
+            .expect("after 1970")
+            .as_secs()
+    };
+    let mut three = NodeLive::new(3);
+    three.certificate_expires_unix = Some(unix(now + 10 * day));
+    nodes.set_live(three);
+    let mut five = NodeLive::new(5);
+    five.certificate_expires_unix = Some(unix(now - day));
+    nodes.set_live(five);
+    let text = Call::get("/metrics").send(&router(state)).await.text;
+    let value = |identity: &str| -> f64 {
+        let prefix = format!("diffusion_identity_expiry_seconds{{identity=\"{identity}\"}} ");
+        text.lines()
+            .find_map(|l| l.strip_prefix(&prefix))
+            .unwrap_or_else(|| panic!("no {identity} in\n{text}"))
+            .parse()
+            .expect("a number")
+    };
+    let days = |secs: f64| secs / 86_400.0;
+    assert!((days(value("control")) - 40.0).abs() < 0.01, "{text}");
+    assert!((days(value("node-3")) - 10.0).abs() < 0.01, "{text}");
+    assert!(
+        (days(value("node-5")) + 1.0).abs() < 0.01,
+        "expired: negative\n{text}"
+    );
+    assert!(text.contains("# TYPE diffusion_identity_expiry_seconds gauge"));
+    assert!(
+        !text.contains("identity=\"node-1\""),
+        "node 1 reported no expiry"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn openapi_lists_every_path_and_schema() {
     let (app, _, _) = app(FakeNodes::new(7), None);
