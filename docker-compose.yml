@@ -8,6 +8,9 @@
 #   curl --cacert observer/ca.pem -H "Authorization: Bearer $(cat token)" \
 #        https://127.0.0.1:8080/v1/network
 #   docker compose down           # `down -v` also deletes the certificates
+#   NODE2_CONFIG=sensor.toml docker compose --profile sensor up -d    # node 2 fed by a sensor
+#   IDENTITIES=$PWD/ids docker compose -f docker-compose.yml -f docker-compose.offline-ca.yml up -d
+#                                 # identities issued elsewhere: no CA key on this host
 #
 # Security (docs/deployment.md): the one-shot `certs` service fills the certificate volumes
 # once (`diffusion certs --if-empty`): a CA, one certificate per identity, the API token. Each
@@ -75,10 +78,13 @@ services:
     <<: *service
     # one-shot: fills the volumes the first time, then exits 0 without writing (--if-empty)
     restart: "no"
-    command: ["certs", "--config", "/etc/diffusion/network.toml", "--out", "/certs", "--if-empty"]
+    # (--sensors 2: sensor-2's identity too, for the optional `sensor` service)
+    command: ["certs", "--config", "/etc/diffusion/network.toml", "--out", "/certs", "--if-empty",
+              "--sensors", "2"]
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - certs:/certs
+      - certs-sensor-2:/certs/sensor-2
       - certs-router-a:/certs/router-a
       - certs-router-b:/certs/router-b
       - certs-control:/certs/control
@@ -170,7 +176,9 @@ services:
 
   node2:
     <<: *node
-    command: ["node", "--config", "/etc/diffusion/network.toml", "--id", "2", "--health", "0.0.0.0:9000"]
+    # NODE2_CONFIG=sensor.toml (with the `sensor` profile): node 2 iterates on sensor-2's samples
+    command: ["node", "--config", "/etc/diffusion/${NODE2_CONFIG:-network.toml}", "--id", "2",
+              "--health", "0.0.0.0:9000"]
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - certs-node-2:/certs/node-2:ro
@@ -210,6 +218,21 @@ services:
       - ./config/docker:/etc/diffusion:ro
       - certs-node-7:/certs/node-7:ro
 
+  # optional (profile `sensor`): an external sensor replaying observations into node 2
+  # (diffusion feed, as sensor-2: its certificate may only put on node/2/samples); run node 2
+  # with NODE2_CONFIG=sensor.toml so that it takes them. SENSOR_DATA: a directory holding
+  # node-2.csv (rows u1..u6,d; default config/docker/sensor, made by its make-csv.py).
+  sensor:
+    <<: *service
+    profiles: ["sensor"]
+    command: ["feed", "--config", "/etc/diffusion/sensor.toml", "--node", "2",
+              "--csv", "/data/node-2.csv", "--loop", "--rate-hz", "200"]
+    volumes:
+      - ./config/docker:/etc/diffusion:ro
+      - ${SENSOR_DATA:-./config/docker/sensor}:/data:ro
+      - certs-sensor-2:/certs/sensor-2:ro
+    depends_on: *routers-up
+
 # control-state: the control service's configuration; the certificates: `certs` (CA key,
 # token, observer) is mounted by the one-shot only
 volumes:
@@ -226,3 +249,4 @@ volumes:
   certs-node-5:
   certs-node-6:
   certs-node-7:
+  certs-sensor-2:

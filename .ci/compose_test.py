@@ -8,12 +8,15 @@ token, the observer's and node 3's identities out of the one-shot `certs` contai
 operator would, and talks HTTPS with the token."""
 import calendar
 import http.client
+import io
 import json
 import math
 import os
+import shutil
 import ssl
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 import tomllib
@@ -44,8 +47,9 @@ def log(msg):
     print(f"[{time.time() - START:6.1f} s] {msg}", flush=True)
 
 
-def dc(*args, check=True):
-    r = subprocess.run(["docker-compose", *args], capture_output=True, text=True)
+def dc(*args, check=True, env=None):
+    r = subprocess.run(["docker-compose", *args], capture_output=True, text=True,
+                       env=None if env is None else {**os.environ, **env})
     if check and r.returncode != 0:
         sys.exit(f"docker-compose {' '.join(args)} failed: {r.stderr}")
     return r.stdout
@@ -90,6 +94,17 @@ def metric(text, name):
         if line.startswith(name + '{node="'):
             labels, value = line.rsplit(" ", 1)
             out[int(labels[len(name) + 7:].split('"')[0])] = float(value)
+    return out
+
+
+def expiries():
+    """`diffusion_identity_expiry_seconds` of /metrics, in days, by identity."""
+    out = {}
+    prefix = 'diffusion_identity_expiry_seconds{identity="'
+    for line in request_text("/metrics").splitlines():
+        if line.startswith(prefix):
+            labels, value = line.rsplit(" ", 1)
+            out[labels[len(prefix):].split('"')[0]] = float(value) / 86400
     return out
 
 
@@ -160,19 +175,13 @@ def network_msd_db(nodes):
     return db(sum(msd) / len(msd)) if msd else None
 
 
-def honest_msd_db(ids, readings):
-    """The mean network MSD of nodes `ids` over `readings` readings 1 s apart (linear mean):
-    one reading moves by a few dB, the mean of eight by a fraction of one."""
-    values = []
-    for i in range(readings):
-        if i:
-            time.sleep(1)
-        l = live()
-        msd = [l[k - 1]["msd"] for k in ids if l[k - 1].get("alive") and l[k - 1].get("msd")]
-        if len(msd) != len(ids):
-            sys.exit(f"honest MSD: nodes {ids} not all reporting: {l}")
-        values.append(sum(msd) / len(msd))
-    return db(sum(values) / len(values))
+def honest_msd_db(ids, seconds):
+    """The network MSD of nodes `ids` over `seconds`, from the MSD of every iteration their
+    telemetry carries (the observer's outside client, `--msd-of`): one reading of the latest
+    MSD moves by a few dB, this by a tenth of one."""
+    out = outside("--connect", ZENOH, *identity("observer"), "--seconds", str(seconds),
+                  "--msd-of", ",".join(map(str, ids)), timeout=seconds + 60)
+    return json.loads(out)["msd_db"]
 
 
 def log_time(cid, t0, text, required=True, timeout=10):
@@ -475,6 +484,12 @@ def main():
     if v0["version"] != 0 or v0["resilience"] != {"exclude": 1, "window": 100}:
         sys.exit(f"version 0 without the deployment's resilience: {v0}")
     log(f"version 0 runs resilience {v0['resilience']} (the deployment default)")
+    days = wait("every identity's expiry in /metrics", lambda: (
+        lambda e: len(e) == NODES + 1 and e)(expiries()), 30)
+    if not all(800 < d <= 825 for d in days.values()):
+        sys.exit(f"/metrics diffusion_identity_expiry_seconds: {days} days")
+    log(f"/metrics: seconds to expiry of control and node-1..7 "
+        f"({min(days.values()):.1f}..{max(days.values()):.1f} days)")
 
     # strangers: no certificate (plaintext to the TLS port; TLS trusting the CA but
     # presenting no certificate) see nothing
@@ -600,6 +615,22 @@ def main():
     if max(left_out.values()) > 5.0:
         sys.exit("a restarted honest node was left out for more than 5 s")
 
+    # one node's certificate rotated: renewed in the one-shot's container (the quick start's
+    # CA), node 3 restarted on it; /metrics follows
+    before = expiries()["node-3"]
+    out = dc("run", "--rm", "--no-deps", "certs", "certs", "renew", "--ca-key", "/certs/ca.key",
+             "--out", "/certs/node-3", "--within-days", "100000", "--days", "400")
+    if "renewed node-3" not in out:
+        sys.exit(f"certs renew: {out}")
+    t3 = time.time()
+    dc("restart", "-t", "15", "node3")
+    wait("node 3 back on its renewed certificate", lambda: (
+        lambda l, e: l[2].get("alive") and abs(e.get("node-3", 0) - 400) < 1 and l)(
+            live(), expiries()), 90)
+    m = wait("all 7 converge after the rotation", lambda: converged(range(1, 8), -10.0), 90)
+    log(f"node-3's certificate rotated: {before:.1f} -> {expiries()['node-3']:.1f} days to "
+        f"expiry, node 3 back after {time.time() - t3:.1f} s, network MSD {m:.2f} dB")
+
     # a partition: node 5 cut off the network, then reconnected
     net = f"{PROJECT}_default"
     docker("network", "disconnect", net, container("node5"))
@@ -629,8 +660,8 @@ def main():
     log(f"resilience {current['resilience']} on every container (version {running})")
     honest = [1, 2, 4, 5, 6, 7]
     watchers = [1, 2, 5]  # node 3's neighbours on the paper network
-    quiet_six = honest_msd_db(honest, 8)
-    log(f"the honest six without an attack: {quiet_six:.2f} dB (mean of 8 readings 1 s apart)")
+    quiet_six = honest_msd_db(honest, 15)
+    log(f"the honest six without an attack: {quiet_six:.2f} dB (every iteration of 15 s)")
     dc("stop", "-t", "15", "node3")
     wait("node 3 gone", lambda: not live()[2].get("alive"), 60)
     liar = f"{PROJECT}-liar"
@@ -663,14 +694,18 @@ def main():
         sys.exit(f"/metrics diffusion_node_exclusions_total: {metrics}")
     log(f"3 s later: honest MSD {m:.2f} dB; /metrics diffusion_node_exclusions_total "
         f"{ {k: int(v) for k, v in sorted(metrics.items())} }")
-    attacked_six = honest_msd_db(honest, 8)
+    # past the attack's first seconds (before its neighbours knew it, it pulled them off)
+    time.sleep(10)
+    attacked_six = honest_msd_db(honest, 15)
     log(f"the honest six under the attack, shipped settings: {attacked_six:.2f} dB against "
-        f"{quiet_six:.2f} dB without ({attacked_six - quiet_six:+.2f} dB)")
+        f"{quiet_six:.2f} dB without ({attacked_six - quiet_six:+.2f} dB; every iteration of "
+        f"15 s each)")
     if attacked_six > quiet_six + 1.0:
         sys.exit("the attack cost the honest six more than 1 dB with the shipped settings")
 
     # revoked mid-attack: the neighbours drop node 3 and the routers close the liar's link,
     # then refuse its certificate for as long as it retries
+    liar_seq = live()[2]["seq"]
     t0 = time.time()
     status, body = request("PATCH", "/v1/network", {"revoked": ["node-3"]})
     if status != 200 or body.get("outcome", {}).get("revoked") != [3]:
@@ -710,12 +745,53 @@ def main():
     running = body["version"]
     log(f"node-3 taken back (version {running}) before an honest node 3 returns")
     dc("start", "node3")
+    # its own reports (its iterations count from 1 again), not the liar's last one
     n3 = wait("an honest node 3 back, converged, left out by nobody", lambda: (
-        lambda l: l[2].get("alive") and l[2].get("config_version") == running
+        lambda l: l[2].get("alive") and l[2].get("seq", 1e18) < liar_seq
+        and l[2].get("config_version") == running
         and l[2].get("msd") is not None and db(l[2]["msd"]) < -10
         and not any(3 in (l[k - 1].get("excluded") or []) for k in watchers) and l[2])(live()), 120)
     log(f"honest node 3 back: MSD {db(n3['msd']):.2f} dB at its iteration {n3['seq']}, "
         f"excluded by nobody")
+
+    # a sensor: node 2 takes its data from the `sensor` service (diffusion feed, as sensor-2)
+    # replaying config/docker/sensor/node-2.csv, made from w_o; it converges to it, and its
+    # neighbours keep it in (the data agree with what they estimate)
+    sensor_env = {"NODE2_CONFIG": "sensor.toml"}
+    t2 = time.time()
+    synthetic_seq = live()[1]["seq"]
+    dc("--profile", "sensor", "up", "-d", "--no-build", "node2", "sensor", env=sensor_env)
+    # the new node 2 (its iterations count from 1 again), on the samples, converged
+    n2 = wait("node 2 on the sensor's samples, converged to their target", lambda: (
+        lambda l: l[1].get("alive") and 200 < l[1]["seq"] < synthetic_seq
+        and l[1].get("msd") is not None and db(l[1]["msd"]) < -15 and l[1])(live()), 120)
+    m = wait("the six others converged beside it", lambda: converged(
+        [1, 3, 4, 5, 6, 7], -10.0), 60)
+    time.sleep(3)
+    l = live()
+    kept = [k for k in [1, 3, 4] if 2 not in (l[k - 1].get("excluded") or [])]
+    sent = [line for line in docker("logs", container("sensor")).splitlines() +
+            subprocess.run(["docker", "logs", container("sensor")], capture_output=True,
+                           text=True).stderr.splitlines() if "samples" in line]
+    if not sent:
+        sys.exit("the sensor says nothing of its samples")
+    log(f"node 2 fed by the sensor: MSD {db(n2['msd']):.2f} dB at its iteration {n2['seq']} "
+        f"after {time.time() - t2:.1f} s; the others {m:.2f} dB; kept in by nodes {kept}; "
+        f"sensor: {sent[-1][:120]}")
+    if len(kept) < 3:
+        sys.exit(f"node 2's neighbours left the sensor-fed node out: {l}")
+    dc("--profile", "sensor", "stop", "-t", "15", "sensor", env=sensor_env)
+    code = docker("inspect", "-f", "{{.State.ExitCode}}", container("sensor")).strip()
+    s0 = live()[1]["seq"]
+    time.sleep(2)
+    s1 = live()[1]["seq"]
+    if code != "0" or s1 > s0 + 5:
+        sys.exit(f"sensor stopped: exit {code}; node 2 went on from {s0} to {s1}")
+    log(f"sensor stopped (exit 0): node 2 waits for samples (iteration {s0} -> {s1} in 2 s)")
+    dc("--profile", "sensor", "rm", "-f", "sensor", env=sensor_env)
+    dc("up", "-d", "--no-build", "node2")
+    wait("node 2 back on its synthetic source, converged", lambda: converged(
+        range(1, 8), -10.0), 120)
 
     # clean stop: every container exits 0 on SIGTERM
     dc("stop", "-t", "20")
@@ -734,6 +810,82 @@ def main():
         f"{ {k: r['exclusions'] for k, r in reports.items()} }")
     dc("down", "-v", "-t", "20")
     log("down")
+    offline_ca()
+
+
+def offline_ca():
+    """The same deployment from identities issued on this host with an offline CA
+    (`diffusion certs init`, `certs issue`) and docker-compose.offline-ca.yml: it runs, and
+    no container nor volume holds a CA key."""
+    global TLS, TOKEN
+    binary = os.environ["DIFFUSION_BIN"]
+    work = tempfile.mkdtemp(prefix="dnet-offline-ca-")
+    ca, ids = os.path.join(work, "ca"), os.path.join(work, "ids")
+    net_file = "config/docker/network.toml"
+
+    def run(*args):
+        r = subprocess.run([binary, *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.exit(f"diffusion {' '.join(args)}: exit {r.returncode}: {r.stderr}")
+        return r.stdout + r.stderr
+
+    run("certs", "init", "--config", net_file, "--out", ca)
+    wanted = ["router-a", "router-b", "control", "dashboard", "sensor-2"] + [
+        f"node-{k}" for k in range(1, NODES + 1)]
+    for who in wanted:
+        run("certs", "issue", "--config", net_file, "--identity", who,
+            "--ca-key", os.path.join(ca, "ca.key"), "--out", ids)
+    files = ["-f", "docker-compose.yml", "-f", "docker-compose.offline-ca.yml"]
+    env = {"IDENTITIES": ids}
+    t0 = time.time()
+    dc(*files, "up", "-d", "--no-build", env=env)
+    TLS = ssl.create_default_context(cafile=os.path.join(ids, "control", "ca.pem"))
+    with open(os.path.join(ids, "control", "token")) as f:
+        TOKEN = f.read().strip()
+    wait("offline CA: 7 nodes alive", lambda: get("/healthz")["nodes_alive"] == NODES, 180)
+    wait("offline CA: every container healthy", lambda: all(
+        docker("inspect", "-f", "{{.State.Health.Status}}", container(s)).strip() == "healthy"
+        for s in SERVICES), 180)
+    m = wait("offline CA: converged", lambda: converged(range(1, 8), -10.0), 120)
+    status, body = request("PATCH", "/v1/network", {"mu": 0.3})
+    if status != 200 or body["outcome"]["applied"] != list(range(1, NODES + 1)):
+        sys.exit(f"offline CA: PATCH {status} {body}")
+    listed = [l for l in dc(*files, "logs", "--no-color", "certs", env=env).splitlines()
+              if "would leave" in l]
+    # no CA key on the docker side: every file under /certs of every container, and every
+    # volume of the project (read through a created, never started, container)
+    keys, looked = [], 0
+    cids = dc(*files, "ps", "-aq", env=env).split()
+    for cid in cids:
+        r = subprocess.run(["docker", "cp", f"{cid}:/certs", "-"], capture_output=True)
+        if r.returncode == 0:
+            looked += 1
+            keys += [n for n in tar_names(r.stdout) if n.endswith("ca.key")]
+    volumes = docker("volume", "ls", "-q", "--filter",
+                     f"label=com.docker.compose.project={PROJECT}").split()
+    image = os.environ["DIFFUSION_SERVICE_IMAGE"]
+    for vol in volumes:
+        cid = docker("create", "-v", f"{vol}:/v", image, "--help").strip()
+        r = subprocess.run(["docker", "cp", f"{cid}:/v", "-"], capture_output=True)
+        docker("rm", "-f", cid)
+        keys += [f"{vol}:{n}" for n in tar_names(r.stdout) if n.endswith("ca.key")]
+    if keys:
+        sys.exit(f"offline CA: a CA key on the docker side: {keys}")
+    log(f"offline CA: {len(wanted)} identities issued on the host, the deployment healthy and "
+        f"converged ({m:.2f} dB) {time.time() - t0:.1f} s after up, a PATCH applied by all 7; "
+        f"the one-shot listed {len(listed)} identities; no CA key in {looked} containers' "
+        f"/certs nor in {len(volumes)} volumes")
+    dc(*files, "down", "-v", "-t", "20", env=env)
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def tar_names(data):
+    """The member names of a tar stream (what `docker cp ... -` writes)."""
+    try:
+        with tarfile.open(fileobj=io.BytesIO(data)) as t:
+            return t.getnames()
+    except tarfile.TarError:
+        return []
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ import argparse
 import collections
 import importlib
 import json
+import math
 import pathlib
 import sys
 import tempfile
@@ -69,6 +70,9 @@ def main():
                     help="edges of the network's graph (the paper's: 9), for --forge-as")
     ap.add_argument("--config-version", type=int, default=0,
                     help="the version the network runs (--forge-as publishes the next one)")
+    ap.add_argument("--msd-of", metavar="K,...",
+                    help="print the mean MSD of these nodes over --seconds, from the MSD of "
+                         "every iteration their telemetry carries (msd_trace)")
     args = ap.parse_args()
     pb = generated_module()
 
@@ -87,6 +91,8 @@ def main():
         return forge(pb, conf, args)
     if args.budget is not None:
         return budget(pb, conf, args)
+    if args.msd_of:
+        return mean_msd(pb, conf, args)
     counts = collections.Counter()
     failures = []
     lock = threading.Lock()
@@ -149,6 +155,47 @@ def main():
         sys.exit(f"{len(bad)} messages did not decode, e.g. {bad[:3]}")
     if missing:
         sys.exit(f"fewer than {args.min} updates or {args.min_telemetry} reports from: {missing}")
+
+
+def mean_msd(pb, conf, args):
+    """The network MSD of nodes --msd-of over --seconds: per node the mean (linear) of the MSD
+    of every iteration its reports cover (each report's msd_trace: q(t) in units of 0.05 dB,
+    value i the step q(first_seq + i) - q(first_seq + i - 1), q before first_seq taken as 0),
+    then the mean over the nodes, in dB. Thousands of iterations per node instead of a few
+    readings of the latest MSD: a figure that moves by a tenth of a dB, not by several."""
+    wanted = {int(k) for k in args.msd_of.split(",")}
+    sums = collections.defaultdict(float)
+    counts = collections.Counter()
+    lock = threading.Lock()
+
+    def on_sample(sample):
+        try:
+            msg = pb.Telemetry()
+            msg.ParseFromString(sample.payload.to_bytes())
+        except Exception:
+            return
+        if msg.sender not in wanted or not msg.msd_trace:
+            return
+        q, total = 0, 0.0
+        for step in msg.msd_trace:
+            q += step
+            total += 10 ** (q * 0.05 / 10)
+        with lock:
+            sums[msg.sender] += total
+            counts[msg.sender] += len(msg.msd_trace)
+
+    session = zenoh.open(conf)
+    sub = session.declare_subscriber(f"diffusion/{args.network}/node/*/telemetry", on_sample)
+    time.sleep(args.seconds)
+    sub.undeclare()
+    session.close()
+    with lock:
+        missing = sorted(wanted - {k for k in counts if counts[k] > 0})
+        if missing:
+            sys.exit(f"no MSD trace from nodes {missing} in {args.seconds} s")
+        means = [sums[k] / counts[k] for k in sorted(wanted)]
+        print(json.dumps({"msd_db": 10 * math.log10(sum(means) / len(means)),
+                          "iterations": {k: counts[k] for k in sorted(wanted)}}))
 
 
 def budget(pb, conf, args):
