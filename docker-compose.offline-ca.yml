@@ -1,11 +1,10 @@
 # The deployment of docker-compose.yml from identities issued elsewhere (docs/deployment.md,
 # "Compose with identities generated elsewhere"): no CA key on this host, nor in any volume.
+# Written by `diffusion deploy compose` with the compose file.
 #
 #   diffusion certs init --config config/docker/network.toml --out ca        # on the CA machine
-#   for id in router-a router-b control dashboard node-1 node-2 node-3 node-4 node-5 node-6 \
-#             node-7 sensor-2; do
-#     diffusion certs issue --config config/docker/network.toml --identity $id \
-#       --ca-key ca/ca.key --out ids
+#   for id in router-a router-b control dashboard node-1 node-2 node-3 node-4 node-5 node-6 node-7 sensor-2; do
+#     diffusion certs issue --config config/docker/network.toml --identity $id --ca-key ca/ca.key --out ids
 #   done                                                    # then copy ids/ (never ca/) here
 #   IDENTITIES=$PWD/ids docker compose -f docker-compose.yml -f docker-compose.offline-ca.yml up -d
 #
@@ -50,5 +49,5 @@ services:
     volumes: ["${IDENTITIES}/node-6:/certs/node-6:ro"]
   node7:
     volumes: ["${IDENTITIES}/node-7:/certs/node-7:ro"]
-  sensor:
+  sensor2:
     volumes: ["${IDENTITIES}/sensor-2:/certs/sensor-2:ro"]

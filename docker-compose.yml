@@ -1,6 +1,8 @@
-# diffusion-net on a LAN: the paper's 7 nodes, the control API and two zenoh routers, one
-# container each, and the rerun dashboard (a web viewer served on WEB_PORT), from one build
-# (the command picks the service; the dashboard's image has rerun, the others a slim binary). Secured by default.
+# diffusion-net on a LAN: network `paper` (paper-fig3), 7 nodes, the control API and two zenoh
+# routers, one container each, and the rerun dashboard (a web viewer served on WEB_PORT), from
+# one build (the command picks the service; the dashboard's image has rerun, the others a slim
+# binary). Secured by default. Written by `diffusion deploy compose` (docs/deployment.md,
+# "Generate a deployment"): regenerate it rather than edit it.
 #
 #   docker compose up -d          # builds the image from source the first time (Dockerfile)
 #   docker compose cp certs:/certs/token ./token          # the API's bearer token
@@ -12,22 +14,22 @@
 #   IDENTITIES=$PWD/ids docker compose -f docker-compose.yml -f docker-compose.offline-ca.yml up -d
 #                                 # identities issued elsewhere: no CA key on this host
 #
-# Security (docs/deployment.md): the one-shot `certs` service fills the certificate volumes
-# once (`diffusion certs --if-empty`): a CA, one certificate per identity, the API token. Each
-# service mounts only its own identity's volume (`certs-node-3` holds node-3's key and nobody
+# Security (docs/deployment.md): the one-shot `certs` service fills the certificate volumes once
+# (`diffusion certs --if-empty`): a CA, one certificate per identity, the API token. Each
+# service mounts only its own identity's volume (`certs-node-1` holds node-1's key and nobody
 # else's); the CA key, the token and the observer identity stay in `certs`, which only the
-# one-shot mounts. Each router listens on TLS only (7447), requires a client certificate of the
-# CA and enforces the ACL generated from the network file (node k puts only on node/k/...;
-# only control puts the config). The API speaks HTTPS and requires the token for mutations.
+# one-shot mounts. Each router listens on TLS only, requires a client certificate of the CA and
+# enforces the ACL generated from the network file (node k puts only on node/k/...; only control
+# puts the config). The API speaks HTTPS and requires the token for mutations.
 #
-# How they find each other: every service is a zenoh client of both routers, `router-a` and
-# `router-b` (config/docker/network.toml [routers]), linked to one and failing over to the
-# other; nothing relies on multicast. To spread them over several hosts, name each router's
-# host in [routers] and generate the certificates with `--san <host>` (docs/deployment.md,
-# "Several hosts"). Configuration: the network file (mounted read-only at /etc/diffusion) and
-# the environment (RUST_LOG, the published ports API_PORT, ZENOH_PORT (router-a),
-# ZENOH_PORT_B (router-b), WEB_PORT and GRPC_PORT and the addresses they bind,
-# DIFFUSION_IMAGE).
+# How they find each other: every service is a zenoh client of every router (the network file's
+# [routers]: `router-a`, `router-b`), linked to one and failing over to another; nothing relies
+# on multicast. To spread them over several hosts, name each router's host in [routers] and
+# generate the certificates with `--san <host>` (docs/deployment.md, "Several hosts").
+# Configuration: the network file (config/docker/network.toml, mounted read-only at
+# /etc/diffusion) and the environment (RUST_LOG, the published ports API_PORT, ZENOH_PORT
+# (router-a), ZENOH_PORT_B (router-b), WEB_PORT and GRPC_PORT and the addresses they bind,
+# DIFFUSION_IMAGE, DIFFUSION_SERVICE_IMAGE).
 #
 # The image has no shell: health checks run `diffusion probe`.
 
@@ -54,7 +56,7 @@ x-certs-done: &certs-done
   certs:
     condition: service_completed_successfully
 
-# the clients wait for both routers at `up`; afterwards they ride out either one's absence
+# the clients wait for every router at `up`; afterwards they ride out any one's absence
 x-routers-up: &routers-up
   <<: *certs-done
   router-a:
@@ -78,13 +80,12 @@ services:
     <<: *service
     # one-shot: fills the volumes the first time, then exits 0 without writing (--if-empty)
     restart: "no"
-    # (--sensors 2: sensor-2's identity too, for the optional `sensor` service)
+    # (--sensors 2: the sensors' identities too, for the optional `sensor` services)
     command: ["certs", "--config", "/etc/diffusion/network.toml", "--out", "/certs", "--if-empty",
               "--sensors", "2"]
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - certs:/certs
-      - certs-sensor-2:/certs/sensor-2
       - certs-router-a:/certs/router-a
       - certs-router-b:/certs/router-b
       - certs-control:/certs/control
@@ -96,9 +97,10 @@ services:
       - certs-node-5:/certs/node-5
       - certs-node-6:/certs/node-6
       - certs-node-7:/certs/node-7
+      - certs-sensor-2:/certs/sensor-2
 
-  # two routers in a mesh (config/docker/network.toml [routers]): each enforces the ACL on its
-  # own clients' links and links to the other over mutual TLS; every client lists both and
+  # two zenoh routers in a mesh (the network file's [routers]): each enforces the ACL on its own
+  # clients' links and links to the others over mutual TLS; every client lists them all and
   # fails over when it loses its router. Spread them over hosts on a LAN (docs/deployment.md).
   router-a:
     <<: *service
@@ -110,7 +112,7 @@ services:
       <<: *certs-done
     ports:
       - "${ZENOH_BIND:-127.0.0.1}:${ZENOH_PORT:-7447}:7447"
-    healthcheck: &router-health
+    healthcheck:
       test: ["CMD", "/usr/local/bin/diffusion", "probe", "tcp/127.0.0.1:7447"]
       interval: 2s
       timeout: 2s
@@ -126,7 +128,11 @@ services:
       <<: *certs-done
     ports:
       - "${ZENOH_BIND:-127.0.0.1}:${ZENOH_PORT_B:-7448}:7447"
-    healthcheck: *router-health
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/diffusion", "probe", "tcp/127.0.0.1:7447"]
+      interval: 2s
+      timeout: 2s
+      retries: 15
 
   control:
     <<: *service
@@ -221,12 +227,12 @@ services:
   # optional (profile `sensor`): an external sensor replaying observations into node 2
   # (diffusion feed, as sensor-2: its certificate may only put on node/2/samples); run node 2
   # with NODE2_CONFIG=sensor.toml so that it takes them. SENSOR_DATA: a directory holding
-  # node-2.csv (rows u1..u6,d; default config/docker/sensor, made by its make-csv.py).
-  sensor:
+  # node-2.csv (rows u1..um,d; default config/docker/sensor).
+  sensor2:
     <<: *service
     profiles: ["sensor"]
-    command: ["feed", "--config", "/etc/diffusion/sensor.toml", "--node", "2",
-              "--csv", "/data/node-2.csv", "--loop", "--rate-hz", "200"]
+    command: ["feed", "--config", "/etc/diffusion/${NODE2_CONFIG:-network.toml}", "--node", "2",
+              "--csv", "/data/node-2.csv", "--loop"]
     volumes:
       - ./config/docker:/etc/diffusion:ro
       - ${SENSOR_DATA:-./config/docker/sensor}:/data:ro
@@ -234,7 +240,7 @@ services:
     depends_on: *routers-up
 
 # control-state: the control service's configuration; the certificates: `certs` (CA key,
-# token, observer) is mounted by the one-shot only
+# token, observer) is mounted by the one-shot only, `certs-<identity>` by its service only
 volumes:
   control-state:
   certs:

@@ -16,6 +16,7 @@ pub mod analyze;
 pub mod certs;
 pub mod control;
 pub mod dashboard;
+pub mod deploy;
 pub mod feed;
 pub mod health;
 pub mod node;

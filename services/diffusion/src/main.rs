@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use diffusion_cli::{ServiceCommand, analyze, dashboard, run, simulate};
+use diffusion_cli::{ServiceCommand, analyze, dashboard, deploy, run, simulate};
 
 /// Distributed adaptive estimation with single-bit and reduced-dimension diffusion.
 #[derive(Debug, Parser)]
@@ -24,6 +24,9 @@ enum Command {
     Run(run::Args),
     /// The live rerun dashboard of a deployment: every node's telemetry, until Ctrl-C/SIGTERM.
     Dashboard(dashboard::Args),
+    /// Writes a deployment from a network file: `deploy compose` (the compose files, the
+    /// network file, the identity plan), for any size.
+    Deploy(deploy::Args),
     // node, control, router, certs, probe, feed (also in diffusion-service)
     #[command(flatten)]
     Service(ServiceCommand),
@@ -37,6 +40,7 @@ fn main() -> ExitCode {
         Command::Analyze(args) => analyze::run(args),
         Command::Run(args) => run::run(args),
         Command::Dashboard(args) => dashboard::run(args),
+        Command::Deploy(args) => deploy::run(args),
         Command::Service(command) => command.run(),
     })
 }
