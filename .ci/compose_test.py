@@ -428,7 +428,12 @@ def routers_and_floods(running):
         wait("node 4 back during the flood", lambda: (
             lambda l: l[3].get("alive") and l[3].get("last_seen_secs", 1e9) < time.time() - t0
             and l)(live_inside()), 60)
-        log(f"node 4 restarted during the flood: heard from {time.time() - t0:.1f} s after its start")
+        heard = time.time() - t0
+        # its own log says when it had a router link (control's view adds its telemetry period
+        # and the docker exec polls of the view, slow under the flood)
+        linked = log_time(container("node4"), t0, "of network `paper` running", required=False)
+        log(f"node 4 restarted during the flood: linked {linked if linked is None else round(linked, 2)} s "
+            f"after its start (its log), heard from by control after {heard:.1f} s")
         ok, asked = 0, 40
         for _ in range(asked):
             r = subprocess.run(["docker", "exec", container("control"), "/usr/local/bin/diffusion",
