@@ -220,8 +220,13 @@ def container(service):
 
 
 def fetch_certs():
-    """The CA, the token and two identities, out of the exited one-shot `certs` container."""
+    """The CA, the token and two identities, out of the one-shot `certs` container once it
+    exited."""
     global TLS, TOKEN
+    wait("the certs one-shot done", lambda: docker(
+        "ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
+        "--filter", "label=com.docker.compose.service=certs", "--filter", "status=exited"
+    ).strip(), 120)
     ids = docker("ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
                  "--filter", "label=com.docker.compose.service=certs").split()
     if len(ids) != 1:
@@ -457,10 +462,6 @@ def routers_and_floods(running):
 def main():
     log("docker-compose up")
     dc("up", "-d", "--no-build")
-    wait("the certs one-shot done", lambda: docker(
-        "ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
-        "--filter", "label=com.docker.compose.service=certs", "--filter", "status=exited"
-    ).strip(), 120)
     fetch_certs()
     wait("control API up, 7 nodes alive",
          lambda: get("/healthz")["nodes_alive"] == NODES, 180)
@@ -847,10 +848,6 @@ def generated_deployment():
     try:
         t0 = time.time()
         dc("up", "-d", "--no-build")
-        wait("generated: the certs one-shot done", lambda: docker(
-            "ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}",
-            "--filter", "label=com.docker.compose.service=certs", "--filter", "status=exited"
-        ).strip(), 120)
         fetch_certs()
         wait("generated: 20 nodes alive", lambda: get("/healthz")["nodes_alive"] == NODES, 240)
         wait("generated: every container healthy", lambda: all(

@@ -63,27 +63,27 @@ impl Logger {
         let added: Vec<String> = now.difference(&self.revoked).cloned().collect();
         let back: Vec<String> = self.revoked.difference(&now).cloned().collect();
         self.revoked = now;
-        for name in &back {
+        let v = c.version;
+        let lines = back
+            .iter()
+            .map(|name| {
+                let text = format!("{name} is no longer revoked (configuration version {v})");
+                (text, TextLogLevel::INFO)
+            })
+            .chain(added.iter().map(|name| {
+                let text = format!(
+                    "{name} revoked (configuration version {v}): the nodes drop what it sends, the routers refuse its certificate"
+                );
+                (text, TextLogLevel::WARN)
+            }));
+        for (text, level) in lines.collect::<Vec<_>>() {
             let r = self.rec.log(
                 entities::EVENTS_NODES,
-                &TextLog::new(format!(
-                    "{name} is no longer revoked (configuration version {})",
-                    c.version
-                ))
-                .with_level(TextLogLevel::INFO),
+                &TextLog::new(text).with_level(level),
             );
             self.check(r);
         }
         for name in &added {
-            let r = self.rec.log(
-                entities::EVENTS_NODES,
-                &TextLog::new(format!(
-                    "{name} revoked (configuration version {}): the nodes drop what it sends, the routers refuse its certificate",
-                    c.version
-                ))
-                .with_level(TextLogLevel::WARN),
-            );
-            self.check(r);
             let node = name
                 .strip_prefix("node-")
                 .and_then(|k| k.parse::<usize>().ok());

@@ -26,7 +26,8 @@ impl Logger {
         if k == 0 || k > self.nodes.len() {
             return Outcome::Refused(Refusal::Sender);
         }
-        if self.revoked.contains(&format!("node-{k}")) {
+        // (no allocation per report unless something is revoked)
+        if !self.revoked.is_empty() && self.revoked.contains(&format!("node-{k}")) {
             return Outcome::Refused(Refusal::Revoked);
         }
         if t.seq == 0 {

@@ -21,6 +21,7 @@ use diffusion_node::NetworkFile;
 pub use compose::{Plan, compose_file, identity_plan, offline_ca_override};
 
 use crate::UsageError;
+use crate::router::port_of;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -186,12 +187,6 @@ pub fn deployment(
     })
 }
 
-/// The port of an endpoint `proto/host:port`.
-fn port_of(endpoint: &str) -> Option<u16> {
-    let address = endpoint.split(['#', '?']).next()?;
-    address.rsplit(':').next()?.parse().ok()
-}
-
 /// `text` with its top-level key `key` (before any table) set to `value` (TOML).
 fn set_key(text: &str, key: &str, value: &str) -> String {
     let mut in_tables = false;
@@ -289,6 +284,18 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
     }
 
+    /// The compose network file, its path and its text with `scenario` replaced.
+    fn network_file(scenario: &str) -> (PathBuf, String) {
+        let path = repo().join("config/docker/network.toml");
+        let text = std::fs::read_to_string(&path)
+            .expect("the compose network file")
+            .replace(
+                "scenario = \"paper-fig3\"",
+                &format!("scenario = \"{scenario}\""),
+            );
+        (path, text)
+    }
+
     /// The checked-in compose files, network file and identity plan are the generator's
     /// output for the paper network (`diffusion deploy compose --config
     /// config/docker/network.toml --sensor 2 --config-dir config/docker --out .`).
@@ -312,14 +319,7 @@ mod tests {
     /// A scenario file goes beside the network file, named there by its file name.
     #[test]
     fn a_scenario_file_goes_with_the_deployment() {
-        let root = repo();
-        let path = root.join("config/docker/network.toml");
-        let text = std::fs::read_to_string(&path)
-            .expect("the compose network file")
-            .replace(
-                "scenario = \"paper-fig3\"",
-                "scenario = \"../../scenarios/rgg-20.toml\"",
-            );
+        let (path, text) = network_file("../../scenarios/rgg-20.toml");
         let d = deployment(&path, &text, Some(2), &[], "config").expect("generates");
         assert_eq!(d.plan.nodes, 20);
         let names: Vec<String> = d
@@ -342,10 +342,7 @@ mod tests {
     #[test]
     fn any_size_spreads_over_the_routers_it_is_given() {
         let root = repo();
-        let path = root.join("config/docker/network.toml");
-        let text = std::fs::read_to_string(&path)
-            .expect("the compose network file")
-            .replace("scenario = \"paper-fig3\"", "scenario = \"frontier-rgg\"");
+        let (path, text) = network_file("frontier-rgg");
         let d = deployment(&path, &text, Some(3), &[], "deploy").expect("generates");
         let n = d.plan.nodes;
         assert!(n > 7, "{n}");

@@ -44,7 +44,7 @@ pub struct Args {
 }
 
 /// The port of an endpoint `proto/host:port`, when it has one.
-fn port_of(endpoint: &str) -> Option<u16> {
+pub(crate) fn port_of(endpoint: &str) -> Option<u16> {
     let address = endpoint.split(['#', '?']).next()?;
     address.rsplit(':').next()?.parse().ok()
 }

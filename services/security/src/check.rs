@@ -161,7 +161,20 @@ pub(crate) fn check_validity(
 
 /// `2026-01-31 12:00:00 UTC`.
 pub(crate) fn utc(t: &ASN1Time) -> String {
-    let t = t.to_datetime();
+    datetime(t.to_datetime())
+}
+
+/// `t` as `2026-01-31 12:00:00 UTC`, for messages.
+pub fn format_utc(t: SystemTime) -> String {
+    let secs = unix_secs(t);
+    match time::OffsetDateTime::from_unix_timestamp(secs) {
+        Ok(t) => datetime(t),
+        Err(_) => format!("{secs} s after the Unix epoch"),
+    }
+}
+
+/// The one format of a time in messages: `2026-01-31 12:00:00 UTC`.
+fn datetime(t: time::OffsetDateTime) -> String {
     format!(
         "{:04}-{:02}-{:02} {:02}:{:02}:{:02} UTC",
         t.year(),
@@ -171,23 +184,6 @@ pub(crate) fn utc(t: &ASN1Time) -> String {
         t.minute(),
         t.second()
     )
-}
-
-/// `t` as `2026-01-31 12:00:00 UTC`, for messages.
-pub fn format_utc(t: SystemTime) -> String {
-    let secs = unix_secs(t);
-    match time::OffsetDateTime::from_unix_timestamp(secs) {
-        Ok(t) => format!(
-            "{:04}-{:02}-{:02} {:02}:{:02}:{:02} UTC",
-            t.year(),
-            u8::from(t.month()),
-            t.day(),
-            t.hour(),
-            t.minute(),
-            t.second()
-        ),
-        Err(_) => format!("{secs} s after the Unix epoch"),
-    }
 }
 
 /// Seconds since the Unix epoch (negative before it; saturating far away).

@@ -805,6 +805,17 @@ async fn after_a_restart_new_versions_are_above_what_the_nodes_run() {
 /// The resilient combination is a versioned setting: shown in `GET /v1/network`, switched on
 /// and off at runtime, carried to the nodes in the wire configuration, and refused with a
 /// clear error when a node could not keep a neighbour (node 1 of the paper graph has 2).
+/// The wire form of the last version handed to the nodes, as a node decodes it.
+fn last_sent(nodes: &FakeNodes) -> diffusion_proto::WireConfig {
+    let sent = nodes
+        .distributed()
+        .last()
+        .cloned()
+        .expect("a version went out");
+    diffusion_proto::WireConfig::try_from(diffusion_control::zenoh_nodes::to_proto(&sent))
+        .expect("it decodes")
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn resilience_switches_at_runtime_and_bad_settings_are_refused() {
     let (app, nodes, state) = app(FakeNodes::new(7), Some(TOKEN));
@@ -820,14 +831,7 @@ async fn resilience_switches_at_runtime_and_bad_settings_are_refused() {
     assert_eq!(reply.status, StatusCode::OK, "{}", reply.text);
     let now = Call::get("/v1/network").send(&app).await.json();
     assert_eq!(now["resilience"], json!({"exclude": 1, "window": 50}));
-    let sent = nodes
-        .distributed()
-        .last()
-        .cloned()
-        .expect("version 1 went out");
-    let wire =
-        diffusion_proto::WireConfig::try_from(diffusion_control::zenoh_nodes::to_proto(&sent))
-            .unwrap();
+    let wire = last_sent(&nodes);
     assert_eq!(
         (wire.resilience.exclude, wire.resilience.window),
         (1, 50),
@@ -905,14 +909,7 @@ async fn revocation_is_versioned_validated_and_shown() {
     let node1 = Call::get("/v1/nodes/1").send(&app).await.json();
     assert_eq!(node1["revoked"], false);
     // the nodes get it
-    let sent = nodes
-        .distributed()
-        .last()
-        .cloned()
-        .expect("version 1 went out");
-    let wire =
-        diffusion_proto::WireConfig::try_from(diffusion_control::zenoh_nodes::to_proto(&sent))
-            .unwrap();
+    let wire = last_sent(&nodes);
     assert_eq!(wire.revoked, ["node-3", "sensor-2"]);
     assert_eq!(wire.revoked_nodes(), [2]);
 

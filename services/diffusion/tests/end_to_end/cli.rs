@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use crate::common::assert_usage_error;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_diffusion"))
 }
@@ -408,10 +410,8 @@ fn run_and_node_refuse_bad_input() {
             .env_remove("DIFFUSION_API_TOKEN")
             .output()
             .unwrap();
+        assert_usage_error(&o, needle, &args);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     assert_eq!(

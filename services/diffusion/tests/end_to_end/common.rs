@@ -1,7 +1,8 @@
 //! Helpers of the tests that start `diffusion` processes.
 
+use std::fmt::Debug;
 use std::path::PathBuf;
-use std::process::Child;
+use std::process::{Child, Output};
 
 use tokio::sync::{Mutex, MutexGuard};
 
@@ -16,6 +17,15 @@ pub fn dir(prefix: &str, name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// The contract's usage error: exit status 2 and one line on stderr that says `says` (`what`
+/// names the case in a failure).
+pub fn assert_usage_error(o: &Output, says: &str, what: &dyn Debug) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{what:?}: {err}");
+    assert!(err.contains(says), "{what:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "{what:?}: {err}");
 }
 
 /// Kills the children when the test ends, passed or not.

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, assert_usage_error, dir, free_port};
 
 /// The target every node observes (the scenario's `data.target`).
 const W: [f64; 6] = [1.0, -0.5, 0.25, 0.75, -1.0, 0.5];
@@ -157,10 +157,7 @@ fn a_sensor_feeds_node_2_of_a_secured_deployment_to_its_target() {
     ] {
         let started = Instant::now();
         let o = feed(&args).stdin(Stdio::null()).output().unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(says), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert_usage_error(&o, says, &args);
         assert!(started.elapsed() < Duration::from_secs(5), "{args:?}");
     }
 

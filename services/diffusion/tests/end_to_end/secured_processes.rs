@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, assert_usage_error, dir, free_port};
 use serde_json::{Value, json};
 
 fn bin() -> Command {
@@ -173,10 +173,7 @@ fn a_secured_deployment_of_processes() {
             .args(["--id", id])
             .output()
             .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{file}: {err}");
-        assert!(err.contains(says), "{file}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{file}: {err}");
+        assert_usage_error(&o, says, &file);
         assert!(started.elapsed() < Duration::from_secs(10), "{file}");
     }
 
