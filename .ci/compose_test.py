@@ -23,6 +23,8 @@ import tomllib
 import urllib.error
 import urllib.request
 
+import compose_hosts
+
 API = f"https://127.0.0.1:{os.environ['API_PORT']}"
 PORT = os.environ["ZENOH_PORT"]
 ZENOH = f"tls/127.0.0.1:{PORT}"
@@ -818,6 +820,7 @@ def main():
     log("down")
     offline_ca()
     generated_deployment()
+    compose_hosts.run(sys.modules[__name__])
 
 
 def generated_deployment():

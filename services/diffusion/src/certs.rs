@@ -149,7 +149,7 @@ fn endpoint_host(endpoint: &str) -> Option<String> {
 /// What the network file says about the certificates: its network, nodes and routers, the
 /// names the routers and control are reached by (`router`, `control`, the routers' hosts,
 /// then `extra`), and the lifetime `days`.
-fn options(file: &NetworkFile, extra: Vec<String>, days: u32) -> Result<CertOptions> {
+pub(crate) fn options(file: &NetworkFile, extra: Vec<String>, days: u32) -> Result<CertOptions> {
     if days == 0 {
         return Err(UsageError("--days must be at least 1".into()).into());
     }

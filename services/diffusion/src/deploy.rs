@@ -10,15 +10,27 @@
 //!
 //! The nodes are spread over the routers: every client lists every router and node `k` links
 //! to the `((k-1) mod R)`-th first ([`NetworkFile::connect_for`](diffusion_node::NetworkFile)).
+//!
+//! `--hosts` spreads the same deployment over several machines ([`hosts`] places each
+//! identity): one compose file per host, each holding only its own services, the identities
+//! issued into one bundle per host ([`identities`]: a host holds its own services' keys and
+//! no other's), and a Docker Swarm stack of the whole ([`stack`]).
 
 mod compose;
+mod hosts;
+mod identities;
+mod stack;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use diffusion_node::NetworkFile;
 
-pub use compose::{Plan, compose_file, identity_plan, offline_ca_override};
+pub use compose::{
+    Plan, compose_file, host_compose_file, host_identity_plan, identity_plan, offline_ca_override,
+};
+pub use hosts::{Host, Hosts};
+pub use stack::{StackFiles, Versions, stack_file};
 
 use crate::UsageError;
 use crate::router::port_of;
@@ -32,7 +44,8 @@ pub struct Args {
 #[derive(Debug, clap::Subcommand)]
 enum What {
     /// A compose deployment: docker-compose.yml, docker-compose.offline-ca.yml, the network
-    /// file and the identity plan, into DIR.
+    /// file and the identity plan, into DIR; with --hosts, one compose file and identity
+    /// bundle per host and a Docker Swarm stack.
     Compose(ComposeArgs),
 }
 
@@ -51,6 +64,19 @@ struct ComposeArgs {
     /// Where the containers' network file goes, relative to DIR (mounted at /etc/diffusion).
     #[arg(long, value_name = "PATH", default_value = "config")]
     config_dir: String,
+    /// Spread the deployment over these hosts (`name` or `name=address`, comma-separated):
+    /// one compose file and one bundle of identities per host under DIR/hosts/<name>/, and
+    /// a Docker Swarm stack file (DIR/stack.yml).
+    #[arg(long, value_name = "HOST[=ADDR],...", value_delimiter = ',')]
+    hosts: Vec<String>,
+    /// Run an identity on another host than the default (`node-3=site-b`; repeatable; with
+    /// --hosts).
+    #[arg(long = "place", value_name = "IDENTITY=HOST", requires = "hosts")]
+    places: Vec<String>,
+    /// The CA that issues the hosts' identities (the directory of `diffusion certs init`;
+    /// default: DIR/ca, made the first time; with --hosts). Keep it off the hosts.
+    #[arg(long, value_name = "DIR", requires = "hosts")]
+    ca: Option<PathBuf>,
     /// The directory to write into (created if missing).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -64,6 +90,40 @@ struct ComposeArgs {
 pub struct Deployment {
     pub files: Vec<(PathBuf, String)>,
     pub plan: Plan,
+    /// Where each identity runs, over several hosts (`--hosts`).
+    pub hosts: Option<Hosts>,
+}
+
+/// The hosts of a deployment over several (`--hosts`, `--place`).
+#[derive(Debug, Clone, Copy)]
+pub struct Placement<'a> {
+    /// `name[=address]` each.
+    pub hosts: &'a [String],
+    /// `identity=host` each.
+    pub places: &'a [String],
+}
+
+impl Deployment {
+    /// The stack file (`stack.yml`) of a deployment over several hosts, with the versions of
+    /// the identities it was issued.
+    pub fn stack(&self, versions: &Versions) -> Option<(PathBuf, String)> {
+        let hosts = self.hosts.as_ref()?;
+        let scenario = self
+            .files
+            .iter()
+            .filter_map(|(p, _)| p.strip_prefix("stack").ok())
+            .map(|p| p.display().to_string())
+            .find(|name| name != "network.toml")
+            .map(|name| (name.clone(), format!("stack/{name}")));
+        let files = StackFiles {
+            network: "stack/network.toml".into(),
+            scenario,
+        };
+        Some((
+            PathBuf::from("stack.yml"),
+            stack_file(&self.plan, hosts, &files, versions),
+        ))
+    }
 }
 
 /// The largest router count (the router names `a`..`z`).
@@ -76,6 +136,7 @@ pub fn deployment(
     routers: Option<usize>,
     sensors: &[usize],
     config_dir: &str,
+    placement: Option<Placement<'_>>,
 ) -> Result<Deployment, UsageError> {
     let base = path.parent().unwrap_or(Path::new("."));
     let origin = path.display().to_string();
@@ -117,21 +178,26 @@ pub fn deployment(
         .map(|(name, endpoint)| (name.clone(), port_of(endpoint).unwrap_or(7447)))
         .collect();
     let keep = from_file.len() == wanted;
-    let router_list: Vec<(String, u16)> = if keep {
-        from_file
+    let names: Vec<String> = if keep {
+        from_file.iter().map(|(n, _)| n.clone()).collect()
     } else {
         (0..wanted)
-            .map(|i| (char::from(b'a' + i as u8).to_string(), 7447))
+            .map(|i| char::from(b'a' + i as u8).to_string())
             .collect()
     };
-    let mut network = text.to_string();
-    if !keep {
-        let body: String = router_list
+    // one host: the file's routers when they are what is asked for, else router-a.. on port
+    // 7447 (each its own container); several: one port each (7447, 7448, ...), as two
+    // routers on one host need
+    let router_list: Vec<(String, u16)> = match (&placement, keep) {
+        (None, true) => from_file,
+        (None, false) => names.iter().map(|n| (n.clone(), 7447)).collect(),
+        (Some(_), _) => names
             .iter()
-            .map(|(name, port)| format!("{name} = \"tls/router-{name}:{port}\"\n"))
-            .collect();
-        network = set_table(&network, "routers", &body);
-    }
+            .enumerate()
+            .map(|(i, n)| (n.clone(), 7447 + i as u16))
+            .collect(),
+    };
+    let mut network = text.to_string();
     if !file.secured() {
         network = set_table(&network, "security", "certs = \"/certs\"\n");
     }
@@ -143,7 +209,7 @@ pub fn deployment(
         );
     }
     // a scenario file goes beside the network file, which names it there
-    let mut extra = Vec::new();
+    let mut scenario_file = None;
     if !diffusion_estimator::scenario::BUILT_IN.contains(&file.scenario.as_str()) {
         let source = file.resolve_path(Path::new(&file.scenario));
         let name = source
@@ -155,35 +221,86 @@ pub fn deployment(
         if file.scenario != name {
             network = set_key(&network, "scenario", &format!("{name:?}"));
         }
-        extra.push((PathBuf::from(&config_dir).join(&name), content));
+        scenario_file = Some((name, content));
     }
-    // what was written is a network file the services accept (its scenario was checked
-    // above, where it is now)
-    NetworkFile::from_toml(&network, &origin, base)
-        .map_err(|e| UsageError(format!("the network file written: {e}")))?;
+    let with_routers = |endpoint: &dyn Fn(&str, u16) -> String| {
+        let body: String = router_list
+            .iter()
+            .map(|(name, port)| format!("{name} = \"{}\"\n", endpoint(name, *port)))
+            .collect();
+        let written = set_table(&network, "routers", &body);
+        // what was written is a network file the services accept (its scenario was checked
+        // above, where it is now)
+        NetworkFile::from_toml(&written, &origin, base)
+            .map_err(|e| UsageError(format!("the network file written: {e}")))?;
+        Ok::<String, UsageError>(written)
+    };
+    let by_service_name = |name: &str, port: u16| format!("tls/router-{name}:{port}");
     let plan = Plan {
         network: file.network.clone(),
         scenario: file.scenario.clone(),
         nodes,
-        routers: router_list,
+        routers: router_list.clone(),
         sensors,
         config_dir: config_dir.clone(),
     };
     let dir = PathBuf::from(&config_dir);
-    Ok(Deployment {
-        files: vec![
+    // the network file and its scenario into `dir`
+    let config_files = |dir: &Path, network: String| {
+        let mut files = vec![(dir.join("network.toml"), network)];
+        if let Some((name, content)) = &scenario_file {
+            files.push((dir.join(name), content.clone()));
+        }
+        files
+    };
+    let Some(placement) = placement else {
+        let network = if keep {
+            NetworkFile::from_toml(&network, &origin, base)
+                .map_err(|e| UsageError(format!("the network file written: {e}")))?;
+            network
+        } else {
+            with_routers(&by_service_name)?
+        };
+        let mut files = vec![
             (PathBuf::from("docker-compose.yml"), compose_file(&plan)),
             (
                 PathBuf::from("docker-compose.offline-ca.yml"),
                 offline_ca_override(&plan),
             ),
-            (dir.join("network.toml"), network),
-            (dir.join("identities.md"), identity_plan(&plan)),
-        ]
-        .into_iter()
-        .chain(extra)
-        .collect(),
+        ];
+        let mut config = config_files(&dir, network);
+        let scenario = (config.len() > 1).then(|| config.remove(1));
+        files.extend(config);
+        files.push((dir.join("identities.md"), identity_plan(&plan)));
+        files.extend(scenario);
+        return Ok(Deployment {
+            files,
+            plan,
+            hosts: None,
+        });
+    };
+    let hosts = Hosts::place(&plan, placement.hosts, placement.places)?;
+    let by_address =
+        |name: &str, port: u16| hosts.host_of(&format!("router-{name}")).endpoint(port);
+    let host_network = with_routers(&by_address)?;
+    let stack_network = with_routers(&by_service_name)?;
+    let mut files = vec![(
+        PathBuf::from("identities.md"),
+        host_identity_plan(&plan, &hosts),
+    )];
+    for (h, host) in hosts.hosts.iter().enumerate() {
+        let root = Path::new("hosts").join(&host.name);
+        files.push((
+            root.join("docker-compose.yml"),
+            host_compose_file(&plan, &hosts, h),
+        ));
+        files.extend(config_files(&root.join(&dir), host_network.clone()));
+    }
+    files.extend(config_files(Path::new("stack"), stack_network));
+    Ok(Deployment {
+        files,
         plan,
+        hosts: Some(hosts),
     })
 }
 
@@ -207,48 +324,62 @@ fn set_key(text: &str, key: &str, value: &str) -> String {
     out
 }
 
-/// `text` with its top-level table `[name]` replaced by `body` (or `body` appended as one).
+/// `text` with the body of its top-level table `[name]` replaced by `body`, where the table
+/// is (its comments stay with it), or `body` appended as one.
 fn set_table(text: &str, name: &str, body: &str) -> String {
     let header = format!("[{name}]");
     let mut out = String::new();
     let mut skipping = false;
+    let mut written = false;
     for line in text.lines() {
         let trimmed = line.trim();
         if trimmed.starts_with('[') {
             skipping = trimmed == header;
+            if skipping && !written {
+                out.push_str(&header);
+                out.push('\n');
+                out.push_str(body);
+                out.push('\n');
+                written = true;
+            }
         }
         if !skipping {
             out.push_str(line);
             out.push('\n');
         }
     }
-    if !out.ends_with("\n\n") {
+    if !written {
+        if !out.ends_with("\n\n") {
+            out.push('\n');
+        }
+        out.push_str(&header);
         out.push('\n');
+        out.push_str(body);
     }
-    out.push_str(&header);
-    out.push('\n');
-    out.push_str(body);
     out
 }
 
-pub fn run(args: Args) -> Result<()> {
-    let What::Compose(a) = args.what;
-    let text = std::fs::read_to_string(&a.config)
-        .map_err(|e| UsageError(format!("{}: {e}", a.config.display())))?;
-    let d = deployment(&a.config, &text, a.routers, &a.sensors, &a.config_dir)?;
-    if !a.force
-        && let Some((path, _)) = d.files.iter().find(|(p, content)| {
-            std::fs::read_to_string(a.out.join(p)).is_ok_and(|old| old != *content)
-        })
+/// The first of `files` that is in `out` and differs, unless `force`.
+fn refuse_to_replace(out: &Path, files: &[(PathBuf, String)], force: bool) -> Result<()> {
+    if force {
+        return Ok(());
+    }
+    if let Some((path, _)) = files
+        .iter()
+        .find(|(p, content)| std::fs::read_to_string(out.join(p)).is_ok_and(|old| old != *content))
     {
         return Err(UsageError(format!(
             "{} exists and differs: pass --force to replace it",
-            a.out.join(path).display()
+            out.join(path).display()
         ))
         .into());
     }
-    for (path, content) in &d.files {
-        let path = a.out.join(path);
+    Ok(())
+}
+
+fn write_files(out: &Path, files: &[(PathBuf, String)]) -> Result<()> {
+    for (path, content) in files {
+        let path = out.join(path);
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent)
                 .with_context(|| format!("cannot create {}", parent.display()))?;
@@ -256,20 +387,93 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::write(&path, content)
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    Ok(())
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let What::Compose(a) = args.what;
+    let text = std::fs::read_to_string(&a.config)
+        .map_err(|e| UsageError(format!("{}: {e}", a.config.display())))?;
+    let placement = (!a.hosts.is_empty()).then_some(Placement {
+        hosts: &a.hosts,
+        places: &a.places,
+    });
+    let mut d = deployment(
+        &a.config,
+        &text,
+        a.routers,
+        &a.sensors,
+        &a.config_dir,
+        placement,
+    )?;
+    refuse_to_replace(&a.out, &d.files, a.force)?;
+    write_files(&a.out, &d.files)?;
     let p = &d.plan;
-    eprintln!(
-        "diffusion deploy: network `{}`: {} nodes over {} routers ({}), {} identities, in {}; `docker compose up -d` there runs it",
-        p.network,
-        p.nodes,
-        p.routers.len(),
-        p.routers
-            .iter()
-            .map(|(n, _)| format!("router-{n}"))
-            .collect::<Vec<_>>()
-            .join(", "),
-        p.identities().len(),
-        a.out.display()
-    );
+    let routers = p
+        .routers
+        .iter()
+        .map(|(n, _)| format!("router-{n}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    match &d.hosts {
+        None => eprintln!(
+            "diffusion deploy: network `{}`: {} nodes over {} routers ({routers}), {} identities, in {}; `docker compose up -d` there runs it",
+            p.network,
+            p.nodes,
+            p.routers.len(),
+            p.identities().len(),
+            a.out.display()
+        ),
+        Some(hosts) => {
+            // the identities, now that the network file they are issued for is written
+            let first = &hosts.hosts[0].name;
+            let network_path = a
+                .out
+                .join("hosts")
+                .join(first)
+                .join(&p.config_dir)
+                .join("network.toml");
+            let network = NetworkFile::load(&network_path)?;
+            let bundles =
+                identities::issue_bundles(&a.out, &d, &network, a.ca.as_deref(), a.force)?;
+            if let Some(stack) = d.stack(&bundles.versions) {
+                refuse_to_replace(&a.out, std::slice::from_ref(&stack), a.force)?;
+                write_files(&a.out, std::slice::from_ref(&stack))?;
+                d.files.push(stack);
+            }
+            eprintln!(
+                "diffusion deploy: network `{}`: {} nodes over {} routers ({routers}) on {} hosts, in {}: copy hosts/<host>/ to each host and run `docker compose up -d` there, or `docker stack deploy -c stack.yml` on a swarm",
+                p.network,
+                p.nodes,
+                p.routers.len(),
+                hosts.hosts.len(),
+                a.out.display()
+            );
+            for (h, host) in hosts.hosts.iter().enumerate() {
+                eprintln!(
+                    "  {} ({}): {}",
+                    host.name,
+                    host.address,
+                    hosts.identities_on(h).join(", ")
+                );
+            }
+            eprintln!(
+                "  identities: {} issued, {} kept{}, from the CA in {}{}: keep it off the hosts",
+                bundles.issued.len(),
+                bundles.kept.len(),
+                if bundles.removed.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        ", {} removed from hosts that no longer run them",
+                        bundles.removed.len()
+                    )
+                },
+                bundles.ca.display(),
+                if bundles.ca_made { " (made now)" } else { "" },
+            );
+        }
+    }
     for (path, _) in &d.files {
         println!("{}", a.out.join(path).display());
     }
@@ -304,7 +508,7 @@ mod tests {
         let root = repo();
         let path = root.join("config/docker/network.toml");
         let text = std::fs::read_to_string(&path).expect("the compose network file");
-        let d = deployment(&path, &text, None, &[2], "config/docker").expect("generates");
+        let d = deployment(&path, &text, None, &[2], "config/docker", None).expect("generates");
         for (file, content) in &d.files {
             let checked_in = std::fs::read_to_string(root.join(file))
                 .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
@@ -320,7 +524,7 @@ mod tests {
     #[test]
     fn a_scenario_file_goes_with_the_deployment() {
         let (path, text) = network_file("../../scenarios/rgg-20.toml");
-        let d = deployment(&path, &text, Some(2), &[], "config").expect("generates");
+        let d = deployment(&path, &text, Some(2), &[], "config", None).expect("generates");
         assert_eq!(d.plan.nodes, 20);
         let names: Vec<String> = d
             .files
@@ -343,7 +547,7 @@ mod tests {
     fn any_size_spreads_over_the_routers_it_is_given() {
         let root = repo();
         let (path, text) = network_file("frontier-rgg");
-        let d = deployment(&path, &text, Some(3), &[], "deploy").expect("generates");
+        let d = deployment(&path, &text, Some(3), &[], "deploy", None).expect("generates");
         let n = d.plan.nodes;
         assert!(n > 7, "{n}");
         let compose = &d.files[0].1;
@@ -370,8 +574,8 @@ mod tests {
         assert_eq!(first(1), "tls/router-a:7447");
         assert_eq!(first(2), "tls/router-b:7447");
         assert_eq!(first(6), "tls/router-c:7447");
-        assert!(deployment(&path, &text, Some(0), &[], "deploy").is_err());
-        assert!(deployment(&path, &text, None, &[n + 1], "deploy").is_err());
-        assert!(deployment(&path, &text, None, &[], "../x").is_err());
+        assert!(deployment(&path, &text, Some(0), &[], "deploy", None).is_err());
+        assert!(deployment(&path, &text, None, &[n + 1], "deploy", None).is_err());
+        assert!(deployment(&path, &text, None, &[], "../x", None).is_err());
     }
 }

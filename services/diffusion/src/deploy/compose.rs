@@ -10,6 +10,8 @@
 
 use std::fmt::Write;
 
+use super::hosts::Hosts;
+
 /// What the generator knows of a deployment.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Plan {
@@ -60,11 +62,52 @@ impl Plan {
 
     /// The environment variable of router `i`'s published port: `ZENOH_PORT` for the first,
     /// `ZENOH_PORT_<NAME>` for the others (`ZENOH_PORT_B`).
-    fn port_variable(&self, i: usize) -> String {
+    pub(crate) fn port_variable(&self, i: usize) -> String {
         match i {
             0 => "ZENOH_PORT".into(),
             _ => format!("ZENOH_PORT_{}", self.routers[i].0.to_ascii_uppercase()),
         }
+    }
+}
+
+/// What one compose file runs: the whole deployment on one host (its one-shot `certs` fills
+/// a volume per identity), or the services of one host of several (`--hosts`), each
+/// identity's directory bind-mounted from the host's bundle (`./identities/<identity>`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Scope<'a> {
+    All,
+    Host(&'a Hosts, usize),
+}
+
+impl Scope<'_> {
+    /// Whether this file runs `identity`'s service.
+    fn runs(&self, identity: &str) -> bool {
+        match self {
+            Scope::All => true,
+            Scope::Host(hosts, h) => hosts.of(identity) == *h,
+        }
+    }
+
+    /// The volume line of `identity`'s certificates.
+    fn certs_mount(&self, identity: &str) -> String {
+        match self {
+            Scope::All => format!("certs-{identity}:/certs/{identity}:ro"),
+            Scope::Host(..) => format!("./identities/{identity}:/certs/{identity}:ro"),
+        }
+    }
+
+    /// The routers this file runs.
+    fn routers<'p>(&self, plan: &'p Plan) -> Vec<(usize, &'p (String, u16))> {
+        plan.routers
+            .iter()
+            .enumerate()
+            .filter(|(_, (name, _))| self.runs(&format!("router-{name}")))
+            .collect()
+    }
+
+    /// Whether the clients of this file wait for routers (the file runs one at least).
+    fn waits_for_routers(&self, plan: &Plan) -> bool {
+        !self.routers(plan).is_empty()
     }
 }
 
@@ -83,19 +126,47 @@ fn routers_in_words(n: usize) -> String {
 pub fn compose_file(plan: &Plan) -> String {
     let mut out = String::new();
     header(&mut out, plan);
-    anchors(&mut out, plan);
+    anchors(&mut out, plan, Scope::All);
     out.push_str("services:\n");
     certs_service(&mut out, plan);
-    routers(&mut out, plan);
-    control_and_dashboard(&mut out, plan);
+    services(&mut out, plan, Scope::All);
+    volumes(&mut out, plan, Scope::All);
+    out
+}
+
+/// The compose file of host `h` of `hosts`: its routers, nodes, sensors, and control or the
+/// dashboard when they are there; no one-shot (the identities come issued, in the host's
+/// bundle).
+pub fn host_compose_file(plan: &Plan, hosts: &Hosts, h: usize) -> String {
+    let scope = Scope::Host(hosts, h);
+    let mut out = String::new();
+    host_header(&mut out, plan, hosts, h);
+    anchors(&mut out, plan, scope);
+    out.push_str("services:\n");
+    services(&mut out, plan, scope);
+    volumes(&mut out, plan, scope);
+    out
+}
+
+/// The services of `scope` but the one-shot.
+fn services(out: &mut String, plan: &Plan, scope: Scope<'_>) {
+    routers(out, plan, scope);
+    if scope.runs("control") {
+        control(out, plan, scope);
+    }
+    if scope.runs("dashboard") {
+        dashboard(out, plan, scope);
+    }
     for k in 1..=plan.nodes {
-        node(&mut out, plan, k);
+        if scope.runs(&format!("node-{k}")) {
+            node(out, plan, scope, k);
+        }
     }
     for &k in &plan.sensors {
-        sensor(&mut out, plan, k);
+        if scope.runs(&format!("sensor-{k}")) {
+            sensor(out, plan, scope, k);
+        }
     }
-    volumes(&mut out, plan);
-    out
 }
 
 /// `text` as `#` comment lines of at most 96 characters, words kept whole.
@@ -191,15 +262,58 @@ fn header(out: &mut String, plan: &Plan) {
     out.push_str("#\n# The image has no shell: health checks run `diffusion probe`.\n\n");
 }
 
-fn anchors(out: &mut String, plan: &Plan) {
+fn host_header(out: &mut String, plan: &Plan, hosts: &Hosts, h: usize) {
+    let host = &hosts.hosts[h];
+    let runs = hosts.identities_on(h);
+    comment(
+        out,
+        &format!(
+            "diffusion-net on host `{}` ({}), one of {} hosts of network `{}` ({}, {} nodes, {}): \
+             {}. Written by `diffusion deploy compose --hosts` (docs/deployment.md, \"Several \
+             hosts\"): regenerate it rather than edit it.",
+            host.name,
+            host.address,
+            hosts.hosts.len(),
+            plan.network,
+            plan.scenario,
+            plan.nodes,
+            routers_in_words(plan.routers.len()),
+            runs.join(", "),
+        ),
+    );
+    out.push_str(
+        "#
+#   docker compose up -d          # in this directory, copied to the host (the images loaded there)
+#   docker compose down
+#
+",
+    );
+    comment(
+        out,
+        "The identities: ./identities holds this host's services' certificates and keys and no \
+         other's, each bind-mounted read-only by its service only; no CA key is here. Renew them \
+         where the CA is (`diffusion certs renew --out identities --ca-key ...`) and copy the \
+         directory back. Every client lists every router at its host's address (the network \
+         file's [routers]) and fails over to another when it loses its own.",
+    );
+    out.push_str("#\n# The image has no shell: health checks run `diffusion probe`.\n\n");
+}
+
+fn anchors(out: &mut String, plan: &Plan, scope: Scope<'_>) {
+    let all = matches!(scope, Scope::All);
     out.push_str(
         "# two images from one build (Dockerfile): the full `diffusion` binary for the dashboard (it
 # links rerun and its web viewer), and the slim `diffusion-service` binary (installed as
 # /usr/local/bin/diffusion, the same commands) for everything else
 x-diffusion: &diffusion
   image: ${DIFFUSION_IMAGE:-diffusion-net:latest}
-  build: .
-  restart: unless-stopped
+",
+    );
+    if all {
+        out.push_str("  build: .\n");
+    }
+    out.push_str(
+        "  restart: unless-stopped
   stop_grace_period: 15s
   environment:
     RUST_LOG: ${RUST_LOG:-info}
@@ -207,7 +321,11 @@ x-diffusion: &diffusion
 x-service: &service
   <<: *diffusion
   image: ${DIFFUSION_SERVICE_IMAGE:-diffusion-net-service:latest}
-  build:
+",
+    );
+    if all {
+        out.push_str(
+            "  build:
     context: .
     target: service
 
@@ -220,16 +338,25 @@ x-certs-done: &certs-done
 x-routers-up: &routers-up
   <<: *certs-done
 ",
-    );
-    for (name, _) in &plan.routers {
+        );
+    } else if scope.waits_for_routers(plan) {
+        out.push_str(
+            "
+# the clients wait for this host's routers at `up`; those of the other hosts, and any one's
+# absence afterwards, they ride out (they retry and fail over)
+x-routers-up: &routers-up
+",
+        );
+    }
+    for (_, (name, _)) in scope.routers(plan) {
         let _ = write!(out, "  router-{name}:\n    condition: service_healthy\n");
     }
+    out.push_str("\nx-node: &node\n  <<: *service\n");
+    if scope.waits_for_routers(plan) {
+        out.push_str("  depends_on: *routers-up\n");
+    }
     out.push_str(
-        "
-x-node: &node
-  <<: *service
-  depends_on: *routers-up
-  healthcheck:
+        "  healthcheck:
     # in-process state of the node (plain HTTP inside the container, not published)
     test: [\"CMD\", \"/usr/local/bin/diffusion\", \"probe\", \"http://127.0.0.1:9000/healthz\"]
     interval: 5s
@@ -278,19 +405,41 @@ fn certs_service(out: &mut String, plan: &Plan) {
     out.push('\n');
 }
 
-fn routers(out: &mut String, plan: &Plan) {
+fn routers(out: &mut String, plan: &Plan, scope: Scope<'_>) {
     let c = &plan.config_dir;
-    let _ = write!(
-        out,
-        "  # {routers} in a mesh (the network file's [routers]): each enforces the ACL on its own
+    let here = scope.routers(plan);
+    match scope {
+        Scope::All => {
+            let _ = write!(
+                out,
+                "  # {routers} in a mesh (the network file's [routers]): each enforces the ACL on its own
   # clients' links and links to the others over mutual TLS; every client lists them all and
   # fails over when it loses its router. Spread them over hosts on a LAN (docs/deployment.md).
 ",
-        routers = routers_in_words(plan.routers.len())
-    );
-    for (i, (name, port)) in plan.routers.iter().enumerate() {
-        let host_port = 7447 + i;
-        let var = plan.port_variable(i);
+                routers = routers_in_words(plan.routers.len())
+            );
+        }
+        Scope::Host(..) if here.is_empty() => {}
+        Scope::Host(..) => {
+            let _ = write!(
+                out,
+                "  # {routers} of the mesh of {all} (the network file's [routers]), published on
+  # this host's address for the other hosts' services (ZENOH_BIND: the address to bind)
+",
+                routers = routers_in_words(here.len()),
+                all = plan.routers.len(),
+            );
+        }
+    }
+    for (i, (name, port)) in here {
+        let published = match scope {
+            Scope::All => format!(
+                "${{ZENOH_BIND:-127.0.0.1}}:${{{}:-{}}}:{port}",
+                plan.port_variable(i),
+                7447 + i
+            ),
+            Scope::Host(..) => format!("${{ZENOH_BIND:-0.0.0.0}}:{port}:{port}"),
+        };
         let _ = write!(
             out,
             "  router-{name}:
@@ -298,11 +447,17 @@ fn routers(out: &mut String, plan: &Plan) {
     command: [\"router\", \"--config\", \"/etc/diffusion/network.toml\", \"--name\", \"{name}\"]
     volumes:
       - ./{c}:/etc/diffusion:ro
-      - certs-router-{name}:/certs/router-{name}:ro
-    depends_on:
-      <<: *certs-done
-    ports:
-      - \"${{ZENOH_BIND:-127.0.0.1}}:${{{var}:-{host_port}}}:{port}\"
+      - {mount}
+",
+            mount = scope.certs_mount(&format!("router-{name}")),
+        );
+        if matches!(scope, Scope::All) {
+            out.push_str("    depends_on:\n      <<: *certs-done\n");
+        }
+        let _ = write!(
+            out,
+            "    ports:
+      - \"{published}\"
     healthcheck:
       test: [\"CMD\", \"/usr/local/bin/diffusion\", \"probe\", \"tcp/127.0.0.1:{port}\"]
       interval: 2s
@@ -314,7 +469,14 @@ fn routers(out: &mut String, plan: &Plan) {
     }
 }
 
-fn control_and_dashboard(out: &mut String, plan: &Plan) {
+/// `    depends_on: *routers-up` where the file's clients wait for its routers.
+fn depends_on_routers(out: &mut String, plan: &Plan, scope: Scope<'_>) {
+    if scope.waits_for_routers(plan) {
+        out.push_str("    depends_on: *routers-up\n");
+    }
+}
+
+fn control(out: &mut String, plan: &Plan, scope: Scope<'_>) {
     let c = &plan.config_dir;
     let _ = write!(
         out,
@@ -324,20 +486,32 @@ fn control_and_dashboard(out: &mut String, plan: &Plan) {
     command: [\"control\", \"--config\", \"/etc/diffusion/network.toml\"]
     volumes:
       - ./{c}:/etc/diffusion:ro
-      - certs-control:/certs/control:ro
+      - {mount}
       # the version the network runs ([control] state_file): a restart comes back to it
       - control-state:/var/lib/diffusion
     ports:
       - \"${{API_BIND:-127.0.0.1}}:${{API_PORT:-8080}}:8080\"
-    depends_on: *routers-up
-    healthcheck:
+",
+        mount = scope.certs_mount("control"),
+    );
+    depends_on_routers(out, plan, scope);
+    out.push_str(
+        "    healthcheck:
       test: [\"CMD\", \"/usr/local/bin/diffusion\", \"probe\", \"https://127.0.0.1:8080/healthz\",
              \"--ca\", \"/certs/control/ca.pem\"]
       interval: 5s
       timeout: 4s
       retries: 6
 
-  dashboard:
+",
+    );
+}
+
+fn dashboard(out: &mut String, plan: &Plan, scope: Scope<'_>) {
+    let c = &plan.config_dir;
+    let _ = write!(
+        out,
+        "  dashboard:
     <<: *diffusion
     # the viewer's URL names the gRPC port, so it is the same inside and outside
     command: [\"dashboard\", \"--config\", \"/etc/diffusion/network.toml\", \"--serve\",
@@ -345,23 +519,27 @@ fn control_and_dashboard(out: &mut String, plan: &Plan) {
               \"--viewer-bind\", \"0.0.0.0\"]
     volumes:
       - ./{c}:/etc/diffusion:ro
-      - certs-dashboard:/certs/dashboard:ro
+      - {mount}
     ports:
       - \"${{VIEWER_BIND:-127.0.0.1}}:${{WEB_PORT:-9090}}:${{WEB_PORT:-9090}}\"
       - \"${{VIEWER_BIND:-127.0.0.1}}:${{GRPC_PORT:-9876}}:${{GRPC_PORT:-9876}}\"
-    depends_on: *routers-up
-    healthcheck:
-      test: [\"CMD\", \"/usr/local/bin/diffusion\", \"probe\", \"http://127.0.0.1:${{WEB_PORT:-9090}}/\"]
+",
+        mount = scope.certs_mount("dashboard"),
+    );
+    depends_on_routers(out, plan, scope);
+    out.push_str(
+        "    healthcheck:
+      test: [\"CMD\", \"/usr/local/bin/diffusion\", \"probe\", \"http://127.0.0.1:${WEB_PORT:-9090}/\"]
       interval: 5s
       timeout: 4s
       retries: 6
       start_period: 20s
 
-"
+",
     );
 }
 
-fn node(out: &mut String, plan: &Plan, k: usize) {
+fn node(out: &mut String, plan: &Plan, scope: Scope<'_>, k: usize) {
     let c = &plan.config_dir;
     if plan.sensors.contains(&k) {
         let _ = write!(
@@ -386,13 +564,14 @@ fn node(out: &mut String, plan: &Plan, k: usize) {
         out,
         "    volumes:
       - ./{c}:/etc/diffusion:ro
-      - certs-node-{k}:/certs/node-{k}:ro
+      - {mount}
 
-"
+",
+        mount = scope.certs_mount(&format!("node-{k}")),
     );
 }
 
-fn sensor(out: &mut String, plan: &Plan, k: usize) {
+fn sensor(out: &mut String, plan: &Plan, scope: Scope<'_>, k: usize) {
     let c = &plan.config_dir;
     let _ = write!(
         out,
@@ -408,14 +587,23 @@ fn sensor(out: &mut String, plan: &Plan, k: usize) {
     volumes:
       - ./{c}:/etc/diffusion:ro
       - ${{SENSOR_DATA:-./{c}/sensor}}:/data:ro
-      - certs-sensor-{k}:/certs/sensor-{k}:ro
-    depends_on: *routers-up
-
-"
+      - {mount}
+",
+        mount = scope.certs_mount(&format!("sensor-{k}")),
     );
+    depends_on_routers(out, plan, scope);
+    out.push('\n');
 }
 
-fn volumes(out: &mut String, plan: &Plan) {
+fn volumes(out: &mut String, plan: &Plan, scope: Scope<'_>) {
+    if let Scope::Host(..) = scope {
+        if scope.runs("control") {
+            out.push_str(
+                "# control-state: the control service's configuration (the certificates are the host's\n# bundle, ./identities)\nvolumes:\n  control-state:\n",
+            );
+        }
+        return;
+    }
     out.push_str(
         "# control-state: the control service's configuration; the certificates: `certs` (CA key,
 # token, observer) is mounted by the one-shot only, `certs-<identity>` by its service only
@@ -443,6 +631,25 @@ pub fn identity_plan(plan: &Plan) -> String {
         );
     }
     out.push_str("| the CA, the token, `observer` | `certs` | `certs` (the one-shot) |\n");
+    out
+}
+
+/// The identity plan of a deployment over several hosts: which host runs which identity, and
+/// the bundle directory that holds it (the only place its key is).
+pub fn host_identity_plan(plan: &Plan, hosts: &Hosts) -> String {
+    let mut out = format!(
+        "# Identities of network `{}` over {} hosts\n\nWritten by `diffusion deploy compose --hosts` with the compose files. Each host's\ndirectory `hosts/<host>/` holds its compose file, the network file and `identities/`: the\ncertificates and keys of its own services and no other's. Copy each directory to its host\nonly. The CA (`ca.key`) stays where it was made and is copied to no host; `operator/observer`\nis a read-only identity for your own tools. The swarm stack (`stack.yml`) takes the same\nfiles as secrets.\n\n| identity | host | address | bundle | mounted by |\n|---|---|---|---|---|\n",
+        plan.network,
+        hosts.hosts.len()
+    );
+    for id in plan.identities() {
+        let host = hosts.host_of(&id.identity);
+        let _ = writeln!(
+            out,
+            "| `{}` | `{}` | `{}` | `hosts/{}/identities/{}` | `{}` |",
+            id.identity, host.name, host.address, host.name, id.identity, id.service
+        );
+    }
     out
 }
 

@@ -7,7 +7,8 @@
 //! - [`outside_client`]: an outside zenoh peer decodes `diffusion run`'s traffic;
 //! - [`control_api`]: the API over real HTTP, `diffusion run --api` and `diffusion control`
 //!   reconfiguring node processes;
-//! - [`secured_processes`]: a secured deployment as separate processes.
+//! - [`secured_processes`]: a secured deployment as separate processes;
+//! - [`deploy_hosts`]: a deployment over several hosts, each holding its own identities only.
 //!
 //! Every test that starts a network of processes holds [`common::one_network_at_a_time`].
 
@@ -16,6 +17,7 @@ mod common;
 mod certs_rotation;
 mod cli;
 mod control_api;
+mod deploy_hosts;
 mod feed;
 mod outside_client;
 mod processes;
