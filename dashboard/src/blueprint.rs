@@ -11,12 +11,19 @@
 //!
 //! Rerun's entity filters have no mid-path wildcard, so the per-node views list `nodes/<k>/…`
 //! for every node of the scenario.
+//!
+//! From [`LARGE_NETWORK`] nodes on, one line per node reads as none (100 overlapping MSD
+//! lines, 600 estimate lines): the node MSD view shows the spread instead (10th percentile,
+//! median, 90th percentile, worst: `network/msd_spread/*`), the estimates view the network's
+//! mean estimate, and the events view names the worst few nodes (`network/worst`). Every
+//! node's own series are still logged: select one in the entity tree, or hover a node of the
+//! topology, which stays coloured by MSD.
 
 use rerun::blueprint::{
     Blueprint, ContainerLike, GraphView, Horizontal, TextLogView, TimeSeriesView, Vertical,
 };
 
-use crate::entities;
+use crate::entities::{self, LARGE_NETWORK};
 
 fn include(path: &str) -> String {
     format!("+ /{path}")
@@ -30,10 +37,21 @@ fn per_node(nodes: usize, path: impl Fn(usize) -> String) -> Vec<String> {
 pub fn default_blueprint(nodes: usize) -> Blueprint {
     let network =
         TimeSeriesView::new("network MSD (dB)").with_contents([include(entities::NETWORK_MSD_DB)]);
-    let node_msd =
-        TimeSeriesView::new("node MSD (dB)").with_contents(per_node(nodes, entities::node_msd_db));
-    let estimates = TimeSeriesView::new("estimates w_k")
-        .with_contents(per_node(nodes, entities::node_estimate));
+    let large = nodes >= LARGE_NETWORK;
+    let node_msd = if large {
+        TimeSeriesView::new(format!(
+            "node MSD (dB) of {nodes} nodes: 10th percentile, median, 90th percentile, worst"
+        ))
+        .with_contents([include("network/msd_spread/**")])
+    } else {
+        TimeSeriesView::new("node MSD (dB)").with_contents(per_node(nodes, entities::node_msd_db))
+    };
+    let estimates = if large {
+        TimeSeriesView::new("estimates: mean of w_k over the nodes")
+            .with_contents([include(entities::NETWORK_ESTIMATE_MEAN)])
+    } else {
+        TimeSeriesView::new("estimates w_k").with_contents(per_node(nodes, entities::node_estimate))
+    };
     let bits = TimeSeriesView::new("payload bits / node-iteration")
         .with_contents(per_node(nodes, entities::node_payload_bits));
     let mut faults = per_node(nodes, entities::node_updates_dropped);
@@ -44,7 +62,7 @@ pub fn default_blueprint(nodes: usize) -> Blueprint {
         TimeSeriesView::new("drops, rejections, resyncs, decimation").with_contents(faults);
     let topology = GraphView::new("topology").with_contents([include(entities::NETWORK_TOPOLOGY)]);
     // configuration and node events, and which neighbours each node leaves out
-    let mut events = vec![include("events/**")];
+    let mut events = vec![include("events/**"), include(entities::NETWORK_WORST)];
     events.extend(per_node(nodes, entities::node_excluded));
     let events = TextLogView::new("events, exclusions").with_contents(events);
     let rows: [ContainerLike; 4] = [

@@ -13,6 +13,9 @@
 //! | `nodes/<k>/updates_rejected` | `Scalars` | cumulative updates refused by the decoder |
 //! | `nodes/<k>/resyncs` | `Scalars` | cumulative resyncs |
 //! | `nodes/<k>/excluded` | `TextLog` | whenever it changes, the neighbours node `k`'s resilient combination leaves out (`leaves out node 3`, `leaves out no neighbour`) |
+//! | `network/msd_spread/<q>` | `Scalars` | the spread of the live nodes' latest MSD in dB, `q` = `p10`, `median`, `p90`, `worst` (see [`SPREAD`]), with the topology colours |
+//! | `network/worst` | `TextLog` | the worst few nodes by name and MSD (`worst: node 37 -12.1 dB, ...`), when that set changes (at most every 5 s) |
+//! | `network/estimate_mean` | `Scalars` (m instances) | the mean of the live nodes' latest estimates, with the topology colours |
 //! | `events/config` | `TextLog` | one entry per configuration version: `version v: scheme …, mu …` |
 //! | `events/nodes` | `TextLog` | a node's first report; a node left, came back, restarted, or switched configuration version |
 //! | `diagnostics/decimated` | `Scalars` | cumulative telemetry reports not logged per node (see [`crate::Policy`]) |
@@ -35,10 +38,29 @@ pub const APPLICATION_ID: &str = "diffusion-net";
 
 pub const NETWORK_MSD_DB: &str = "network/msd_db";
 pub const NETWORK_TOPOLOGY: &str = "network/topology";
+pub const NETWORK_WORST: &str = "network/worst";
+pub const NETWORK_ESTIMATE_MEAN: &str = "network/estimate_mean";
 pub const EVENTS_CONFIG: &str = "events/config";
 pub const EVENTS_NODES: &str = "events/nodes";
 pub const DIAGNOSTICS_DECIMATED: &str = "diagnostics/decimated";
 pub const DIAGNOSTICS_MALFORMED: &str = "diagnostics/malformed";
+
+/// The series of `network/msd_spread/<q>`: `(q, quantile, legend)`; `worst` is the maximum.
+pub const SPREAD: [(&str, f64, &str); 4] = [
+    ("p10", 0.1, "10th percentile"),
+    ("median", 0.5, "median"),
+    ("p90", 0.9, "90th percentile"),
+    ("worst", 1.0, "worst node"),
+];
+
+/// `network/msd_spread/<q>`.
+pub fn network_msd_spread(q: &str) -> String {
+    format!("network/msd_spread/{q}")
+}
+
+/// From this many nodes on, the dashboard's layout shows the spread of the node MSD (and the
+/// network's mean estimate) instead of one line per node: 100 overlapping lines read as none.
+pub const LARGE_NETWORK: usize = 17;
 
 /// `nodes/<k>/msd_db`.
 pub fn node_msd_db(k: usize) -> String {

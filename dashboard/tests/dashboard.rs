@@ -358,6 +358,50 @@ fn every_entity_gets_data_and_the_network_msd_once_per_iteration() {
     assert_eq!(stats.logged, stats.reports);
 }
 
+/// The spread of the node MSD, the worst few by name and the mean estimate: from each live
+/// node's latest report, with the topology colours.
+#[test]
+fn the_spread_names_the_worst_nodes_and_agrees_with_the_reports() {
+    const T: u64 = 1000;
+    let (mut logger, storage) = memory_logger(&Policy::default());
+    feed(&mut logger, T);
+    logger.finish(wall(T + 1));
+    let r = recorded(storage.take());
+    // at the end every node's latest report is of iteration T; msd_of grows with k
+    let at_end = |k: u32| 10.0 * msd_of(k, T).log10();
+    for (q, node) in [("p10", 2), ("median", 4), ("p90", 6), ("worst", 7)] {
+        let path = entities::network_msd_spread(q);
+        let rows = r.series(&path);
+        assert!(rows.len() >= 3, "{path}: {}", rows.len());
+        let last = rows.last().expect("a row").values[0];
+        assert!(
+            (last - at_end(node)).abs() < 1e-9,
+            "{path}: {last} vs node {node}"
+        );
+    }
+    // ordered at every row
+    let rows = |q: &str| r.series(&entities::network_msd_spread(q)).to_vec();
+    for (lo, hi) in rows("p10").iter().zip(rows("worst").iter()) {
+        assert!(lo.values[0] <= hi.values[0]);
+    }
+    // the worst three by name (the set never changes: one entry)
+    let worst = &r.texts[entities::NETWORK_WORST];
+    assert_eq!(worst.len(), 1, "{worst:?}");
+    assert!(
+        worst[0].1.starts_with("worst: node 7 ") && worst[0].1.contains(", node 6 "),
+        "{worst:?}"
+    );
+    assert!(worst[0].1.contains(", node 5 ") && !worst[0].1.contains("node 4"));
+    // the mean estimate: m values, the mean of the nodes' (equal) estimates
+    let mean = r.series(entities::NETWORK_ESTIMATE_MEAN);
+    let last = &mean.last().expect("a row").values;
+    assert_eq!(last.len(), M);
+    let expected = telemetry(1, T).estimate;
+    for (a, b) in last.iter().zip(&expected) {
+        assert!((a - b).abs() < 1e-12, "{last:?} vs {expected:?}");
+    }
+}
+
 #[test]
 fn thinning_is_counted_and_the_network_msd_stays_one_per_iteration() {
     const T: u64 = 300;

@@ -32,6 +32,7 @@ impl Logger {
                     last_logged: None,
                     steps: None,
                     msd_db: None,
+                    estimate: Vec::new(),
                     config_version: None,
                     left: false,
                     excluded: Vec::new(),
@@ -45,6 +46,11 @@ impl Logger {
             positions,
             topology_logged: (0, f64::NEG_INFINITY),
             topology_dirty: false,
+            spread_paths: entities::SPREAD
+                .iter()
+                .map(|(q, _, _)| EntityPath::from(entities::network_msd_spread(q)))
+                .collect(),
+            worst_logged: (Vec::new(), f64::NEG_INFINITY),
             upstream: (0, 0),
             diagnostics_logged: None,
             stats: LoggerStats::default(),
@@ -94,6 +100,20 @@ impl Logger {
                 result = result.and(r);
             }
         }
+        for (q, _, name) in entities::SPREAD {
+            let r = self.rec.log_static(
+                entities::network_msd_spread(q),
+                &SeriesLines::new().with_names([format!("node MSD, {name}")]),
+            );
+            result = result.and(r);
+        }
+        let names: Vec<String> = (1..=self.dimension)
+            .map(|j| format!("mean w[{j}]"))
+            .collect();
+        result = result.and(self.rec.log_static(
+            entities::NETWORK_ESTIMATE_MEAN,
+            &SeriesLines::new().with_names(names),
+        ));
         for (path, name) in [
             (entities::DIAGNOSTICS_DECIMATED, "reports decimated"),
             (entities::DIAGNOSTICS_MALFORMED, "messages malformed"),

@@ -20,6 +20,8 @@
 //! - `network/msd_db` at every iteration [`NetworkMsd`] settles;
 //! - `network/topology`: the graph once (edges static), node colours again when the network
 //!   advanced [`Policy::topology_every`] iterations and [`Policy::topology_period`] passed;
+//!   with them, the spread of the node MSD, the worst few nodes and the mean estimate
+//!   (`network/msd_spread/*`, `network/worst`, `network/estimate_mean`);
 //! - `events/config`: one entry per configuration version (a republished version is ignored),
 //!   at the network iteration reached; `events/nodes`: first reports, departures, restarts, version
 //!   switches;
@@ -35,6 +37,7 @@ mod diagnostics;
 mod events;
 mod lifecycle;
 mod network;
+mod spread;
 mod telemetry;
 
 use std::collections::BTreeSet;
@@ -112,6 +115,8 @@ struct NodeState {
     /// The step series (payload bits, dropped, rejected, resyncs) as last logged, and when.
     steps: Option<(u64, [f64; 4])>,
     msd_db: Option<f64>,
+    /// Its latest estimate (for `network/estimate_mean`).
+    estimate: Vec<f64>,
     config_version: Option<u64>,
     left: bool,
     /// The neighbours its last report said it leaves out (node ids), as last logged.
@@ -134,6 +139,10 @@ pub struct Logger {
     /// `(iteration, wall secs)` of the last topology colours; whether they changed since.
     topology_logged: (u64, f64),
     topology_dirty: bool,
+    /// `network/msd_spread/<q>` of each [`SPREAD`](crate::entities::SPREAD) entry.
+    spread_paths: Vec<EntityPath>,
+    /// The nodes `network/worst` named last (sorted ids), and when.
+    worst_logged: (Vec<usize>, f64),
     /// Decimated and malformed before the logger (the inbox), set by the caller.
     upstream: (u64, u64),
     diagnostics_logged: Option<(u64, u64)>,

@@ -79,9 +79,11 @@ impl Logger {
                 .with_positions(self.positions.iter().copied())
                 .with_colors(colours)
                 .with_labels(labels)
-                .with_show_labels(true),
+                // 100 labels cover the graph: beyond a few dozen, they show on hover
+                .with_show_labels(self.nodes.len() <= 30),
         );
         self.check(r);
+        self.log_spread(wall);
         self.topology_logged = (self.network.through(), wall);
         self.topology_dirty = false;
     }

@@ -81,6 +81,8 @@ impl Logger {
         node.last_seq = Some(seq);
         node.left = false;
         node.config_version = Some(t.config_version);
+        node.estimate.clear();
+        node.estimate.extend_from_slice(&t.estimate);
         if let Some(msd) = t.msd {
             node.msd_db = Some(db(msd));
             self.topology_dirty = true;
