@@ -55,13 +55,19 @@ pub struct DashboardSpec {
 }
 
 impl DashboardSpec {
-    /// The default policy, bound to 127.0.0.1, viewer looked up on `PATH`.
+    /// The policy for a live viewer of the scenario's size ([`Policy::for_nodes`]; a file or
+    /// memory sink keeps every point, [`Policy::default`]), bound to 127.0.0.1, viewer looked
+    /// up on `PATH`.
     pub fn new(network: impl Into<String>, scenario: Arc<Scenario>, sink: Sink) -> Self {
+        let policy = match sink {
+            Sink::Rrd(_) | Sink::Memory => Policy::default(),
+            Sink::Auto | Sink::Spawn | Sink::Serve { .. } => Policy::for_nodes(scenario.nodes()),
+        };
         Self {
             network: network.into(),
+            policy,
             scenario,
             sink,
-            policy: Policy::default(),
             bind_ip: IpAddr::V4(Ipv4Addr::LOCALHOST),
             viewer_search_path: None,
         }

@@ -45,12 +45,13 @@ pub const EVENTS_NODES: &str = "events/nodes";
 pub const DIAGNOSTICS_DECIMATED: &str = "diagnostics/decimated";
 pub const DIAGNOSTICS_MALFORMED: &str = "diagnostics/malformed";
 
-/// The series of `network/msd_spread/<q>`: `(q, quantile, legend)`; `worst` is the maximum.
-pub const SPREAD: [(&str, f64, &str); 4] = [
-    ("p10", 0.1, "10th percentile"),
-    ("median", 0.5, "median"),
-    ("p90", 0.9, "90th percentile"),
-    ("worst", 1.0, "worst node"),
+/// The series of `network/msd_spread/<q>`: `(q, quantile, legend, colour)`; `worst` is the
+/// maximum. Blue to red, as the topology's colours go from good to bad.
+pub const SPREAD: [(&str, f64, &str, [u8; 3]); 4] = [
+    ("p10", 0.1, "10th percentile", [60, 110, 220]),
+    ("median", 0.5, "median", [40, 160, 80]),
+    ("p90", 0.9, "90th percentile", [230, 150, 30]),
+    ("worst", 1.0, "worst node", [210, 40, 40]),
 ];
 
 /// `network/msd_spread/<q>`.

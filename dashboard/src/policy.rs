@@ -15,7 +15,9 @@
 //!    liveliness events have their own queue and are never coalesced.
 //! 2. **Per-node series may be thinned.** A node's per-node entities are logged at most once
 //!    every [`Policy::node_every`] of its iterations (1, the default: every report that
-//!    reached the logger). A thinned report still counts for `network/msd_db` and is also
+//!    reached the logger) and once every [`Policy::node_period`] (zero by default; a large
+//!    network's policy, [`Policy::for_nodes`], sets it, and logs one MSD point per report
+//!    instead of its whole trace: [`Policy::node_trace`]). A thinned report still counts for `network/msd_db` and is also
 //!    *decimated* (it was not logged per node). `payload_bits` is always the average over the
 //!    interval since the previous logged point, so thinning does not bias it.
 //! 3. **`network/msd_db` gets one value per iteration it logs**, whatever 1. and 2. did: a node
@@ -39,6 +41,11 @@ pub struct Policy {
     pub queue_capacity: usize,
     /// Log a node's per-node series at most once every this many of its iterations (≥ 1).
     pub node_every: u64,
+    /// ...and at most once every this long (zero: every report that reached the logger).
+    pub node_period: Duration,
+    /// Log the MSD of every iteration a report's trace covers to `nodes/<k>/msd_db` (true), or
+    /// only the report's own (false: one point per report).
+    pub node_trace: bool,
     /// Re-log the topology colours whenever the network iteration advanced by this many...
     pub topology_every: u64,
     /// ...or this long passed since the last time and the colours changed.
@@ -62,6 +69,8 @@ impl Default for Policy {
         Self {
             queue_capacity: 4096,
             node_every: 1,
+            node_period: Duration::ZERO,
+            node_trace: true,
             topology_every: 100,
             topology_period: Duration::from_millis(500),
             stale_after: Duration::from_secs(2),
@@ -73,6 +82,30 @@ impl Default for Policy {
 }
 
 impl Policy {
+    /// The policy of a live viewer of a network of `nodes` nodes: [`Policy::default`] below
+    /// [`LARGE_NETWORK`](crate::entities::LARGE_NETWORK) nodes; from there on, each node's
+    /// per-node series once every `nodes / 50` seconds (2 s at 100 nodes), one point per
+    /// report, so that the viewer takes in about as much as from 7 nodes. The layout of a large
+    /// network shows the spread and the mean, which come from every report; the network MSD
+    /// still gets one value per iteration. A recording to a file keeps every point
+    /// ([`DashboardSpec::new`](crate::DashboardSpec::new)).
+    ///
+    /// Why: rerun's web viewer takes in received data for about 10 ms per frame, so a viewer
+    /// drawing a few frames per second (software rendering: 4.6 fps in headless Chromium on 2
+    /// cores) falls behind 200 reports/s of 100 nodes, seconds and growing
+    /// (docs/benchmarks.md, "The dashboard at 100 nodes").
+    pub fn for_nodes(nodes: usize) -> Self {
+        let default = Self::default();
+        if nodes < crate::entities::LARGE_NETWORK {
+            return default;
+        }
+        Self {
+            node_period: Duration::from_secs_f64(nodes as f64 / 50.0),
+            node_trace: false,
+            ..default
+        }
+    }
+
     /// The same policy with every count at least 1 and a usable colour range, so that the
     /// logger never divides by zero or loops on a zero period.
     pub(crate) fn sanitized(&self) -> Self {

@@ -402,6 +402,69 @@ fn the_spread_names_the_worst_nodes_and_agrees_with_the_reports() {
     }
 }
 
+/// Node `k`'s report of iteration `t` carrying the MSD trace of iterations `t-9..=t` (as a
+/// node reporting every 10 iterations sends it).
+fn traced(k: u32, t: u64) -> pb::Telemetry {
+    let q = |s: u64| (10.0 * msd_of(k, s).log10() / 0.05).round() as i32;
+    let first = t - 9;
+    let trace = (first..=t)
+        .map(|s| if s == first { q(s) } else { q(s) - q(s - 1) })
+        .collect();
+    pb::Telemetry {
+        first_seq: first,
+        msd_trace: trace,
+        ..telemetry(k, t)
+    }
+}
+
+/// A large network's live policy: each node's per-node series once per period, one MSD
+/// point per report instead of its trace, every other report thinned (counted), and still
+/// one network MSD value per iteration.
+#[test]
+fn a_large_networks_policy_logs_each_node_once_per_period() {
+    assert_eq!(Policy::for_nodes(7), Policy::default());
+    let large = Policy::for_nodes(100);
+    assert_eq!(large.node_period, Duration::from_secs(2));
+    assert!(!large.node_trace);
+    const T: u64 = 1000;
+    // 1000 iterations in 1 s of wall time (`wall`): 4 or 5 loggings per node at 0.25 s
+    let period = Duration::from_millis(250);
+    for node_trace in [false, true] {
+        let policy = Policy {
+            node_period: period,
+            node_trace,
+            ..large.clone()
+        };
+        let (mut logger, storage) = memory_logger(&policy);
+        logger.config(&config(1, SchemeKind::Full), wall(0));
+        let mut logged = BTreeMap::new();
+        for t in (10..=T).step_by(10) {
+            for k in 1..=7u32 {
+                match logger.telemetry(&traced(k, t), wall(t)) {
+                    Outcome::Logged => *logged.entry(k).or_insert(0usize) += 1,
+                    Outcome::Thinned => {}
+                    other => panic!("node {k} at {t}: {other:?}"),
+                }
+            }
+        }
+        let stats = logger.finish(wall(T + 1));
+        let r = recorded(storage.take());
+        for (k, n) in &logged {
+            assert!((4..=5).contains(n), "node {k}: logged {n} times");
+            let rows = r.series(&entities::node_msd_db(*k as usize)).len();
+            // one point per logged report, or its whole trace (10 iterations each)
+            let expected = if node_trace { 10 * n } else { *n };
+            assert_eq!(rows, expected, "node {k}, trace {node_trace}");
+        }
+        assert_eq!(stats.logged as usize, logged.values().sum::<usize>());
+        assert_eq!(stats.thinned, 7 * T / 10 - stats.logged);
+        assert_eq!(
+            r.iterations(entities::NETWORK_MSD_DB),
+            (1..=T as i64).collect::<Vec<_>>()
+        );
+    }
+}
+
 #[test]
 fn thinning_is_counted_and_the_network_msd_stays_one_per_iteration() {
     const T: u64 = 300;

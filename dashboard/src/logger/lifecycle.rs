@@ -30,6 +30,7 @@ impl Logger {
                     paths: NodePaths::new(k),
                     last_seq: None,
                     last_logged: None,
+                    logged_wall: f64::NEG_INFINITY,
                     steps: None,
                     msd_db: None,
                     estimate: Vec::new(),
@@ -48,7 +49,7 @@ impl Logger {
             topology_dirty: false,
             spread_paths: entities::SPREAD
                 .iter()
-                .map(|(q, _, _)| EntityPath::from(entities::network_msd_spread(q)))
+                .map(|(q, _, _, _)| EntityPath::from(entities::network_msd_spread(q)))
                 .collect(),
             worst_logged: (Vec::new(), f64::NEG_INFINITY),
             upstream: (0, 0),
@@ -100,10 +101,12 @@ impl Logger {
                 result = result.and(r);
             }
         }
-        for (q, _, name) in entities::SPREAD {
+        for (q, _, name, [red, green, blue]) in entities::SPREAD {
             let r = self.rec.log_static(
                 entities::network_msd_spread(q),
-                &SeriesLines::new().with_names([format!("node MSD, {name}")]),
+                &SeriesLines::new()
+                    .with_names([format!("node MSD, {name}")])
+                    .with_colors([rerun::Color::from_rgb(red, green, blue)]),
             );
             result = result.and(r);
         }

@@ -112,6 +112,8 @@ struct NodeState {
     last_seq: Option<u64>,
     /// `(seq, payload_bits_sent)` of the last report whose per-node series were logged.
     last_logged: Option<(u64, u64)>,
+    /// When they were logged (wall seconds).
+    logged_wall: f64,
     /// The step series (payload bits, dropped, rejected, resyncs) as last logged, and when.
     steps: Option<(u64, [f64; 4])>,
     msd_db: Option<f64>,

@@ -42,7 +42,7 @@ impl Logger {
         let mut sorted: Vec<f64> = live.iter().map(|&(_, v)| v).collect();
         sorted.sort_by(f64::total_cmp);
         let mut result = Ok(());
-        for ((_, q, _), path) in SPREAD.iter().zip(&self.spread_paths) {
+        for ((_, q, _, _), path) in SPREAD.iter().zip(&self.spread_paths) {
             if let Some(v) = quantile(&sorted, *q) {
                 result = result.and(self.rec.log(path.clone(), &Scalars::new([v])));
             }

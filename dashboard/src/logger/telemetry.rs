@@ -89,7 +89,8 @@ impl Logger {
         }
         let due = node
             .last_logged
-            .is_none_or(|(s, _)| seq >= s.saturating_add(self.policy.node_every));
+            .is_none_or(|(s, _)| seq >= s.saturating_add(self.policy.node_every))
+            && (restarted || wall - node.logged_wall >= self.policy.node_period.as_secs_f64());
         self.set_time(seq, Some(wall));
         for e in events {
             let r = self.rec.log(
@@ -142,7 +143,8 @@ impl Logger {
         let mut result = Ok(());
         let mut at = node.last_logged.map(|(s, _)| s);
         let every = self.policy.node_every;
-        for &(s, msd) in series.iter().filter(|(s, _)| *s < seq) {
+        let trace = if self.policy.node_trace { series } else { &[] };
+        for &(s, msd) in trace.iter().filter(|(s, _)| *s < seq) {
             if at.is_none_or(|a| s >= a.saturating_add(every)) {
                 self.set_time(s, Some(wall));
                 result = result.and(self.rec.log(p.msd_db.clone(), &Scalars::new([db(msd)])));
@@ -195,6 +197,7 @@ impl Logger {
         self.check(result);
         let node = &mut self.nodes[k - 1];
         node.last_logged = Some((seq, t.payload_bits_sent));
+        node.logged_wall = wall;
         if logged_any || previous.is_none() {
             node.steps = Some((seq, values));
         } else if let Some((at, _)) = previous {

@@ -34,6 +34,12 @@ pub struct SinkArgs {
     /// Address the web viewer and gRPC server bind (0.0.0.0 to reach them from the LAN).
     #[arg(long, default_value = "127.0.0.1", value_name = "IP")]
     pub viewer_bind: IpAddr,
+    /// Send a live viewer every point of every node, however large the network (from 17
+    /// nodes on, each node's own series are otherwise thinned to one point every N/50 s so
+    /// that a viewer drawing a few frames per second keeps up; an `--rrd` file always has
+    /// every point).
+    #[arg(long)]
+    pub every_point: bool,
 }
 
 impl SinkArgs {
@@ -91,6 +97,9 @@ pub async fn start(
 ) -> Result<Dashboard> {
     let mut spec = DashboardSpec::new(network, scenario, sink.sink());
     spec.bind_ip = sink.viewer_bind;
+    if sink.every_point {
+        spec.policy = diffusion_dashboard::Policy::default();
+    }
     let dashboard = Dashboard::start(session, spec, shutdown)
         .await
         .map_err(|e| anyhow!("dashboard: {e}"))?;
