@@ -9,7 +9,6 @@ machine two ways (called by compose_test.py, whose helpers it uses through `ct`)
   swarm is left at the end (`docker swarm leave --force`) when this test made it.
 
 Each converges and applies a PATCH on all 7 nodes."""
-import io
 import json
 import os
 import shutil
@@ -17,7 +16,6 @@ import socket
 import ssl
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 
@@ -131,14 +129,6 @@ def per_host(ct, out):
             compose(projects[h], d, "down", "-v", "-t", "20", check=False)
 
 
-def tar_names(data):
-    try:
-        with tarfile.open(fileobj=io.BytesIO(data)) as t:
-            return t.getnames()
-    except tarfile.TarError:
-        return []
-
-
 def swarm(ct, out):
     state = ct.docker("info", "-f", "{{.Swarm.LocalNodeState}}").strip()
     ours = state != "active"
@@ -180,7 +170,7 @@ def swarm(ct, out):
         for cid in ct.docker("ps", "-q", "--filter",
                              f"label=com.docker.stack.namespace={stack}").split():
             r = subprocess.run(["docker", "cp", f"{cid}:/certs", "-"], capture_output=True)
-            names = {n.split("/")[1] for n in tar_names(r.stdout) if n.count("/") >= 1}
+            names = {n.split("/")[1] for n in ct.tar_names(r.stdout) if n.count("/") >= 1}
             if len(names) != 1:
                 sys.exit(f"swarm: container {cid} holds the identities {names}")
             looked += 1

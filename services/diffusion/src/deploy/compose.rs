@@ -7,6 +7,11 @@
 //! per sensor node under the profile `sensor`. Every identity has its own volume, mounted by
 //! its service only ([`Plan::identities`]); the CA key, the token and the observer stay in
 //! `certs`, which only the one-shot mounts.
+//!
+//! Over several hosts ([`host_compose_file`]), each host's file holds its own services only,
+//! with no one-shot: each service bind-mounts its identity from the host's bundle
+//! (`./identities/<identity>`, issued beforehand), and the clients wait only for the routers
+//! of their own host.
 
 use std::fmt::Write;
 
