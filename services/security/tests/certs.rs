@@ -1,10 +1,12 @@
 //! Generating a certificate directory and checking every identity's files against it.
 
+mod common;
+
 use std::fs;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use common::TempDir;
 use diffusion_security::{
     CA_CERT, CertError, CertOptions, Identity, Role, TlsFiles, access_control, check_identity,
     generate, generate_if_empty, identity, tls_files, zenoh_tls_inserts,
@@ -13,30 +15,6 @@ use rustls_pki_types::{CertificateDer, ServerName, UnixTime};
 use webpki::{EndEntityCert, KeyUsage, anchor_from_trusted_cert};
 
 const DAY: Duration = Duration::from_secs(86_400);
-
-/// A fresh directory under the system temp dir, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let nanos = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "diffusion-security-{tag}-{}-{n}-{nanos}",
-            std::process::id()
-        ));
-        TempDir(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
-}
 
 fn options(nodes: usize) -> CertOptions {
     let mut opts = CertOptions::new(nodes, "paper");

@@ -2,40 +2,19 @@
 //! loads, checked as it checks them ([`check_identity`]), and what must never be there (the CA
 //! key in an identity's directory).
 
-use std::fs;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+mod common;
 
+use std::fs;
+use std::path::Path;
+use std::time::{Duration, SystemTime};
+
+use common::TempDir;
 use diffusion_security::{
     Ca, CertError, CertOptions, DEFAULT_CA_VALID_DAYS, Identity, RenewOptions, RouterName,
     check_identity, generate, init_ca, issue, renew, scan, tls_files,
 };
 
 const DAY: Duration = Duration::from_secs(86_400);
-
-/// A fresh directory under the system temp dir, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let nanos = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        TempDir(std::env::temp_dir().join(format!(
-            "diffusion-rotation-{tag}-{}-{n}-{nanos}",
-            std::process::id()
-        )))
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
-}
 
 fn options() -> CertOptions {
     let mut opts = CertOptions::new(3, "paper");

@@ -6,18 +6,14 @@
 //! subcommands, and an identity the network does not have is refused in one line (exit 2).
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
 use diffusion_security::{Identity, check_identity, tls_files};
 
-use crate::common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, bin, dir, free_port, stop};
 
 const DAY: Duration = Duration::from_secs(86_400);
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_diffusion"))
-}
 
 fn run(args: &[&str], cwd: &Path) -> (i32, String, String) {
     let o = bin().args(args).current_dir(cwd).output().unwrap();
@@ -28,28 +24,22 @@ fn run(args: &[&str], cwd: &Path) -> (i32, String, String) {
     )
 }
 
-fn sigterm(child: &Child) {
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-}
-
-/// SIGTERM, then its exit within 30 s (killed after): `(success, stderr)`.
-fn stop(mut child: Child) -> (bool, String) {
-    sigterm(&child);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    let o = child.wait_with_output().unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+/// `certs issue` of `who` from the CA in `ca/` into `ids/`, then `extra`.
+fn issue<'a>(who: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "certs",
+        "issue",
+        "--config",
+        "network.toml",
+        "--identity",
+        who,
+        "--ca-key",
+        "ca/ca.key",
+        "--out",
+        "ids",
+    ];
+    args.extend_from_slice(extra);
+    args
 }
 
 /// `GET /healthz` of a node until 200 (it iterates with a router link), at most `within`.
@@ -134,21 +124,7 @@ connect = ["tls/127.0.0.1:{router}"]
     );
     assert_eq!(code, 0, "{err}");
     for (who, days) in [("router", "825"), ("node-1", "10")] {
-        let args = [
-            "certs",
-            "issue",
-            "--config",
-            "network.toml",
-            "--identity",
-            who,
-            "--ca-key",
-            "ca/ca.key",
-            "--out",
-            "ids",
-            "--days",
-            days,
-        ];
-        let (code, _, err) = run(&args, &d);
+        let (code, _, err) = run(&issue(who, &["--days", days]), &d);
         assert_eq!(code, 0, "{who}: {err}");
     }
     let ca_key = std::fs::read_to_string(d.join("ca/ca.key")).unwrap();
@@ -163,19 +139,7 @@ connect = ["tls/127.0.0.1:{router}"]
     }
     // what the network does not have: refused in one line
     for who in ["node-4", "sensor-4", "router-a"] {
-        let args = [
-            "certs",
-            "issue",
-            "--config",
-            "network.toml",
-            "--identity",
-            who,
-            "--ca-key",
-            "ca/ca.key",
-            "--out",
-            "ids",
-        ];
-        let (code, _, err) = run(&args, &d);
+        let (code, _, err) = run(&issue(who, &[]), &d);
         assert_eq!(code, 2, "{who}: {err}");
         assert!(
             err.contains(&format!("`{who}` is not an identity")),
@@ -234,13 +198,13 @@ connect = ["tls/127.0.0.1:{router}"]
     assert_ne!(std::fs::read(&node1.key).unwrap(), old_key, "a new key");
 
     // a restart takes the renewed files, and links again
-    let (ok, err) = stop(children.0.remove(1));
+    let (ok, _, err) = stop(children.0.remove(1), Duration::from_secs(30));
     assert!(ok, "{err}");
     let health = free_port();
     children.0.push(node(&d, health));
     healthy(health, Duration::from_secs(30)).expect("node 1 links with its renewed identity");
     for child in children.0.drain(..).rev().collect::<Vec<_>>() {
-        let (ok, err) = stop(child);
+        let (ok, _, err) = stop(child, Duration::from_secs(30));
         assert!(ok, "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }

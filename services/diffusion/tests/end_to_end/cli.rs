@@ -2,13 +2,9 @@
 //! one-line errors with a non-zero exit for bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-use crate::common::assert_usage_error;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_diffusion"))
-}
+use crate::common::{assert_usage_error, bin};
 
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("diffusion-cli-{}-{name}", std::process::id()));

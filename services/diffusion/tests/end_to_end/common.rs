@@ -2,9 +2,46 @@
 
 use std::fmt::Debug;
 use std::path::PathBuf;
-use std::process::{Child, Output};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
 
 use tokio::sync::{Mutex, MutexGuard};
+
+/// The `diffusion` binary under test.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_diffusion"))
+}
+
+/// Asks `child` to stop, as Ctrl-C/SIGTERM would.
+pub fn sigterm(child: &Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+}
+
+/// Waits for `child` to exit (killed after `within`): `(success, stdout, stderr)`.
+pub fn finish(mut child: Child, within: Duration) -> (bool, String, String) {
+    let deadline = Instant::now() + within;
+    while child.try_wait().ok().flatten().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// SIGTERM, then [`finish`].
+pub fn stop(child: Child, within: Duration) -> (bool, String, String) {
+    sigterm(&child);
+    finish(child, within)
+}
 
 /// A loopback port free right now (the process that gets it binds it a moment later).
 pub fn free_port() -> u16 {

@@ -4,9 +4,9 @@
 //! acknowledged, and `GET /v1/nodes/{k}` shows each node running the new version; SIGTERM
 //! stops everything with exit 0.
 
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 
-use crate::common::{Children, SCENARIO, dir, free_port};
+use crate::common::{Children, SCENARIO, bin, dir, free_port, stop};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
@@ -53,30 +53,6 @@ fn wait_for(url: &str, within: Duration, ok: impl Fn(&Value) -> bool) -> Value {
     }
 }
 
-fn sigterm(child: &Child) {
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-}
-
-/// Waits for a child to exit (killed after `within`); its stdout and stderr.
-fn finish(mut child: Child, within: Duration) -> (bool, String, String) {
-    let deadline = Instant::now() + within;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 /// Every node's `live.config_version` from `GET /v1/nodes/{k}`.
 fn running_versions(base: &str, n: usize) -> Vec<u64> {
     (1..=n)
@@ -93,7 +69,7 @@ fn run_serves_the_control_api() {
     let _serial = crate::common::one_network_at_a_time();
     let api = free_port();
     let base = format!("http://127.0.0.1:{api}");
-    let child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
+    let child = bin()
         .args(["run", "--scheme", "full", "--rate-hz", "500"])
         .args(["--zenoh-listen", &format!("tcp/127.0.0.1:{}", free_port())])
         .args(["--api", &format!("127.0.0.1:{api}"), "--no-dashboard"])
@@ -137,8 +113,7 @@ fn run_serves_the_control_api() {
     );
 
     let child = children.0.remove(0);
-    sigterm(&child);
-    let (ok, out, err) = finish(child, Duration::from_secs(30));
+    let (ok, out, err) = stop(child, Duration::from_secs(30));
     assert!(ok, "SIGTERM: {err}");
     assert!(
         err.contains(&format!("control API on http://127.0.0.1:{api}")),
@@ -176,7 +151,7 @@ apply_timeout_secs = 10.0
     .unwrap();
     let base = format!("http://127.0.0.1:{api}");
     let mut children = Children(Vec::new());
-    let control = Command::new(env!("CARGO_BIN_EXE_diffusion"))
+    let control = bin()
         .arg("control")
         .arg("--config")
         .arg(d.join("network.toml"))
@@ -192,7 +167,7 @@ apply_timeout_secs = 10.0
     // every node connects to the control service and to the nodes before it
     let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
     for k in 0..3 {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_diffusion"));
+        let mut cmd = bin();
         cmd.arg("node")
             .arg("--config")
             .arg(d.join("network.toml"))
@@ -233,8 +208,7 @@ apply_timeout_secs = 10.0
     // the nodes first (each prints its report), then the control service
     let mut reports = Vec::new();
     for child in children.0.drain(1..).collect::<Vec<_>>() {
-        sigterm(&child);
-        let (ok, out, err) = finish(child, Duration::from_secs(30));
+        let (ok, out, err) = stop(child, Duration::from_secs(30));
         assert!(ok, "node: {err}");
         assert!(!err.contains("panicked"), "{err}");
         let line = out.lines().last().expect("a report line").to_string();
@@ -245,8 +219,7 @@ apply_timeout_secs = 10.0
         assert_eq!(r["bad_configs"], 0, "{r}");
     }
     let control = children.0.remove(0);
-    sigterm(&control);
-    let (ok, _, err) = finish(control, Duration::from_secs(30));
+    let (ok, _, err) = stop(control, Duration::from_secs(30));
     assert!(ok, "control: {err}");
     assert!(err.contains("API on http://127.0.0.1"), "{err}");
 }

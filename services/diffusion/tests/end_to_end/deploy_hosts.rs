@@ -6,13 +6,13 @@
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-use crate::common::{assert_usage_error, dir};
+use crate::common::{assert_usage_error, bin, dir};
 
 fn deploy(out: &Path, extra: &[&str]) -> Output {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    Command::new(env!("CARGO_BIN_EXE_diffusion"))
+    bin()
         .args(["deploy", "compose", "--config"])
         .arg(repo.join("config/docker/network.toml"))
         .args(["--hosts", "alpha=127.0.0.1,beta=localhost", "--out"])

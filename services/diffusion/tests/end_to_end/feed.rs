@@ -8,36 +8,13 @@
 
 use std::io::Write;
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use crate::common::{Children, SCENARIO, assert_usage_error, dir, free_port};
+use crate::common::{Children, SCENARIO, assert_usage_error, bin, dir, finish, free_port, stop};
 
 /// The target every node observes (the scenario's `data.target`).
 const W: [f64; 6] = [1.0, -0.5, 0.25, 0.75, -1.0, 0.5];
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_diffusion"))
-}
-
-fn sigterm(child: &Child) {
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-}
-
-/// Waits for `child` at most `within` (then kills it): its output.
-fn finish(mut child: Child, within: Duration) -> Output {
-    let deadline = Instant::now() + within;
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    child.wait_with_output().unwrap()
-}
 
 /// `rows` observations `d = w^T u + v` (header first), from a small deterministic generator:
 /// `u` uniform with variance 0.1 per entry, `v` uniform in ±0.05.
@@ -203,9 +180,8 @@ fn a_sensor_feeds_node_2_of_a_secured_deployment_to_its_target() {
         .unwrap()
         .write_all(second.as_bytes())
         .unwrap();
-    let o = finish(child, Duration::from_secs(30));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    let (ok, _, err) = finish(child, Duration::from_secs(30));
+    assert!(ok, "{err}");
     assert_eq!(sent(&err), 500, "{err}");
     // a file in a loop, until SIGTERM
     let child = feed(&["--node", "2", "--rate-hz", "500", "--loop", "--csv"])
@@ -214,10 +190,8 @@ fn a_sensor_feeds_node_2_of_a_secured_deployment_to_its_target() {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(1500));
-    sigterm(&child);
-    let o = finish(child, Duration::from_secs(10));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    let (ok, _, err) = stop(child, Duration::from_secs(10));
+    assert!(ok, "{err}");
     assert!(err.contains("(stopped"), "{err}");
     let looped = sent(&err);
     assert!(looped > 100, "the loop went past the file's end: {err}");
@@ -229,10 +203,8 @@ fn a_sensor_feeds_node_2_of_a_secured_deployment_to_its_target() {
     // node 2: one iteration per sample sent, and close to w
     std::thread::sleep(Duration::from_millis(300));
     let node2 = children.0.remove(2);
-    sigterm(&node2);
-    let o = finish(node2, Duration::from_secs(30));
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (ok, stdout, err) = stop(node2, Duration::from_secs(30));
+    assert!(ok, "{err}");
     let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(report["id"], 2);
     assert_eq!(report["iterations"], 1000 + looped, "{report}");
@@ -257,10 +229,8 @@ fn a_sensor_feeds_node_2_of_a_secured_deployment_to_its_target() {
     assert!(reported / norm < 0.01, "{report}");
 
     for child in children.0.drain(..).rev().collect::<Vec<_>>() {
-        sigterm(&child);
-        let o = finish(child, Duration::from_secs(30));
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "{err}");
+        let (ok, _, err) = stop(child, Duration::from_secs(30));
+        assert!(ok, "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }
     let _ = std::fs::remove_dir_all(&d);

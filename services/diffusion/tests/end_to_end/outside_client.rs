@@ -4,7 +4,7 @@
 //! with an MSD trace that checks and follows on from the previous report's). SIGTERM stops it
 //! cleanly.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -22,7 +22,7 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         .unwrap()
         .port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_diffusion"))
+    let mut child = crate::common::bin()
         .args(["run", "--scheme", "single-bit-sign", "--rate-hz", "500"])
         .args(["--zenoh-listen", &endpoint, "--no-api", "--no-dashboard"])
         .stdout(Stdio::piped())
@@ -92,9 +92,7 @@ async fn an_outside_peer_sees_every_update_and_telemetry() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     // SIGTERM stops every node cleanly: exit 0 and the summary.
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
+    crate::common::sigterm(&child);
     let stop = Instant::now() + Duration::from_secs(15);
     while child.try_wait().unwrap().is_none() && Instant::now() < stop {
         tokio::time::sleep(Duration::from_millis(50)).await;

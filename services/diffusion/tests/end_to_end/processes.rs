@@ -3,7 +3,7 @@
 //! file. In lockstep they reproduce the simulator's trial exactly; free-running they converge.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use crate::common::{Children, SCENARIO, dir, free_port};
 use std::time::{Duration, Instant};
@@ -18,7 +18,7 @@ fn run_three(dir: &Path, network_file: &str) -> Vec<serde_json::Value> {
     let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
     let mut children = Children(Vec::new());
     for k in 0..3 {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_diffusion"));
+        let mut cmd = crate::common::bin();
         cmd.arg("node")
             .arg("--config")
             .arg(dir.join("network.toml"))

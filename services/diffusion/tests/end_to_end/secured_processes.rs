@@ -6,15 +6,11 @@
 //! (exit 2): another identity's certificate, a missing key, a plaintext endpoint.
 
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use crate::common::{Children, SCENARIO, assert_usage_error, dir, free_port};
+use crate::common::{Children, SCENARIO, assert_usage_error, bin, dir, free_port, stop};
 use serde_json::{Value, json};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_diffusion"))
-}
 
 fn agent(ca: &Path) -> ureq::Agent {
     // the process-wide provider, as `diffusion` itself installs it
@@ -57,28 +53,6 @@ fn call(
         }
         Err(e) => (0, json!({ "transport": e.to_string() })),
     }
-}
-
-fn finish(mut child: Child, within: Duration) -> (bool, String) {
-    let deadline = Instant::now() + within;
-    while Instant::now() < deadline {
-        if let Ok(Some(_)) = child.try_wait() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let _ = child.kill();
-    let out: Output = child.wait_with_output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn sigterm(child: &Child) {
-    let _ = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
 }
 
 fn network_file(d: &Path, name: &str, router: u16, api: u16, certs: &Path) {
@@ -248,8 +222,7 @@ fn a_secured_deployment_of_processes() {
     assert_eq!(status, 401);
 
     for child in children.0.drain(..).rev().collect::<Vec<_>>() {
-        sigterm(&child);
-        let (ok, err) = finish(child, Duration::from_secs(30));
+        let (ok, _, err) = stop(child, Duration::from_secs(30));
         assert!(ok, "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }
