@@ -307,10 +307,19 @@ pub(crate) fn ca_validity(
 }
 
 /// `now - 1h .. now + days`.
-pub(crate) fn days_from_now(days: u32) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
-    let mut opts = CertOptions::new(0, "");
-    opts.valid_days = days;
-    validity(&opts)
+pub(crate) fn days_from(
+    now: SystemTime,
+    days: u32,
+) -> Result<(OffsetDateTime, OffsetDateTime), CertError> {
+    if days == 0 {
+        return Err(CertError::InvalidValidity("valid_days is 0".to_owned()));
+    }
+    let now = to_offset(now)?;
+    let until = now
+        .checked_add(time::Duration::days(i64::from(days)))
+        .filter(|t| t.year() <= 9999)
+        .ok_or_else(|| CertError::InvalidValidity(format!("{days} days from now is past 9999")))?;
+    Ok((now - time::Duration::hours(1), until))
 }
 
 /// `(not_before, not_after)` for `opts`.
@@ -318,19 +327,7 @@ pub(crate) fn validity(opts: &CertOptions) -> Result<(OffsetDateTime, OffsetDate
     let invalid = |why: String| CertError::InvalidValidity(why);
     let (from, until) = match opts.validity {
         Some((from, until)) => (to_offset(from)?, to_offset(until)?),
-        None => {
-            if opts.valid_days == 0 {
-                return Err(invalid("valid_days is 0".to_owned()));
-            }
-            let now = to_offset(SystemTime::now())?;
-            let until = now
-                .checked_add(time::Duration::days(i64::from(opts.valid_days)))
-                .filter(|t| t.year() <= 9999)
-                .ok_or_else(|| {
-                    invalid(format!("{} days from now is past 9999", opts.valid_days))
-                })?;
-            (now - time::Duration::hours(1), until)
-        }
+        None => days_from(SystemTime::now(), opts.valid_days)?,
     };
     if from >= until {
         return Err(invalid(format!(

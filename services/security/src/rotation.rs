@@ -31,8 +31,8 @@ use x509_parser::certificate::X509Certificate;
 use x509_parser::extensions::GeneralName;
 
 use crate::certs::{
-    CertOptions, check_network, create_dir, days_from_now, new_ca, sans, sign_leaf, to_offset,
-    token, validity,
+    CertOptions, check_network, create_dir, days_from, new_ca, sans, sign_leaf, to_offset, token,
+    validity,
 };
 use crate::check::{check_validity, parse, read, read_pem, system_time, unix_secs};
 use crate::error::CertError;
@@ -390,7 +390,7 @@ pub struct RenewOptions {
     pub within: Duration,
     /// The new lifetime in days; `None`: the old certificate's.
     pub valid_days: Option<u32>,
-    /// The time to judge expiry by.
+    /// The time to judge expiry by, and the one the renewed lifetimes count from.
     pub now: SystemTime,
 }
 
@@ -487,7 +487,7 @@ pub fn renew(dir: &Path, ca: &Ca, opts: &RenewOptions) -> Result<Renewal, CertEr
         due.push((found, identity, names, days));
     }
     for (found, identity, names, days) in due {
-        let (from, until, cut_to_ca) = ca.bound(days_from_now(days)?)?;
+        let (from, until, cut_to_ca) = ca.bound(days_from(opts.now, days)?)?;
         let (key, cert) = sign_leaf(&identity, names, from, until, &ca.issuer)?;
         let mut files: Vec<(PathBuf, &[u8], Access)> = vec![
             (found.dir.join(KEY_FILE), key.as_bytes(), Access::Secret),
